@@ -1,0 +1,167 @@
+"""The ``gridnav`` command line. Each command parses its options and calls one library function.
+
+Heavy modules (numpy, h5py, OpenCV, MuJoCo, torch) are imported inside the commands, so
+``gridnav --help`` starts at once. Expected errors (:class:`gridnav.errors.GridnavError`)
+become a one-line message and exit status 1, without a traceback.
+"""
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import click
+
+from . import __version__
+from .errors import GridnavError
+
+
+class GridnavGroup(click.Group):
+    """A click group that reports gridnav's expected errors as usage-style messages."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except GridnavError as error:
+            raise click.ClickException(str(error)) from None
+
+
+def _or_unknown(value, unit: str) -> str:
+    return "unknown" if value is None else f"{value:g} {unit}"
+
+
+def _command_line() -> str:
+    return shlex.join(["gridnav"] + sys.argv[1:])
+
+
+def _output_path(ctx, param, value):
+    """An output path: its folder must exist, and it must not be a folder itself."""
+    if value is None:
+        return value
+    path = Path(value)
+    if path.is_dir():
+        raise click.BadParameter(f"{path} is a folder; give a file name such as {path / 'out.h5'}")
+    if not path.parent.is_dir():
+        raise click.BadParameter(f"the folder {path.parent} does not exist; create it first")
+    return path
+
+
+existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
+
+
+@click.group(cls=GridnavGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="gridnav")
+def main():
+    """Offline grid environments for multi-environment visual navigation (MERLIN).
+
+    Grid files follow the HDF5 schema v1 documented in data/README.md.
+    """
+
+
+@main.command()
+@click.argument("file", type=existing_file)
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def info(file, as_json):
+    """Summarise a grid file: environment, states, views, grid step, noise, size."""
+    from .summary import summary
+
+    facts = summary(file)
+    if as_json:
+        click.echo(json.dumps(facts, indent=2))
+        return
+    noise = facts["noise"]
+    noise_text = noise["model"] if noise["model"] == "none" else (
+        f"{noise['model']}, ratio {noise['ratio']:g} of the step, yaw {noise['yaw_deg']:g} deg, seed {noise['seed']}")
+    camera = facts["camera"]
+    rows = [
+        ("environment", f"{facts['env_name']} ({facts['source']})"),
+        ("schema", f"{facts['schema']} {facts['schema_version']}, written by gridnav {facts['created_with']}"),
+        ("states", f"{facts['states']} ({facts['cells']} cells x 4 rotations)"),
+        ("views", f"{facts['views_per_state']} per state, {facts['valid_views']} valid, "
+                  f"{facts['image_width']}x{facts['image_height']} RGB{', depth' if facts['depth'] else ''}"),
+        ("grid step", f"{facts['grid_step_m']:g} m"),
+        ("noise", noise_text),
+        ("camera", f"fovy {_or_unknown(camera['fovy_deg'], 'deg')}, height {_or_unknown(camera['height_m'], 'm')}, "
+                   f"{'undistorted' if camera['undistorted'] else 'distorted'}"),
+        ("file size", f"{facts['file_size_bytes'] / 2**20:.2f} MiB"),
+    ]
+    click.echo(str(file))
+    for name, value in rows:
+        click.echo(f"  {name:<13} {value}")
+
+
+@main.command()
+@click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
+def validate(files):
+    """Check grid files against schema v1; exit 1 if any problem is found."""
+    from .validate import validate as check
+
+    failed = 0
+    for path in files:
+        problems = check(path)
+        if problems:
+            failed += 1
+            for problem in problems:
+                click.echo(f"{path}: {problem}")
+        else:
+            click.echo(f"{path}: valid")
+    if failed:
+        click.echo(f"{failed} of {len(files)} files have problems", err=True)
+        sys.exit(1)
+
+
+@main.command()
+@click.argument("file", type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
+              help="The PNG to write.")
+@click.option("--cell-px", type=click.IntRange(4, 200),
+              help="Size of a grid cell on the map, in pixels (default: fit the map in about 420 pixels).")
+@click.option("--states", "rows", default=6, show_default=True, type=click.IntRange(1, 64),
+              help="How many states the contact sheet shows.")
+@click.option("--views", "columns", default=4, show_default=True, type=click.IntRange(1, 64),
+              help="How many views of each state it shows.")
+def preview(file, output, cell_px, rows, columns):
+    """Draw a top-down map of the states and moves beside a contact sheet of views."""
+    from .preview import write_preview
+
+    height, width, _ = write_preview(file, output, cell_px=cell_px, rows=rows, columns=columns)
+    click.echo(f"wrote {output} ({width}x{height})")
+
+
+@main.command()
+@click.argument("file", type=existing_file)
+@click.option("--format", "fmt", type=click.Choice(["zhu2017"]), required=True,
+              help="zhu2017: the scene dumps of Zhu et al. 2017 (see data/README.md).")
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
+def export(file, fmt, output):
+    """Write a grid file in another format."""
+    from .zhu2017 import export_zhu
+
+    export_zhu(file, output)
+    click.echo(f"wrote {output} ({fmt})")
+
+
+@main.command("import-zhu", short_help="Read a Zhu et al. 2017 scene dump into a grid file.")
+@click.argument("file", type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
+@click.option("--env-name", help="Environment name (default: the file's stem).")
+@click.option("--grid-step", type=click.FloatRange(min=0, min_open=True),
+              help="Grid step in metres (default: the smallest spacing of the locations).")
+@click.option("--source", "source_kind", type=click.Choice(["sim", "real"]), default="sim", show_default=True)
+@click.option("--fovy", type=float, default=float("nan"), help="Vertical field of view in degrees (default unknown).")
+@click.option("--camera-height", type=float, default=float("nan"), help="Camera height in metres (default unknown).")
+def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_height):
+    """Read a Zhu et al. 2017 scene dump into a schema v1 grid file."""
+    from .zhu2017 import import_zhu as convert
+
+    result = convert(file, output, env_name=env_name, grid_step=grid_step, source_kind=source_kind,
+                     fovy_deg=fovy, camera_height_m=camera_height, command=_command_line())
+    note = ""
+    if result["distance_mismatches"]:
+        note = (f"; warning: the dump's shortest_path_distance differs from a breadth-first search of its graph "
+                f"in {result['distance_mismatches']} entries, the search's values were written")
+    click.echo(f"wrote {output}: {result['states']} states, grid step {result['grid_step_m']:g} m{note}")
+
+
+if __name__ == "__main__":
+    main()

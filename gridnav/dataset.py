@@ -1,0 +1,473 @@
+"""Grid environment files (HDF5 schema v1): an atomic writer and a lazy or in-memory reader.
+
+The layout is documented in ``data/README.md``; :mod:`gridnav.schema` holds its constants
+and :mod:`gridnav.validate` its checks. A minimal round trip::
+
+    write_grid("kitchen.h5", grid)          # grid: a Grid held in memory
+    with GridFile("kitchen.h5") as f:       # metadata and graph now, images on demand
+        views = f.views(17)                 # (K, H, W, 3) uint8
+    grid = load_grid("kitchen.h5")          # everything in memory
+"""
+
+import json
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from . import __version__
+from .errors import GridFileError, GridnavError
+from .grid import iter_shortest_paths
+from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES
+
+#: Compression of the image datasets, chosen by ``tools/bench_storage.py`` (figures in
+#: ``data/README.md``): gzip level 1 halves rendered images at a small cost in read speed.
+IMAGE_COMPRESSION = {"compression": "gzip", "compression_opts": 1}
+#: Distances compress by an order of magnitude: byte shuffle, then gzip.
+DISTANCE_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+#: Target size of a chunk of ``graph/shortest_path`` rows.
+DISTANCE_CHUNK_BYTES = 1 << 20
+
+
+@dataclass
+class Camera:
+    """The ``camera`` group: the intrinsics of every view in the file.
+
+    intrinsics : (3, 3) float64 pinhole matrix in pixels; NaN entries where the source did
+    not record them (likewise ``fovy_deg`` and ``height_m``).
+    """
+
+    width: int
+    height: int
+    fovy_deg: float
+    intrinsics: np.ndarray
+    height_m: float
+    undistorted: bool = True
+
+    @classmethod
+    def pinhole(cls, width: int, height: int, fovy_deg: float, height_m: float, undistorted: bool = True):
+        """A camera with square pixels and the principal point at the image centre."""
+        f = (height / 2) / np.tan(np.radians(fovy_deg) / 2)
+        intrinsics = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], dtype=np.float64)
+        return cls(int(width), int(height), float(fovy_deg), intrinsics, float(height_m), bool(undistorted))
+
+
+@dataclass
+class Noise:
+    """The ``noise`` group: how the views other than view 0 were perturbed.
+
+    ratio : standard deviation (gaussian) or half-width (uniform) of the x, y position
+    offsets as a fraction of the grid step; yaw_deg : the same for the yaw, in degrees.
+    """
+
+    model: str = "none"
+    ratio: float = 0.0
+    yaw_deg: float = 0.0
+    seed: int = 0
+
+
+@dataclass
+class Occupancy:
+    """The optional ``map/occupancy`` raster: a top-down free-space image for previews.
+
+    raster : (rows, cols) uint8, 255 free, 0 occupied; row r, column c covers world
+    ``x = origin[0] + (c + 0.5)·resolution``, ``y = origin[1] + (r + 0.5)·resolution``.
+    """
+
+    raster: np.ndarray
+    origin: tuple[float, float]
+    resolution: float
+
+
+@dataclass
+class Grid:
+    """One grid environment held in memory; the fields mirror the file (``data/README.md``).
+
+    cell : (N, 2) int32; rotation : (N,) uint8; pose : (N, 3) float32 nominal x, y, yaw
+    rgb : (N, K, H, W, 3) uint8; view_pose : (N, K, 3) float32; valid : (N, K) bool
+    next_state : (N, 4) int32; shortest_path : (N, N) int16 or int32
+    depth : (N, K, H, W) float32 metres, optional
+    """
+
+    env_name: str
+    source: str
+    grid_step_m: float
+    cell: np.ndarray
+    rotation: np.ndarray
+    pose: np.ndarray
+    next_state: np.ndarray
+    shortest_path: np.ndarray
+    rgb: np.ndarray
+    view_pose: np.ndarray
+    valid: np.ndarray
+    camera: Camera
+    noise: Noise = field(default_factory=Noise)
+    provenance: dict = field(default_factory=dict)
+    depth: np.ndarray | None = None
+    occupancy: Occupancy | None = None
+    created_with: str = __version__
+    schema_version: str = SCHEMA_VERSION
+
+    @property
+    def num_states(self) -> int:
+        return len(self.cell)
+
+    @property
+    def num_views(self) -> int:
+        return self.rgb.shape[1]
+
+
+class GridWriter:
+    """Write one grid file, views a block of states at a time, atomically.
+
+    Everything but the views is given up front; :meth:`write_views` then fills the views
+    in any order. The file is written under a temporary name in the target's folder
+    (``.NAME.partial-PID``), flushed and fsynced, and renamed onto the target only when
+    :meth:`commit` finds every state written: an interrupted or failed write never leaves
+    a file at the target path (an existing file there stays as it was). Used as a context
+    manager, it commits on a clean exit and discards the temporary file on an exception.
+
+    shortest_path : (N, N), or None to compute it here by breadth-first search.
+    """
+
+    def __init__(self, path, *, env_name: str, source: str, grid_step_m: float, cell, rotation, pose,
+                 next_state, camera: Camera, num_views: int, noise: Noise | None = None,
+                 provenance: dict | None = None, shortest_path=None, depth: bool = False,
+                 occupancy: Occupancy | None = None):
+        self.path = Path(path)
+        cell = np.asarray(cell, dtype=np.int32)
+        n = len(cell)
+        noise = noise or Noise()
+        _check_metadata(self.path, source, grid_step_m, camera, noise, n, num_views)
+        self.num_states, self.num_views = n, int(num_views)
+        self.image_shape = (int(camera.height), int(camera.width))
+        self._written = np.zeros(n, dtype=bool)
+        self._tmp = partial_path(self.path)
+        self._file = h5py.File(self._tmp, "w")
+        try:
+            self._write_header(env_name, source, grid_step_m, cell, rotation, pose, next_state, camera,
+                               noise, provenance or {}, shortest_path, depth, occupancy)
+        except BaseException:
+            self.discard()
+            raise
+
+    def _write_header(self, env_name, source, grid_step_m, cell, rotation, pose, next_state, camera, noise,
+                      provenance, shortest_path, depth, occupancy):
+        f, n, k = self._file, self.num_states, self.num_views
+        h, w = self.image_shape
+        f.attrs.update({
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "env_name": str(env_name),
+            "source": source,
+            "grid_step_m": float(grid_step_m),
+            "num_rotations": NUM_ROTATIONS,
+            "action_names": list(ACTION_NAMES),
+            "created_with": __version__,
+            "provenance": json.dumps(provenance, sort_keys=True, default=str),
+        })
+        rotation = np.asarray(rotation, dtype=np.uint8)
+        next_state = np.asarray(next_state, dtype=np.int32)
+        f.create_dataset("states/cell", data=cell)
+        f.create_dataset("states/rotation", data=rotation)
+        f.create_dataset("states/pose", data=np.asarray(pose, dtype=np.float32))
+        f.create_dataset("graph/next_state", data=next_state)
+        self._write_distances(cell, rotation, next_state, shortest_path)
+        f.create_dataset("observations/rgb", shape=(n, k, h, w, 3), dtype=np.uint8,
+                         chunks=(1, k, h, w, 3), **IMAGE_COMPRESSION)
+        small = (min(n, 4096), k)
+        f.create_dataset("observations/pose", shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
+                         compression="gzip")
+        f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip")
+        if depth:
+            f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
+                             chunks=(1, k, h, w), shuffle=True, **IMAGE_COMPRESSION)
+        cam = f.create_group("camera")
+        cam.attrs.update({
+            "width": int(camera.width), "height": int(camera.height), "fovy_deg": float(camera.fovy_deg),
+            "intrinsics": np.asarray(camera.intrinsics, dtype=np.float64), "height_m": float(camera.height_m),
+            "undistorted": bool(camera.undistorted),
+        })
+        f.create_group("noise").attrs.update({
+            "model": noise.model, "ratio": float(noise.ratio), "yaw_deg": float(noise.yaw_deg),
+            "seed": int(noise.seed),
+        })
+        if occupancy is not None:
+            occ = f.create_dataset("map/occupancy", data=np.asarray(occupancy.raster, dtype=np.uint8),
+                                   compression="gzip")
+            occ.attrs["origin"] = np.asarray(occupancy.origin, dtype=np.float64)
+            occ.attrs["resolution"] = float(occupancy.resolution)
+
+    def _write_distances(self, cell, rotation, next_state, shortest_path):
+        n = self.num_states
+        if shortest_path is not None:
+            shortest_path = np.asarray(shortest_path)
+            dtype = np.int16 if shortest_path.max(initial=0) <= np.iinfo(np.int16).max else np.int32
+            blocks = [(np.arange(n), shortest_path)]
+        else:
+            dtype, blocks = np.int16, iter_shortest_paths(cell, rotation, next_state)
+        rows = int(np.clip(DISTANCE_CHUNK_BYTES // max(1, 2 * n), 1, max(1, n)))
+        dset = self._file.create_dataset("graph/shortest_path", shape=(n, n), dtype=dtype,
+                                         chunks=(rows, max(1, n)) if n else None, **DISTANCE_COMPRESSION)
+        for states, block in blocks:
+            if block.max(initial=0) > np.iinfo(dset.dtype).max:
+                raise GridnavError(f"{self.path}: a shortest path is longer than {np.iinfo(dset.dtype).max} actions")
+            if len(states) and states[-1] - states[0] == len(states) - 1:
+                dset[int(states[0]):int(states[-1]) + 1] = block
+            else:
+                dset[np.asarray(states)] = block
+
+    def write_views(self, start: int, rgb, pose, valid=None, depth=None):
+        """Store the views of states ``start .. start + B - 1``.
+
+        rgb : (B, K, H, W, 3) uint8; pose : (B, K, 3) actual pose of each view;
+        valid : (B, K) bool, default all True; depth : (B, K, H, W) float32 when the file has depth.
+        """
+        rgb = np.asarray(rgb)
+        b = len(rgb)
+        expected = (b, self.num_views) + self.image_shape + (3,)
+        if rgb.shape != expected or rgb.dtype != np.uint8:
+            raise GridnavError(f"{self.path}: views must be {expected} uint8, got {rgb.shape} {rgb.dtype}")
+        if not 0 <= start <= self.num_states - b:
+            raise GridnavError(f"{self.path}: states {start}..{start + b - 1} are outside 0..{self.num_states - 1}")
+        valid = np.ones((b, self.num_views), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        f = self._file
+        f["observations/rgb"][start:start + b] = rgb
+        f["observations/pose"][start:start + b] = np.asarray(pose, dtype=np.float32)
+        f["observations/valid"][start:start + b] = valid
+        if depth is not None:
+            if "observations/depth" not in f:
+                raise GridnavError(f"{self.path}: depth given but the writer was created with depth=False")
+            f["observations/depth"][start:start + b] = np.asarray(depth, dtype=np.float32)
+        self._written[start:start + b] = True
+
+    def commit(self):
+        """Flush, fsync and rename the finished file onto the target path."""
+        if self._file is None:
+            return
+        missing = np.flatnonzero(~self._written)
+        if len(missing):
+            self.discard()
+            raise GridnavError(f"{self.path}: views of {len(missing)} states were never written "
+                               f"(first: state {missing[0]}); nothing was written")
+        self._file.flush()
+        self._file.close()
+        self._file = None
+        publish(self._tmp, self.path)
+
+    def discard(self):
+        """Drop the temporary file; the target path is left as it was. Idempotent."""
+        if self._file is not None:
+            try:
+                self._file.close()
+            finally:
+                self._file = None
+        self._tmp.unlink(missing_ok=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def partial_path(path: Path) -> Path:
+    """The temporary name a file is written under before it is renamed onto ``path``."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise GridnavError(f"{path}: the folder {path.parent} does not exist (create it first)")
+    return path.with_name(f".{path.name}.partial-{os.getpid()}")
+
+
+def publish(tmp: Path, path: Path):
+    """fsync a finished temporary file, rename it onto ``path``, and fsync the folder."""
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    dir_fd = os.open(Path(path).parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+@contextmanager
+def atomic_output(path):
+    """Yield a temporary path to write; on success it replaces ``path``, on error it is removed."""
+    path = Path(path)
+    tmp = partial_path(path)
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    publish(tmp, path)
+
+
+def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
+    if source not in SOURCES:
+        raise GridnavError(f"{path}: source must be one of {SOURCES}, got {source!r}")
+    if not grid_step_m > 0:
+        raise GridnavError(f"{path}: grid_step_m must be > 0, got {grid_step_m}")
+    if noise.model not in NOISE_MODELS:
+        raise GridnavError(f"{path}: noise model must be one of {NOISE_MODELS}, got {noise.model!r}")
+    if n < 1 or num_views < 1 or camera.width < 1 or camera.height < 1:
+        raise GridnavError(f"{path}: need at least one state, one view and a non-empty image, got N={n}, "
+                           f"K={num_views}, {camera.width}x{camera.height}")
+
+
+def write_grid(path, grid: Grid, *, block: int = 64):
+    """Write a :class:`Grid` held in memory to ``path`` atomically."""
+    with GridWriter(path, env_name=grid.env_name, source=grid.source, grid_step_m=grid.grid_step_m,
+                    cell=grid.cell, rotation=grid.rotation, pose=grid.pose, next_state=grid.next_state,
+                    camera=grid.camera, num_views=grid.num_views, noise=grid.noise, provenance=grid.provenance,
+                    shortest_path=grid.shortest_path, depth=grid.depth is not None,
+                    occupancy=grid.occupancy) as writer:
+        for start in range(0, grid.num_states, block):
+            stop = start + block
+            writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],
+                               None if grid.depth is None else grid.depth[start:stop])
+
+
+class GridFile:
+    """A grid file open for reading: metadata and the move graph at once, the rest on demand.
+
+    Opening checks the schema name and version and the layout (each problem names the file;
+    run :func:`gridnav.validate.validate` for the full checks). ``rgb``, ``depth`` and
+    ``shortest_path`` are h5py datasets, read only when sliced; :meth:`views` reads one
+    state's K views, a single chunk read. Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, path):
+        from .validate import layout_problems, open_problems
+
+        self.path = Path(path)
+        problem = open_problems(self.path)
+        if problem:
+            raise GridFileError(self.path, problem)
+        self._file = h5py.File(self.path, "r")
+        try:
+            problems = layout_problems(self._file)
+            if problems:
+                more = f" (and {len(problems) - 1} more; run `gridnav validate {self.path}`)" if len(problems) > 1 else ""
+                raise GridFileError(self.path, problems[0] + more)
+            self._read_metadata()
+        except BaseException:
+            self.close()
+            raise
+
+    def _read_metadata(self):
+        f = self._file
+        a = f.attrs
+        self.schema_version = str(a["schema_version"])
+        self.env_name = str(a["env_name"])
+        self.source = str(a["source"])
+        self.grid_step_m = float(a["grid_step_m"])
+        self.created_with = str(a["created_with"])
+        self.provenance = json.loads(a["provenance"])
+        c = f["camera"].attrs
+        self.camera = Camera(int(c["width"]), int(c["height"]), float(c["fovy_deg"]),
+                             np.asarray(c["intrinsics"], dtype=np.float64), float(c["height_m"]),
+                             bool(c["undistorted"]))
+        z = f["noise"].attrs
+        self.noise = Noise(str(z["model"]), float(z["ratio"]), float(z["yaw_deg"]), int(z["seed"]))
+        self.cell = f["states/cell"][()]
+        self.rotation = f["states/rotation"][()]
+        self.pose = f["states/pose"][()]
+        self.next_state = f["graph/next_state"][()]
+        self.rgb = f["observations/rgb"]
+        self.depth = f["observations/depth"] if "observations/depth" in f else None
+        self.shortest_path = f["graph/shortest_path"]
+        self.occupancy = None
+        if "map/occupancy" in f:
+            occ = f["map/occupancy"]
+            self.occupancy = Occupancy(occ[()], tuple(float(v) for v in occ.attrs["origin"]),
+                                       float(occ.attrs["resolution"]))
+
+    @property
+    def num_states(self) -> int:
+        return len(self.cell)
+
+    @property
+    def num_views(self) -> int:
+        return self.rgb.shape[1]
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(H, W)"""
+        return tuple(self.rgb.shape[2:4])
+
+    def views(self, state: int) -> np.ndarray:
+        """(K, H, W, 3) uint8: every view of one state (one chunk read)."""
+        return self.rgb[int(state)]
+
+    def view_poses(self) -> np.ndarray:
+        return self._file["observations/pose"][()]
+
+    def valid(self) -> np.ndarray:
+        return self._file["observations/valid"][()]
+
+    def load(self, *, depth: bool = True) -> Grid:
+        """Read the whole file into memory, after checking that it fits."""
+        names = ["observations/rgb", "graph/shortest_path"] + (["observations/depth"] if depth and self.depth else [])
+        need = sum(self._file[name].size * self._file[name].dtype.itemsize for name in names)
+        available = _available_memory()
+        if need > 0.8 * available:
+            raise GridFileError(self.path, f"loading it needs {need / 2**30:.1f} GiB of memory but only "
+                                f"{available / 2**30:.1f} GiB is available",
+                                "open it lazily with gridnav.dataset.GridFile instead")
+        f = self._file
+        return Grid(
+            env_name=self.env_name, source=self.source, grid_step_m=self.grid_step_m, cell=self.cell,
+            rotation=self.rotation, pose=self.pose, next_state=self.next_state,
+            shortest_path=self.shortest_path[()], rgb=self.rgb[()], view_pose=self.view_poses(),
+            valid=self.valid(), camera=self.camera, noise=self.noise, provenance=self.provenance,
+            depth=self.depth[()] if depth and self.depth is not None else None, occupancy=self.occupancy,
+            created_with=self.created_with, schema_version=self.schema_version,
+        )
+
+    def close(self):
+        """Close the file. Idempotent."""
+        if getattr(self, "_file", None) is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def load_grid(path, *, depth: bool = True) -> Grid:
+    """Read a whole grid file into memory (see :meth:`GridFile.load`)."""
+    with GridFile(path) as f:
+        return f.load(depth=depth)
+
+
+def read_rows(dataset: h5py.Dataset, states: np.ndarray) -> np.ndarray:
+    """Rows ``states`` (increasing) of a dataset: one slice read when they are consecutive."""
+    if len(states) and states[-1] - states[0] == len(states) - 1:
+        return dataset[int(states[0]):int(states[-1]) + 1]
+    return dataset[np.asarray(states)]
+
+
+def _available_memory() -> int:
+    """Bytes of memory available to this process (MemAvailable, else free pages)."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
