@@ -6,7 +6,6 @@ become a one-line message and exit status 1, without a traceback.
 """
 
 import json
-import shlex
 import sys
 from pathlib import Path
 
@@ -30,8 +29,11 @@ def _or_unknown(value, unit: str) -> str:
     return "unknown" if value is None else f"{value:g} {unit}"
 
 
-def _command_line() -> str:
-    return shlex.join(["gridnav"] + sys.argv[1:])
+def _invocation() -> dict:
+    """The command and its resolved options, for a file's provenance."""
+    ctx = click.get_current_context()
+    return {"command": ctx.command_path, "options": {k: str(v) for k, v in ctx.params.items()},
+            "gridnav": __version__}
 
 
 def _output_path(ctx, param, value):
@@ -155,7 +157,7 @@ def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_heig
     from .zhu2017 import import_zhu as convert
 
     result = convert(file, output, env_name=env_name, grid_step=grid_step, source_kind=source_kind,
-                     fovy_deg=fovy, camera_height_m=camera_height, command=_command_line())
+                     fovy_deg=fovy, camera_height_m=camera_height, invocation=_invocation())
     note = ""
     if result["distance_mismatches"]:
         note = (f"; warning: the dump's shortest_path_distance differs from a breadth-first search of its graph "

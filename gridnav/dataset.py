@@ -9,6 +9,7 @@ and :mod:`gridnav.validate` its checks. A minimal round trip::
     grid = load_grid("kitchen.h5")          # everything in memory
 """
 
+import hashlib
 import json
 import os
 from contextlib import contextmanager
@@ -348,7 +349,7 @@ class GridFile:
     """
 
     def __init__(self, path):
-        from .validate import layout_problems, open_problems
+        from .validate import index_problems, layout_problems, open_problems
 
         self.path = Path(path)
         problem = open_problems(self.path)
@@ -361,6 +362,9 @@ class GridFile:
                 more = f" (and {len(problems) - 1} more; run `gridnav validate {self.path}`)" if len(problems) > 1 else ""
                 raise GridFileError(self.path, problems[0] + more)
             self._read_metadata()
+            problems = index_problems(self.cell, self.rotation, self.next_state)
+            if problems:
+                raise GridFileError(self.path, problems[0], f"run `gridnav validate {self.path}`")
         except BaseException:
             self.close()
             raise
@@ -459,6 +463,15 @@ def read_rows(dataset: h5py.Dataset, states: np.ndarray) -> np.ndarray:
     if len(states) and states[-1] - states[0] == len(states) - 1:
         return dataset[int(states[0]):int(states[-1]) + 1]
     return dataset[np.asarray(states)]
+
+
+def file_sha256(path) -> str:
+    """Hex SHA-256 of a file's bytes, for provenance."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _available_memory() -> int:

@@ -142,11 +142,11 @@ def _dataset_problems(f, name, dtypes, shape, required, dims) -> list[str]:
         known = tuple(e if isinstance(e, int) else "?" for e in expected)
         problems.append(f"{name} has shape {item.shape}, expected {pattern} = {known}")
     elif not problems:
-        problems += _storage_problems(name, item)
+        problems += storage_problems(name, item)
     return problems
 
 
-def _storage_problems(name, item: h5py.Dataset) -> list[str]:
+def storage_problems(name, item: h5py.Dataset) -> list[str]:
     """A dataset whose data was never (fully) written: unallocated chunks read as zeros."""
     if item.size == 0:
         return []
@@ -171,9 +171,9 @@ def _group_attr_problems(f, group, names) -> list[str]:
 
 def _camera_problems(attrs, dims) -> list[str]:
     problems = []
-    for name, dim in (("width", "W"), ("height", "H")):
+    for name, dim, side in (("width", "W", "wide"), ("height", "H", "high")):
         if dim in dims and _number(attrs[name]) != dims[dim]:
-            problems.append(f"camera {name} is {attrs[name]!r} but the images are {dims[dim]} pixels {name}")
+            problems.append(f"camera {name} is {attrs[name]} but the images are {dims[dim]} pixels {side}")
     if np.shape(attrs["intrinsics"]) != (3, 3):
         problems.append(f"camera intrinsics has shape {np.shape(attrs['intrinsics'])}, expected (3, 3)")
     for name in ("fovy_deg", "height_m"):
@@ -208,7 +208,7 @@ def _occupancy_problems(f) -> list[str]:
         problems.append("map/occupancy attribute 'origin' must be (x, y) in metres")
     if not (_number(occ.attrs.get("resolution")) or 0) > 0:
         problems.append("map/occupancy attribute 'resolution' must be a number > 0 (metres per pixel)")
-    return problems or _storage_problems("map/occupancy", occ)
+    return problems or storage_problems("map/occupancy", occ)
 
 
 def content_problems(f: h5py.File) -> list[str]:
@@ -218,18 +218,7 @@ def content_problems(f: h5py.File) -> list[str]:
     pose = f["states/pose"][()]
     nxt = f["graph/next_state"][()]
     n = len(cell)
-    problems = []
-
-    bad = np.flatnonzero(rotation >= NUM_ROTATIONS)
-    if len(bad):
-        problems.append(f"states/rotation must be in 0..3; {len(bad)} states are not{_at(bad, rotation)}")
-    bad = np.flatnonzero((nxt < -1) | (nxt >= n))
-    if len(bad):
-        problems.append(f"graph/next_state must hold -1 or a state in 0..{n - 1}; "
-                        f"{len(bad)} entries do not{_at(np.unravel_index(bad, nxt.shape)[0], nxt.reshape(-1)[bad])}")
-    keys = np.unique(np.column_stack([cell, rotation]), axis=0)
-    if len(keys) != n:
-        problems.append(f"(cell, rotation) must be unique; {n - len(keys)} states repeat another")
+    problems = index_problems(cell, rotation, nxt)
     if problems:
         return problems  # the checks below index with these values
     r = rotation.astype(np.int64)
@@ -249,18 +238,29 @@ def content_problems(f: h5py.File) -> list[str]:
     return problems
 
 
+def index_problems(cell, rotation, nxt) -> list[str]:
+    """Values every reader indexes with: rotations, next-state indices, unique states."""
+    n = len(cell)
+    problems = []
+    bad = np.flatnonzero(rotation >= NUM_ROTATIONS)
+    if len(bad):
+        problems.append(f"states/rotation must be in 0..3; {len(bad)} states are not{_at(bad, rotation[bad])}")
+    bad = np.flatnonzero((nxt < -1) | (nxt >= n))
+    if len(bad):
+        problems.append(f"graph/next_state must hold -1 or a state in 0..{n - 1}; "
+                        f"{len(bad)} entries do not{_at(np.unravel_index(bad, nxt.shape)[0], nxt.reshape(-1)[bad])}")
+    keys = np.unique(np.column_stack([cell, rotation]), axis=0)
+    if len(keys) != n:
+        problems.append(f"(cell, rotation) must be unique; {n - len(keys)} states repeat another")
+    return problems
+
+
 def _turn_problems(cell, r, nxt) -> list[str]:
     problems = []
-    for action, step, name in ((TURN_LEFT, 1, "turn_left"), (TURN_RIGHT, -1, "turn_right")):
-        target = nxt[:, action]
-        blocked = np.flatnonzero(target < 0)
+    for action, name in ((TURN_LEFT, "turn_left"), (TURN_RIGHT, "turn_right")):
+        blocked = np.flatnonzero(nxt[:, action] < 0)
         if len(blocked):
             problems.append(f"{name} is blocked (-1) at {len(blocked)} states{_at(blocked)}; turns always succeed")
-            continue
-        wrong = np.flatnonzero((cell[target] != cell).any(axis=1) | ((r[target] - r) % 4 != step % 4))
-        if len(wrong):
-            problems.append(f"{name} must keep the cell and turn the rotation by {step:+d}; "
-                            f"{len(wrong)} states do not{_at(wrong)}")
     if problems:
         return problems
     states = np.arange(len(r))
@@ -274,6 +274,14 @@ def _turn_problems(cell, r, nxt) -> list[str]:
     loop = np.flatnonzero(s != states)
     if len(loop):
         problems.append(f"four turn_left must return to the start; {len(loop)} states do not{_at(loop)}")
+    if problems:
+        return problems
+    for action, step, name in ((TURN_LEFT, 1, "turn_left"), (TURN_RIGHT, -1, "turn_right")):
+        target = nxt[:, action]
+        wrong = np.flatnonzero((cell[target] != cell).any(axis=1) | ((r[target] - r) % 4 != step % 4))
+        if len(wrong):
+            problems.append(f"{name} must keep the cell and turn the rotation by {step:+d} (counter-clockwise "
+                            f"positive); {len(wrong)} states do not{_at(wrong)}")
     return problems
 
 
@@ -332,6 +340,7 @@ def _distance_problems(f, cell, rotation, nxt) -> list[str]:
         found = read_rows(stored, states)
         diagonal.append(found[np.arange(len(states)), states])
         mismatch = found != expected
+        mismatch[np.arange(len(states)), states] = False  # reported as a problem of its own
         if mismatch.any():
             wrong += int(mismatch.sum())
             if first is None:

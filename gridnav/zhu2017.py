@@ -11,11 +11,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .dataset import Camera, GridFile, GridWriter, atomic_output, read_rows
+from .dataset import Camera, GridFile, GridWriter, atomic_output, file_sha256, read_rows
 from .errors import GridnavError
 from .grid import iter_shortest_paths
 from .schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
-from .validate import open_problems
+from .validate import open_problems, storage_problems
 
 #: Zhu et al.'s action order, and the gridnav ``next_state`` column of each of their columns.
 ZHU_ACTIONS = ("forward", "turn_right", "turn_left", "backward")
@@ -53,7 +53,7 @@ def export_zhu(source, out):
 
 def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | None = None,
                source_kind: str = "sim", fovy_deg: float = float("nan"), camera_height_m: float = float("nan"),
-               command: str = "") -> dict:
+               invocation: dict | None = None) -> dict:
     """Read a Zhu et al. 2017 scene dump into a schema v1 grid file at ``out``.
 
     The grid step is ``grid_step`` or, by default, the smallest spacing of the locations.
@@ -73,12 +73,17 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
                                f"(expected {', '.join(REQUIRED_KEYS)})")
         observation = dump["observation"]
         n = observation.shape[0] if observation.ndim else 0
-        shapes = {"observation": (n, None, None, 3), "location": (n, 2), "rotation": (n,), "graph": (n, 4)}
+        shapes = {"observation": ("N", "H", "W", 3), "location": ("N", 2), "rotation": ("N",), "graph": ("N", 4)}
         for key, shape in shapes.items():
             found = dump[key].shape
-            if len(found) != len(shape) or any(s is not None and s != f for s, f in zip(shape, found)):
-                pattern = "(" + ", ".join("N" if s == n else "?" if s is None else str(s) for s in shape) + ")"
+            if len(found) != len(shape) or any((n if s == "N" else s) != f for s, f in zip(shape, found)
+                                               if s in ("N",) or isinstance(s, int)):
+                pattern = "(" + ", ".join(str(s) for s in shape) + ")"
                 raise GridnavError(f"{source}: {key} has shape {found}, expected {pattern} with N = {n}")
+        for key in shapes:
+            unwritten = storage_problems(key, dump[key])
+            if unwritten:
+                raise GridnavError(f"{source}: {unwritten[0]}")
         if observation.dtype != np.uint8:
             raise GridnavError(f"{source}: observation has dtype {observation.dtype}, expected uint8")
         if n == 0:
@@ -114,7 +119,8 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
                 for states, rows in iter_shortest_paths(cell, rotation, next_state):
                     mismatch += int((read_rows(theirs, states) != rows).sum())
         h, w = observation.shape[1:3]
-        provenance = {"command": command, "imported_from": str(source), "format": "zhu2017",
+        provenance = {**(invocation or {}), "imported_from": str(source), "format": "zhu2017",
+                      "input_sha256": file_sha256(source),
                       "grid_step_m": step, "mirrored_y": mirrored,
                       "rotation_degrees_to_index": {str(d): int(r) for d, r in
                                                     sorted(set(zip(degrees.tolist(), rotation.tolist())))}}

@@ -1,0 +1,45 @@
+"""Shared fixtures: tiny hand-made grids written through the schema writer."""
+
+import numpy as np
+import pytest
+
+from gridnav.dataset import Camera, Grid, Noise, write_grid
+from gridnav.grid import build_grid, nominal_poses, shortest_paths
+
+#: An L-shaped room, asymmetric so that axis mix-ups show: x along the first index.
+L_ROOM = np.array([
+    [1, 1, 1],
+    [1, 0, 0],
+    [1, 0, 0],
+    [1, 1, 0],
+], dtype=bool)
+
+
+def make_grid(free=L_ROOM, *, views: int = 2, size: int = 8, step: float = 0.5, origin=(1.0, -2.0),
+              depth: bool = False, seed: int = 0, name: str = "tiny", blocked=None) -> Grid:
+    """A Grid over ``free`` whose views are seeded noise images (content does not matter here)."""
+    graph = build_grid(free, blocked=blocked)
+    n = graph.num_states
+    rng = np.random.default_rng(seed)
+    pose = nominal_poses(graph.cell, graph.rotation, step, origin)
+    view_pose = np.repeat(pose[:, None], views, axis=1)
+    view_pose[:, 1:, :2] += rng.normal(0, 0.05, (n, views - 1, 2)).astype(np.float32)
+    valid = np.ones((n, views), dtype=bool)
+    valid[1::3, views - 1] = views < 2  # some states lack their last shot, as real data can
+    return Grid(
+        env_name=name, source="sim", grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
+        next_state=graph.next_state,
+        shortest_path=shortest_paths(graph.cell, graph.rotation, graph.next_state),
+        rgb=rng.integers(0, 256, (n, views, size, size, 3), dtype=np.uint8), view_pose=view_pose, valid=valid,
+        camera=Camera.pinhole(size, size, 60.0, 0.25), noise=Noise("gaussian", 0.1, 0.0, seed),
+        provenance={"command": "tests", "seed": seed},
+        depth=rng.uniform(0.1, 5, (n, views, size, size)).astype(np.float32) if depth else None,
+    )
+
+
+@pytest.fixture
+def grid_file(tmp_path):
+    """Path of a valid tiny grid file."""
+    path = tmp_path / "tiny.h5"
+    write_grid(path, make_grid())
+    return path

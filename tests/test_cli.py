@@ -1,0 +1,132 @@
+import json
+import subprocess
+import sys
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from gridnav.cli import main
+
+COMMANDS = ["info", "validate", "preview", "export", "import-zhu"]
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.mark.parametrize("command", [None] + COMMANDS)
+def test_help(command):
+    result = run(*([command] if command else []), "--help")
+    assert result.exit_code == 0, result.output
+    assert "Usage:" in result.output
+
+
+def test_help_does_not_import_heavy_modules():
+    code = ("import sys; from gridnav.cli import main\n"
+            "heavy = [m for m in ('numpy', 'h5py', 'cv2', 'torch', 'mujoco', 'scipy') if m in sys.modules]\n"
+            "print(','.join(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_info(grid_file):
+    result = run("info", grid_file)
+    assert result.exit_code == 0, result.output
+    assert "tiny (sim)" in result.output and "gaussian, ratio 0.1" in result.output
+    facts = json.loads(run("info", grid_file, "--json").output)
+    assert facts["states"] == 28 and facts["cells"] == 7 and facts["views_per_state"] == 2
+    assert facts["image_width"] == 8 and facts["schema_version"] == "1.0"
+    assert facts["file_size_bytes"] == grid_file.stat().st_size
+
+
+def test_validate_exit_codes(grid_file, tmp_path):
+    assert run("validate", grid_file).exit_code == 0
+    broken = tmp_path / "broken.h5"
+    broken.write_bytes(grid_file.read_bytes())
+    with h5py.File(broken, "r+") as f:
+        f["observations/valid"][0, 0] = False
+        f.attrs["source"] = "film"
+    result = run("validate", grid_file, broken)
+    assert result.exit_code == 1
+    lines = [l for l in result.output.splitlines() if l.startswith(str(broken))]
+    assert len(lines) == 1 and "source is 'film'" in lines[0]
+    assert f"{grid_file}: valid" in result.output
+
+
+def test_preview(grid_file, tmp_path):
+    out = tmp_path / "p.png"
+    result = run("preview", grid_file, "-o", out)
+    assert result.exit_code == 0, result.output
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[0] > 100 and image.shape[1] > 200
+
+
+def test_export_import(grid_file, tmp_path):
+    zhu = tmp_path / "zhu.h5"
+    assert run("export", "--format", "zhu2017", grid_file, "-o", zhu).exit_code == 0
+    back = tmp_path / "back.h5"
+    result = run("import-zhu", zhu, "-o", back, "--fovy", 60)
+    assert result.exit_code == 0, result.output
+    assert "28 states, grid step 0.5 m" in result.output
+    assert run("validate", back).exit_code == 0
+    with h5py.File(back) as f:
+        provenance = json.loads(f.attrs["provenance"])
+    assert provenance["command"].endswith("import-zhu") and provenance["options"]["fovy"] == "60.0"
+    assert len(provenance["input_sha256"]) == 64
+
+
+def _bad_files(tmp_path, grid_file):
+    text = tmp_path / "notes.h5"
+    text.write_text("not hdf5")
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(grid_file.read_bytes()[:5000])
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f.attrs["schema"] = "robomimic"
+    v2 = tmp_path / "v2.h5"
+    v2.write_bytes(grid_file.read_bytes())
+    with h5py.File(v2, "r+") as f:
+        f.attrs["schema_version"] = "2.0"
+    absurd = tmp_path / "absurd.h5"
+    absurd.write_bytes(grid_file.read_bytes())
+    with h5py.File(absurd, "r+") as f:
+        shape = (28, 10**6, 8, 8, 3)
+        del f["observations/rgb"]
+        f.create_dataset("observations/rgb", shape=shape, dtype=np.uint8, chunks=(1, 1, 8, 8, 3))
+    out_of_range = tmp_path / "range.h5"
+    out_of_range.write_bytes(grid_file.read_bytes())
+    with h5py.File(out_of_range, "r+") as f:
+        f["graph/next_state"][0, 0] = 99
+    return {text: "not an HDF5 file", cut: "truncated or corrupt", other: "not a gridnav grid file",
+            v2: "newer than what this gridnav reads", absurd: "chunks were written",
+            out_of_range: "must hold -1 or a state"}
+
+
+@pytest.mark.parametrize("command", ["info", "validate", "preview", "export"])
+def test_bad_input_is_a_clean_error(tmp_path, grid_file, command):
+    for path, message in _bad_files(tmp_path, grid_file).items():
+        extra = {"preview": ["-o", tmp_path / "p.png"], "export": ["--format", "zhu2017", "-o", tmp_path / "z.h5"]}
+        result = run(command, path, *extra.get(command, []))
+        assert result.exit_code == 1, (path, result.output)
+        assert isinstance(result.exception, SystemExit), result.exception
+        assert str(path) in result.output and "Traceback" not in result.output
+        assert message in result.output, (path, result.output)
+        assert not (tmp_path / "p.png").exists() and not (tmp_path / "z.h5").exists()
+
+
+def test_output_path_errors(grid_file, tmp_path):
+    result = run("preview", grid_file, "-o", tmp_path / "missing" / "p.png")
+    assert result.exit_code == 2 and "does not exist" in result.output
+    result = run("export", "--format", "zhu2017", grid_file, "-o", tmp_path)
+    assert result.exit_code == 2 and "is a folder" in result.output
+
+
+def test_console_script_exit_status(grid_file, tmp_path):
+    text = tmp_path / "x.h5"
+    text.write_text("nope")
+    out = subprocess.run([sys.executable, "-m", "gridnav.cli", "info", str(text)], capture_output=True, text=True)
+    assert out.returncode == 1
+    assert out.stderr.startswith("Error: ") and str(text) in out.stderr and "Traceback" not in out.stderr
