@@ -165,5 +165,20 @@ def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_heig
     click.echo(f"wrote {output}: {result['states']} states, grid step {result['grid_step_m']:g} m{note}")
 
 
+@main.command()
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
+              show_default=True, help="Folder for demo.h5, its preview and its scene.")
+@click.option("--size", type=click.IntRange(8, 1024), default=64, show_default=True, help="View size in pixels.")
+@click.option("--views", type=click.IntRange(1, 64), default=3, show_default=True, help="Views per state.")
+@click.option("--seed", type=int, default=0, show_default=True)
+def demo(out, size, views, seed):
+    """The main job on bundled defaults: build, render, validate and preview a grid."""
+    from .demo import DemoConfig, run_demo
+
+    facts = run_demo(DemoConfig(out=out, size=size, views=views, seed=seed), echo=click.echo)
+    click.echo(json.dumps({k: facts[k] for k in ("env_name", "states", "cells", "views_per_state",
+                                                 "grid_step_m", "file_size_bytes")}))
+
+
 if __name__ == "__main__":
     main()

@@ -24,9 +24,14 @@ from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
 from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES
 
-#: Compression of the image datasets, chosen by ``tools/bench_storage.py`` (figures in
-#: ``data/README.md``): gzip level 1 halves rendered images at a small cost in read speed.
-IMAGE_COMPRESSION = {"compression": "gzip", "compression_opts": 1}
+#: Filters of the image datasets by name. The default, none, was chosen with
+#: ``tools/bench_storage.py`` (figures in ``data/README.md``): on real photos gzip saves 12%
+#: of the size and makes a random one-state read 30 times slower.
+IMAGE_COMPRESSION = {
+    "none": {},
+    "lzf": {"compression": "lzf"},
+    "gzip": {"compression": "gzip", "compression_opts": 1},
+}
 #: Distances compress by an order of magnitude: byte shuffle, then gzip.
 DISTANCE_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 #: Target size of a chunk of ``graph/shortest_path`` rows.
@@ -137,12 +142,15 @@ class GridWriter:
     def __init__(self, path, *, env_name: str, source: str, grid_step_m: float, cell, rotation, pose,
                  next_state, camera: Camera, num_views: int, noise: Noise | None = None,
                  provenance: dict | None = None, shortest_path=None, depth: bool = False,
-                 occupancy: Occupancy | None = None):
+                 occupancy: Occupancy | None = None, compression: str = "none"):
         self.path = Path(path)
         cell = np.asarray(cell, dtype=np.int32)
         n = len(cell)
         noise = noise or Noise()
         _check_metadata(self.path, source, grid_step_m, camera, noise, n, num_views)
+        if compression not in IMAGE_COMPRESSION:
+            raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, got {compression!r}")
+        self._image_filters = IMAGE_COMPRESSION[compression]
         self.num_states, self.num_views = n, int(num_views)
         self.image_shape = (int(camera.height), int(camera.width))
         self._written = np.zeros(n, dtype=bool)
@@ -178,14 +186,14 @@ class GridWriter:
         f.create_dataset("graph/next_state", data=next_state)
         self._write_distances(cell, rotation, next_state, shortest_path)
         f.create_dataset("observations/rgb", shape=(n, k, h, w, 3), dtype=np.uint8,
-                         chunks=(1, k, h, w, 3), **IMAGE_COMPRESSION)
+                         chunks=(1, k, h, w, 3), **self._image_filters)
         small = (min(n, 4096), k)
         f.create_dataset("observations/pose", shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
                          compression="gzip")
         f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip")
         if depth:
             f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
-                             chunks=(1, k, h, w), shuffle=True, **IMAGE_COMPRESSION)
+                             chunks=(1, k, h, w), **self._image_filters)
         cam = f.create_group("camera")
         cam.attrs.update({
             "width": int(camera.width), "height": int(camera.height), "fovy_deg": float(camera.fovy_deg),
@@ -326,13 +334,13 @@ def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
                            f"K={num_views}, {camera.width}x{camera.height}")
 
 
-def write_grid(path, grid: Grid, *, block: int = 64):
+def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):
     """Write a :class:`Grid` held in memory to ``path`` atomically."""
     with GridWriter(path, env_name=grid.env_name, source=grid.source, grid_step_m=grid.grid_step_m,
                     cell=grid.cell, rotation=grid.rotation, pose=grid.pose, next_state=grid.next_state,
                     camera=grid.camera, num_views=grid.num_views, noise=grid.noise, provenance=grid.provenance,
                     shortest_path=grid.shortest_path, depth=grid.depth is not None,
-                    occupancy=grid.occupancy) as writer:
+                    occupancy=grid.occupancy, compression=compression) as writer:
         for start in range(0, grid.num_states, block):
             stop = start + block
             writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],

@@ -149,3 +149,17 @@ def test_writer_rejects_bad_metadata(tmp_path):
                    num_views=2)
     with pytest.raises(GridnavError, match="does not exist"):
         write_grid(tmp_path / "missing" / "g.h5", grid)
+
+
+@pytest.mark.parametrize("compression", ["lzf", "gzip"])
+def test_compressed_images_round_trip(tmp_path, compression):
+    grid = make_grid(depth=True)
+    path = tmp_path / "g.h5"
+    write_grid(path, grid, compression=compression)
+    back = load_grid(path)
+    np.testing.assert_array_equal(back.rgb, grid.rgb)
+    np.testing.assert_array_equal(back.depth, grid.depth)
+    with h5py.File(path) as f:
+        assert f["observations/rgb"].compression == compression
+    with pytest.raises(GridnavError, match="compression must be one of"):
+        write_grid(tmp_path / "h.h5", grid, compression="zstd")
