@@ -163,7 +163,8 @@ def iter_shortest_paths(cell, rotation, next_state, block: int = 128):
 
     states : (B,) int64, increasing source state indices (consecutive when the states are
         numbered ``4·cell + rotation``, as :func:`build_grid` numbers them)
-    rows : (B, N) int32, breadth-first search distances over ``next_state``, -1 unreachable
+    rows : (B, N) int16 (int32 if a distance needs it), breadth-first search distances over
+        ``next_state``, -1 unreachable
 
     On a grid move graph (every cell has four rotations, turns step the rotation, moves go
     one cell along the heading, and every allowed move can be undone) the search runs on
@@ -182,7 +183,7 @@ def iter_shortest_paths(cell, rotation, next_state, block: int = 128):
             sources = np.arange(start, min(start + block, len(next_state)))
             yield sources, _bfs_levels(graph, sources, len(next_state))
         return
-    yield from _iter_axis_paths(cell, rotation, next_state, *axis, block=block)
+    yield from _iter_axis_paths(rotation, *axis, block=block)
 
 
 def _axis_graph(cell, rotation, next_state):
@@ -229,35 +230,47 @@ def _axis_graph(cell, rotation, next_state):
     return cell_id, states_of_cell, axis_next
 
 
-def _iter_axis_paths(cell, rotation, next_state, cell_id, states_of_cell, axis_next, block):
-    n = len(next_state)
-    n_cells = len(states_of_cell)
-    graph = transition_matrix(axis_next)
-    canonical = np.array_equal(states_of_cell.ravel(), np.arange(n))
-    column = 2 * cell_id + rotation % 2  # the axis node of each target state
-    turn_round = [_straight_runs(axis_next, n_cells, a) for a in (0, 1)]
-    cells_per_block = max(1, block // NUM_ROTATIONS)
-    for c0 in range(0, n_cells, cells_per_block):
-        block_cells = np.arange(c0, min(c0 + cells_per_block, n_cells))
-        axis_rows = _bfs_levels(graph, np.stack([2 * block_cells, 2 * block_cells + 1], 1).ravel(), 2 * n_cells)
+class _AxisSearch:
+    """Rows of the state distances from breadth-first searches on the axis graph."""
+
+    def __init__(self, rotation, cell_id, states_of_cell, axis_next):
+        self.n = len(rotation)
+        self.n_cells = len(states_of_cell)
+        self.states_of_cell = states_of_cell
+        self.graph = transition_matrix(axis_next)
+        self.canonical = np.array_equal(states_of_cell.ravel(), np.arange(self.n))
+        self.column = 2 * cell_id + rotation % 2  # the axis node of each target state
+        self.turn_round = [_straight_runs(axis_next, self.n_cells, a) for a in (0, 1)]
+
+    def rows(self, c0: int, c1: int):
+        """``(states, rows)`` of the states of cells ``c0 .. c1 - 1``, states increasing."""
+        n, block_cells = self.n, np.arange(c0, c1)
+        axis_rows = _bfs_levels(self.graph, np.stack([2 * block_cells, 2 * block_cells + 1], 1).ravel(),
+                                2 * self.n_cells)
         # state (c, r) takes the axis row (c, r % 2), and each column the axis node of its state
-        if canonical:  # columns 4c + r <- axis nodes 2c + r % 2: a tile, cheaper than a gather
-            axis_rows = np.tile(axis_rows.reshape(-1, n_cells, 2), (1, 1, 2)).reshape(-1, n)
+        if self.canonical:  # columns 4c + r <- axis nodes 2c + r % 2: a tile, cheaper than a gather
+            axis_rows = np.tile(axis_rows.reshape(-1, self.n_cells, 2), (1, 1, 2)).reshape(-1, n)
         else:
-            axis_rows = axis_rows[:, column]
+            axis_rows = axis_rows[:, self.column]
         rows = axis_rows.reshape(len(block_cells), 2, n)[:, [0, 1, 0, 1]].reshape(-1, n)
-        for a, (src, dst) in enumerate(turn_round):
-            pick = (src >= c0) & (src < c0 + len(block_cells))
+        for a, (src, dst) in enumerate(self.turn_round):
+            pick = (src >= c0) & (src < c1)
             for r in (a, a + 2):
                 i = (src[pick] - c0) * NUM_ROTATIONS + r
-                j = states_of_cell[dst[pick], (r + 2) % 4]
+                j = self.states_of_cell[dst[pick], (r + 2) % 4]
                 rows[i, j] += 2
-        states = states_of_cell[block_cells].ravel()
-        if canonical:
-            yield states, rows
-        else:
+        states = self.states_of_cell[block_cells].ravel()
+        if not self.canonical:
             order = np.argsort(states)
-            yield states[order], rows[order]
+            states, rows = states[order], rows[order]
+        return states, rows.astype(np.int16 if rows.max(initial=0) <= np.iinfo(np.int16).max else np.int32)
+
+
+def _iter_axis_paths(rotation, cell_id, states_of_cell, axis_next, block):
+    search = _AxisSearch(rotation, cell_id, states_of_cell, axis_next)
+    step = max(1, block // NUM_ROTATIONS)
+    for c0 in range(0, search.n_cells, step):
+        yield search.rows(c0, min(c0 + step, search.n_cells))
 
 
 def _straight_runs(axis_next, n_cells, a):

@@ -132,3 +132,4 @@ L_ROOM_FREE = np.array([[1, 1], [1, 0]], dtype=bool)
 def test_nominal_poses():
     pose = nominal_poses(np.array([[0, 0], [2, 1]]), np.array([0, 3]), 0.25, origin=(1.0, 2.0))
     np.testing.assert_allclose(pose, [[1.0, 2.0, 0.0], [1.5, 2.25, 1.5 * np.pi]], rtol=1e-6)
+
