@@ -165,6 +165,80 @@ def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_heig
     click.echo(f"wrote {output}: {result['states']} states, grid step {result['grid_step_m']:g} m{note}")
 
 
+def _size(ctx, param, value):
+    try:
+        width, height = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 128x128, got {value!r}") from None
+    if not (1 <= width <= 8192 and 1 <= height <= 8192):
+        raise click.BadParameter(f"width and height must be 1..8192, got {value!r}")
+    return width, height
+
+
+def _shard(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        index, count = (int(v) for v in value.split("/"))
+    except ValueError:
+        raise click.BadParameter(f"expected I/N such as 2/8, got {value!r}") from None
+    if not 1 <= index <= count:
+        raise click.BadParameter(f"expected I/N with 1 <= I <= N, got {value!r}")
+    return index - 1, count
+
+
+@main.command("render-scene")
+@click.argument("scene", type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
+              help="The grid file to write (a part file with --shard).")
+@click.option("--grid-step", type=click.FloatRange(min=0, min_open=True),
+              help="Grid step α in metres [default: the scene's gridnav_grid_step, else 0.5].")
+@click.option("--size", default="128x128", show_default=True, callback=_size, help="Image size WIDTHxHEIGHT.")
+@click.option("--samples", default=5, show_default=True, type=click.IntRange(1, 1000),
+              help="Views per state K: view 0 nominal, the others noisy.")
+@click.option("--noise", type=click.Choice(["none", "gaussian", "uniform"]), default="gaussian", show_default=True,
+              help="gaussian: offsets from N(0, (αρ)²); uniform: from U(-αρ, αρ).")
+@click.option("--noise-ratio", default=0.1, show_default=True, type=click.FloatRange(min=0), help="ρ.")
+@click.option("--yaw-noise", default=0.0, show_default=True, type=click.FloatRange(min=0),
+              help="Yaw noise in degrees (standard deviation or half-width).")
+@click.option("--camera-height", type=click.FloatRange(min=0, min_open=True),
+              help="Camera height in metres [default: the scene's gridnav_camera_height, else 0.3].")
+@click.option("--fovy", default=60.0, show_default=True, type=click.FloatRange(1, 179),
+              help="Vertical field of view in degrees.")
+@click.option("--robot-radius", default=0.18, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Robot radius in metres (free space and clear moves).")
+@click.option("--robot-height", default=0.40, show_default=True, type=click.FloatRange(min=0.05),
+              help="Robot height in metres: obstacles above it do not block.")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--gl", type=click.Choice(["auto", "egl", "osmesa"]), default="auto", show_default=True,
+              help="Headless GL backend; auto tries EGL, then OSMesa (MUJOCO_GL, when set, wins).")
+@click.option("--shadows/--no-shadows", default=False, show_default=True,
+              help="Shadows use a 256 shadow map (MuJoCo's default 4096 is ~19x slower on CPU GL).")
+@click.option("--depth", is_flag=True, help="Also store depth images (metres).")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(1, 256),
+              help="Rendering processes.")
+@click.option("--shard", callback=_shard, help="Render only part I of N (1-based) into a part file for `merge`.")
+@click.option("--floor-geom", help="Name of the floor geom [default: the one plane, or the geom named 'floor'].")
+@click.option("--env-name", help="Environment name [default: the scene file's stem].")
+@click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
+def render_scene(scene, output, size, progress, **options):
+    """Render a MuJoCo scene into a grid environment file of noisy grid viewpoints."""
+    from .render_scene import RenderConfig, render_scene as run
+
+    config = RenderConfig(scene=str(scene), output=str(output), width=size[0], height=size[1], **options)
+    run(config, progress=progress, echo=click.echo)
+
+
+@main.command()
+@click.argument("parts", nargs=-1, required=True, type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
+def merge(parts, output):
+    """Merge the part files of `render-scene --shard` into one grid file."""
+    from .render_scene import merge_parts
+
+    merge_parts(parts, output, echo=click.echo)
+
+
 @main.command()
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
               show_default=True, help="Folder for demo.h5, its preview and its scene.")

@@ -1,80 +1,136 @@
 """Headless MuJoCo rendering of views at grid poses.
 
-The GL backend is chosen once, before ``mujoco`` is first imported: MuJoCo reads
-``MUJOCO_GL`` at import time. :func:`select_gl` sets it (``egl`` by default) unless the
-user already did, and never sets ``PYOPENGL_PLATFORM`` to a different value.
+The GL backend is chosen once, before ``mujoco`` is first imported, since MuJoCo reads
+``MUJOCO_GL`` at import time: :func:`select_gl` sets it (``auto`` probes EGL, then OSMesa,
+each in a short subprocess) unless the user already set it, and sets ``PYOPENGL_PLATFORM``
+only to the same value, never to a different one.
 """
 
 import os
+import subprocess
+import sys
 
 from .errors import GridnavError
 
 GL_BACKENDS = ("egl", "osmesa")
+GL_CHOICES = ("auto",) + GL_BACKENDS
+#: Shadow map size used when shadows are on. MuJoCo's default, 4096, costs about 19x the
+#: frame time of a shadowless frame on Mesa's llvmpipe; 256 costs about 2x.
+SHADOW_SIZE = 256
+_PROBE = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free(); print('ok')"
+_INSTALL_HINT = ("install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or OSMesa (Debian: libosmesa6), "
+                 "or pick a backend that works with --gl")
 
 
-def select_gl(backend: str = "egl") -> str:
-    """Set ``MUJOCO_GL`` (and a matching ``PYOPENGL_PLATFORM``) before mujoco is imported."""
-    import sys
+def probe_gl(backend: str) -> str | None:
+    """None when ``backend`` can create a GL context here, else the reason (tried in a subprocess)."""
+    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    try:
+        result = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        return "timed out creating a context"
+    if result.returncode == 0 and result.stdout.strip() == "ok":
+        return None
+    lines = [line for line in (result.stderr or result.stdout).strip().splitlines() if line.strip()]
+    return lines[-1] if lines else f"exit status {result.returncode}"
 
-    if backend not in GL_BACKENDS:
-        raise GridnavError(f"unknown GL backend {backend!r}: choose one of {', '.join(GL_BACKENDS)}")
+
+def select_gl(backend: str = "auto") -> str:
+    """Set ``MUJOCO_GL`` for this process before mujoco is imported; returns the backend used."""
+    if backend not in GL_CHOICES:
+        raise GridnavError(f"unknown GL backend {backend!r}: choose one of {', '.join(GL_CHOICES)}")
     current = os.environ.get("MUJOCO_GL")
     if "mujoco" in sys.modules:
-        if current and current != backend:
-            raise GridnavError(f"mujoco was already imported with MUJOCO_GL={current}; "
-                               f"cannot switch to {backend} in the same process")
-        return current or backend
+        if backend != "auto" and current != backend:
+            raise GridnavError(f"mujoco was already imported with MUJOCO_GL={current}; cannot switch to "
+                               f"{backend} in the same process")
+        return current or "default"
+    if backend == "auto":
+        if current:
+            backend = current  # the user's choice wins
+        else:
+            tried = []
+            for candidate in GL_BACKENDS:
+                reason = probe_gl(candidate)
+                if reason is None:
+                    backend = candidate
+                    break
+                tried.append(f"{candidate}: {reason}")
+            else:
+                raise GridnavError("no headless GL backend works here (tried " + "; ".join(tried) + "); "
+                                   + _INSTALL_HINT)
+    platform = os.environ.get("PYOPENGL_PLATFORM")
+    if platform and platform != backend:
+        raise GridnavError(f"PYOPENGL_PLATFORM is {platform!r} but the GL backend is {backend!r}; "
+                           f"unset PYOPENGL_PLATFORM or make the two agree")
     os.environ["MUJOCO_GL"] = backend
-    os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-    if os.environ["PYOPENGL_PLATFORM"] != backend:
-        raise GridnavError(f"PYOPENGL_PLATFORM is {os.environ['PYOPENGL_PLATFORM']!r} but MUJOCO_GL is "
-                           f"{backend!r}; unset PYOPENGL_PLATFORM or make them agree")
+    if backend in GL_BACKENDS:
+        os.environ["PYOPENGL_PLATFORM"] = backend
     return backend
 
 
 class ViewRenderer:
-    """Render RGB views of a MuJoCo model from a camera at a given x, y, yaw and height.
+    """Render views of a MuJoCo model from a camera at x, y, yaw and a height.
 
-    Output contract: :meth:`render` returns a new ``(height, width, 3) uint8`` array. The
-    camera looks horizontally along yaw (radians, counter-clockwise from +x) with vertical
-    field of view ``fovy_deg``. Shadows are off unless ``shadow_size`` is given (MuJoCo's
-    default 4096 shadow map costs about 19x the frame time on a software GL). A context
-    manager; :meth:`close` is idempotent.
+    Output contract: :meth:`render` returns a new ``(height, width, 3) uint8`` RGB array
+    (and :meth:`render_depth` a ``(height, width) float32`` depth in metres). The camera
+    looks horizontally along yaw (radians, counter-clockwise from +x) with vertical field
+    of view ``fovy_deg``. gridnav overrides three of the scene's visual settings, and only
+    these: the offscreen buffer grows to fit the image, the shadow map is 0 (off) or
+    :data:`SHADOW_SIZE`, and multisampling is off. A context manager; :meth:`close` is
+    idempotent.
     """
 
-    def __init__(self, model, width: int, height: int, fovy_deg: float, *, shadow_size: int = 0):
+    def __init__(self, model, width: int, height: int, fovy_deg: float, *, shadows: bool = False):
         import mujoco
 
         self._mujoco = mujoco
         model.vis.global_.fovy = float(fovy_deg)
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), int(width))
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), int(height))
-        model.vis.quality.shadowsize = int(shadow_size)
+        model.vis.quality.shadowsize = SHADOW_SIZE if shadows else 0
+        model.vis.quality.offsamples = 0
         self.model = model
         self.data = mujoco.MjData(model)
         mujoco.mj_forward(model, self.data)
+        self._renderer = None
         try:
             self._renderer = mujoco.Renderer(model, int(height), int(width))
         except Exception as error:  # GL context creation failed: say what was tried
-            raise GridnavError(f"could not create a {os.environ.get('MUJOCO_GL', 'default')} GL context for "
-                               f"rendering ({error}); install Mesa's EGL (libegl1) or OSMesa (libosmesa6)") from None
+            raise GridnavError(f"could not create a {os.environ.get('MUJOCO_GL', 'default')} GL context "
+                               f"({_one_line(error)}); {_INSTALL_HINT}") from None
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-        self._camera.distance = 1e-3
+        self._camera.distance = 1e-3  # the camera sits at lookat, looking along azimuth
         self._camera.elevation = 0.0
+        self._depth = False
 
-    def render(self, x: float, y: float, yaw: float, height_m: float):
-        """(H, W, 3) uint8 view from (x, y, height_m) looking along ``yaw``."""
-        import numpy as np
+    def _place(self, x, y, yaw, height_m):
+        import math
 
         cam = self._camera
         cam.lookat[:] = (x, y, height_m)
-        cam.azimuth = float(np.degrees(yaw))
+        cam.azimuth = math.degrees(yaw)
         self._renderer.update_scene(self.data, cam)
+
+    def render(self, x: float, y: float, yaw: float, height_m: float):
+        """(H, W, 3) uint8 view from (x, y, height_m) looking along ``yaw``."""
+        if self._depth:
+            self._renderer.disable_depth_rendering()
+            self._depth = False
+        self._place(x, y, yaw, height_m)
         return self._renderer.render()
 
+    def render_depth(self, x: float, y: float, yaw: float, height_m: float):
+        """(H, W) float32 depth in metres from the same camera."""
+        if not self._depth:
+            self._renderer.enable_depth_rendering()
+            self._depth = True
+        self._place(x, y, yaw, height_m)
+        return self._renderer.render().astype("float32")
+
     def close(self):
-        renderer, self._renderer = getattr(self, "_renderer", None), None
+        renderer, self._renderer = self._renderer, None
         if renderer is not None:
             renderer.close()
 
@@ -83,3 +139,7 @@ class ViewRenderer:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _one_line(error) -> str:
+    return " ".join(str(error).split())[:300] or type(error).__name__

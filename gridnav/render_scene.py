@@ -1,0 +1,376 @@
+"""``gridnav render-scene`` and ``gridnav merge``: a MuJoCo scene into a grid environment file.
+
+The pipeline: free cells and clear moves from the scene's collision geometry
+(:mod:`gridnav.scene`), the grid and its shortest paths (:mod:`gridnav.grid`), K views of
+every state (view 0 at the nominal pose, views 1..K-1 at noisy poses), written atomically
+(:mod:`gridnav.dataset`).
+
+Noise: view k ≥ 1 of a state is at the nominal x, y plus offsets drawn independently per
+axis from N(0, (α·ρ)²) (``gaussian``, as in the paper) or U(−α·ρ, α·ρ) (``uniform``, as in
+its robustness experiment), and the nominal yaw plus an offset from N(0, yaw²) or U(−yaw, yaw)
+degrees. The draws of a state come from a generator seeded with ``(seed, state)``, so the
+same seed gives the same file whatever the number of workers or shards.
+
+Shards: ``--shard I/N`` renders the I-th of N contiguous ranges of states into a *part* file
+(schema ``gridnav.grid.part``: the header of the final file and the views of its range);
+``gridnav merge`` checks that the parts come from the same scene and options, that they
+cover every state exactly once, and writes the grid file.
+"""
+
+import json
+import sys
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GridnavError
+from .render import GL_CHOICES
+
+PART_SCHEMA = "gridnav.grid.part"
+DEFAULT_CAMERA_HEIGHT_M = 0.3
+#: States per task sent to a worker process.
+TASK_STATES = 8
+
+
+@dataclass
+class RenderConfig:
+    """Options of ``gridnav render-scene`` (one source of defaults; saved in provenance)."""
+
+    scene: str
+    output: str
+    grid_step: float | None = None      # metres; default: the scene's gridnav_grid_step, else 0.5
+    width: int = 128
+    height: int = 128
+    samples: int = 5                    # K views per state
+    noise: str = "gaussian"
+    noise_ratio: float = 0.1            # ρ
+    yaw_noise: float = 0.0              # degrees
+    camera_height: float | None = None  # metres; default: the scene's gridnav_camera_height, else 0.3
+    fovy: float = 60.0
+    robot_radius: float = 0.18
+    robot_height: float = 0.40
+    seed: int = 0
+    gl: str = "auto"
+    shadows: bool = False
+    depth: bool = False
+    workers: int = 1
+    shard: tuple[int, int] | None = None  # (index, count), index from 0
+    floor_geom: str | None = None
+    env_name: str | None = None         # default: the scene file's stem
+
+    def check(self):
+        if self.noise not in ("none", "gaussian", "uniform"):
+            raise GridnavError(f"--noise must be none, gaussian or uniform, got {self.noise!r}")
+        if self.gl not in GL_CHOICES:
+            raise GridnavError(f"unknown GL backend {self.gl!r}: choose one of {', '.join(GL_CHOICES)}")
+        if self.samples < 1 or self.width < 1 or self.height < 1 or self.workers < 1:
+            raise GridnavError("--samples, --size and --workers must be positive")
+        if self.noise_ratio < 0 or self.yaw_noise < 0:
+            raise GridnavError("--noise-ratio and --yaw-noise must be >= 0")
+        if self.shard is not None and not 0 <= self.shard[0] < self.shard[1]:
+            raise GridnavError(f"--shard must be I/N with 1 <= I <= N, got {self.shard[0] + 1}/{self.shard[1]}")
+
+
+@dataclass
+class Plan:
+    """Everything about the file but its views: identical in every shard."""
+
+    env_name: str
+    grid_step_m: float
+    cell: np.ndarray
+    rotation: np.ndarray
+    pose: np.ndarray
+    next_state: np.ndarray
+    view_pose: np.ndarray          # (N, K, 3)
+    camera_height_m: float
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def num_states(self) -> int:
+        return len(self.cell)
+
+
+def plan_scene(config: RenderConfig, backend: str) -> Plan:
+    """Free space, grid, poses and view poses of the scene (no rendering)."""
+    import mujoco
+
+    from . import __version__
+    from .dataset import file_sha256
+    from .grid import build_grid, nominal_poses
+    from .scene import _scalar, load_model, scene_grid, scene_numeric
+
+    scene = Path(config.scene)
+    model = load_model(scene)
+    found = scene_grid(scene, grid_step=config.grid_step, robot_radius=config.robot_radius,
+                       robot_height=config.robot_height, floor_geom=config.floor_geom)
+    graph = build_grid(found.free, blocked=found.blocked)
+    step = found.grid_step_m
+    height = config.camera_height or _scalar(scene_numeric(model, "gridnav_camera_height")) or DEFAULT_CAMERA_HEIGHT_M
+    pose = nominal_poses(graph.cell, graph.rotation, step, found.origin)
+    view_pose = noisy_view_poses(pose, config.samples, config.noise, step * config.noise_ratio,
+                                 config.yaw_noise, config.seed)
+    options = asdict(config)
+    options.pop("output")
+    options.pop("shard")
+    options.pop("workers")  # neither changes the file's content
+    provenance = {
+        "command": "gridnav render-scene", "options": options, "gridnav": __version__,
+        "scene_file": str(scene), "scene_sha256": file_sha256(scene), "mujoco": mujoco.__version__,
+        "gl_backend": backend, "grid_step_m": step, "grid_origin": list(found.origin),
+        "floor_geom": found.floor_geom, "free_cells": int(found.free.sum()),
+        "blocked_moves": int(len(found.blocked)), "cells_not_connected": graph.dropped_cells,
+        "camera_height_m": height, "shadow_size": 256 if config.shadows else 0,
+    }
+    return Plan(env_name=config.env_name or scene.stem, grid_step_m=step, cell=graph.cell,
+                rotation=graph.rotation, pose=pose, next_state=graph.next_state, view_pose=view_pose,
+                camera_height_m=float(height), provenance=provenance)
+
+
+def noisy_view_poses(pose: np.ndarray, samples: int, model: str, scale_m: float, yaw_deg: float,
+                     seed: int) -> np.ndarray:
+    """(N, K, 3) float32 view poses: view 0 nominal, the others perturbed (see the module docstring)."""
+    n = len(pose)
+    out = np.repeat(pose[:, None].astype(np.float64), samples, axis=1)
+    if samples == 1 or model == "none":
+        return out.astype(np.float32)
+    for state in range(n):
+        rng = np.random.default_rng([seed, state])
+        if model == "gaussian":
+            offset = rng.normal(0.0, 1.0, (samples - 1, 3))
+        else:
+            offset = rng.uniform(-1.0, 1.0, (samples - 1, 3))
+        out[state, 1:, :2] += offset[:, :2] * scale_m
+        out[state, 1:, 2] += np.radians(offset[:, 2] * yaw_deg)
+    return out.astype(np.float32)
+
+
+class _StateRenderer:
+    """Renders all K views (and depth) of given states; one per process."""
+
+    def __init__(self, scene, width, height, fovy, shadows, depth, camera_height):
+        from .render import ViewRenderer
+        from .scene import load_model
+
+        self.renderer = ViewRenderer(load_model(scene), width, height, fovy, shadows=shadows)
+        self.depth = depth
+        self.camera_height = camera_height
+
+    def __call__(self, view_pose: np.ndarray):
+        """view_pose : (B, K, 3) -> rgb (B, K, H, W, 3) uint8, depth (B, K, H, W) float32 or None."""
+        h = self.camera_height
+        rgb = np.stack([np.stack([self.renderer.render(x, y, yaw, h) for x, y, yaw in views]) for views in view_pose])
+        depth = None
+        if self.depth:
+            depth = np.stack([np.stack([self.renderer.render_depth(x, y, yaw, h) for x, y, yaw in views])
+                              for views in view_pose])
+        return rgb, depth
+
+
+_worker: _StateRenderer | None = None
+
+
+def _start_worker(backend, *args):
+    from .render import select_gl
+
+    select_gl(backend)
+    global _worker
+    _worker = _StateRenderer(*args)
+
+
+def _render_task(start, view_pose):
+    return start, _worker(view_pose)
+
+
+def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int, stop: int):
+    """Yield ``(first_state, rgb, depth)`` for states ``start .. stop - 1``, in order."""
+    args = (config.scene, config.width, config.height, config.fovy, config.shadows, config.depth,
+            plan.camera_height_m)
+    if config.workers == 1:
+        render = _StateRenderer(*args)
+        try:
+            for s in range(start, stop):
+                rgb, depth = render(plan.view_pose[s:s + 1])
+                yield s, rgb, depth
+        finally:
+            render.renderer.close()
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawned workers: each creates its own GL context; a bounded window keeps memory flat
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(config.workers, mp_context=context, initializer=_start_worker,
+                             initargs=(backend,) + args) as pool:
+        pending = deque()
+        for first in range(start, stop, TASK_STATES):
+            last = min(first + TASK_STATES, stop)
+            pending.append(pool.submit(_render_task, first, plan.view_pose[first:last]))
+            if len(pending) >= 3 * config.workers:
+                first_done, (rgb, depth) = pending.popleft().result()
+                yield first_done, rgb, depth
+        while pending:
+            first_done, (rgb, depth) = pending.popleft().result()
+            yield first_done, rgb, depth
+
+
+def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=print) -> dict:
+    """Render the scene into a grid file (or a part file with ``config.shard``); returns a summary."""
+    from tqdm import tqdm
+
+    from .dataset import Camera, Noise
+    from .render import select_gl
+
+    config.check()
+    backend = select_gl(config.gl)
+    started = time.perf_counter()
+    plan = plan_scene(config, backend)
+    n, k = plan.num_states, config.samples
+    start, stop = (0, n) if config.shard is None else _shard_range(n, *config.shard)
+    camera = Camera.pinhole(config.width, config.height, config.fovy, plan.camera_height_m)
+    noise = Noise(config.noise if k > 1 else "none", config.noise_ratio, config.yaw_noise, config.seed)
+    writer = (_open_part(config, plan, camera, noise, start, stop) if config.shard is not None
+              else _open_grid(config, plan, camera, noise))
+    bar = tqdm(total=(stop - start) * k, unit="view", desc=plan.env_name, file=sys.stderr, dynamic_ncols=True,
+               disable=None if progress is None else not progress)  # None: only on a terminal
+    with writer:
+        for first, rgb, depth in _rendered_blocks(config, plan, backend, start, stop):
+            offset = first - start if config.shard is not None else first  # a part file starts at 0
+            writer.write_views(offset, rgb, plan.view_pose[first:first + len(rgb)], None, depth)
+            bar.update(rgb.shape[0] * k)
+    bar.close()
+    seconds = time.perf_counter() - started
+    views = (stop - start) * k
+    what = f"states {start}..{stop - 1} of {n}" if config.shard else f"{n} states"
+    echo(f"{config.output}: {plan.env_name}, {what}, {views} views of {config.width}x{config.height} "
+         f"in {seconds:.1f} s ({views / seconds:.0f} views/s, GL {backend})")
+    return {"states": n, "views": views, "seconds": seconds, "views_per_s": views / seconds, "gl": backend,
+            "free_cells": plan.provenance["free_cells"]}
+
+
+def _open_grid(config, plan, camera, noise):
+    from .dataset import GridWriter
+
+    return GridWriter(config.output, env_name=plan.env_name, source="sim", grid_step_m=plan.grid_step_m,
+                      cell=plan.cell, rotation=plan.rotation, pose=plan.pose, next_state=plan.next_state,
+                      camera=camera, num_views=config.samples, noise=noise, provenance=plan.provenance,
+                      depth=config.depth)
+
+
+def _shard_range(n: int, index: int, count: int) -> tuple[int, int]:
+    bounds = np.linspace(0, n, count + 1).round().astype(int)
+    return int(bounds[index]), int(bounds[index + 1])
+
+
+class _PartWriter:
+    """A shard's part file: the final file's header and the views of states ``start .. stop - 1``."""
+
+    def __init__(self, path, header: dict, arrays: dict, start: int, stop: int, k: int, h: int, w: int,
+                 depth: bool):
+        import h5py
+
+        from .dataset import partial_path
+
+        self.path = Path(path)
+        self._tmp = partial_path(self.path)
+        self._file = h5py.File(self._tmp, "w")
+        f = self._file
+        f.attrs["schema"] = PART_SCHEMA
+        f.attrs["header"] = json.dumps(header, sort_keys=True)
+        f.attrs["start"], f.attrs["stop"] = start, stop
+        for name, value in arrays.items():
+            f.create_dataset(f"header/{name}", data=value)
+        m = stop - start
+        f.create_dataset("rgb", shape=(m, k, h, w, 3), dtype=np.uint8, chunks=(1, k, h, w, 3))
+        f.create_dataset("pose", shape=(m, k, 3), dtype=np.float32)
+        if depth:
+            f.create_dataset("depth", shape=(m, k, h, w), dtype=np.float32, chunks=(1, k, h, w))
+
+    def write_views(self, offset, rgb, pose, valid, depth):
+        self._file["rgb"][offset:offset + len(rgb)] = rgb
+        self._file["pose"][offset:offset + len(rgb)] = pose
+        if depth is not None:
+            self._file["depth"][offset:offset + len(rgb)] = depth
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, *exc):
+        from .dataset import publish
+
+        self._file.close()
+        if exc_type is None:
+            publish(self._tmp, self.path)
+        else:
+            self._tmp.unlink(missing_ok=True)
+
+
+def _open_part(config, plan, camera, noise, start, stop):
+    header = {"env_name": plan.env_name, "grid_step_m": plan.grid_step_m, "provenance": plan.provenance,
+              "camera": {"width": camera.width, "height": camera.height, "fovy_deg": camera.fovy_deg,
+                         "height_m": camera.height_m},
+              "noise": asdict(noise), "samples": config.samples, "depth": config.depth,
+              "shard_count": config.shard[1]}
+    arrays = {"cell": plan.cell, "rotation": plan.rotation, "pose": plan.pose, "next_state": plan.next_state}
+    return _PartWriter(config.output, header, arrays, start, stop, config.samples, config.height, config.width,
+                       config.depth)
+
+
+def merge_parts(parts, output, echo=print) -> dict:
+    """Write the grid file of a complete set of part files (see the module docstring)."""
+    import h5py
+
+    from .dataset import Camera, GridWriter, Noise
+    from .validate import open_problems
+
+    opened = []
+    try:
+        for path in parts:
+            problem = open_problems(path)
+            if problem:
+                raise GridnavError(f"{path}: {problem}")
+            f = h5py.File(path, "r")
+            opened.append((Path(path), f))
+            if f.attrs.get("schema") != PART_SCHEMA:
+                raise GridnavError(f"{path}: not a render-scene part file (expected schema {PART_SCHEMA!r}; "
+                                   f"make parts with gridnav render-scene --shard I/N)")
+        first_path, first = opened[0]
+        header = json.loads(first.attrs["header"])
+        arrays = {name: first[f"header/{name}"][()] for name in first["header"]}
+        for path, f in opened[1:]:
+            if json.loads(f.attrs["header"]) != header or any(
+                    not np.array_equal(f[f"header/{name}"][()], value) for name, value in arrays.items()):
+                raise GridnavError(f"{path}: made from another scene or other options than {first_path}; "
+                                   f"render every shard with the same command")
+        n = len(arrays["cell"])
+        ranges = sorted((int(f.attrs["start"]), int(f.attrs["stop"]), path) for path, f in opened)
+        covered = 0
+        for start, stop, path in ranges:
+            if start != covered:
+                what = f"states {covered}..{start - 1} are missing" if start > covered else f"{path} overlaps another part"
+                raise GridnavError(f"{output}: the parts do not cover every state once: {what}")
+            covered = stop
+        if covered != n:
+            raise GridnavError(f"{output}: the parts do not cover every state once: states {covered}..{n - 1} "
+                               f"are missing (expected {header['shard_count']} parts)")
+        cam = header["camera"]
+        camera = Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"])
+        provenance = dict(header["provenance"], merged_from=[str(p) for _, _, p in ranges])
+        by_path = {path: f for path, f in opened}
+        with GridWriter(output, env_name=header["env_name"], source="sim", grid_step_m=header["grid_step_m"],
+                        cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],
+                        next_state=arrays["next_state"], camera=camera, num_views=header["samples"],
+                        noise=Noise(**header["noise"]), provenance=provenance, depth=header["depth"]) as writer:
+            for start, stop, path in ranges:
+                f = by_path[path]
+                for offset in range(0, stop - start, 64):
+                    end = min(offset + 64, stop - start)
+                    writer.write_views(start + offset, f["rgb"][offset:end], f["pose"][offset:end], None,
+                                       f["depth"][offset:end] if "depth" in f else None)
+    finally:
+        for _, f in opened:
+            f.close()
+    echo(f"{output}: merged {len(opened)} parts, {n} states")
+    return {"states": n, "parts": len(opened)}

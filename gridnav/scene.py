@@ -1,0 +1,208 @@
+"""MuJoCo scenes as grids: where a round robot can stand, and which moves between cells are clear.
+
+Free space comes from the scene's own collision geometry. A probe cylinder of the robot's
+radius and height, standing ``CLEARANCE_M`` above the floor, is placed at each cell centre;
+the cell is free when MuJoCo's ``mj_geomDistance`` finds every obstacle geom at a positive
+distance. A move between two free neighbours is clear when a box probe of the robot's width
+spanning the two centres (the area the robot sweeps, besides the two end discs) touches no
+obstacle either. Obstacles are all geoms that take part in collisions (``contype`` or
+``conaffinity`` non-zero) except the floor; visual-only geoms never block.
+
+A scene may set its defaults in MJCF ``<custom>`` numerics (all optional):
+``gridnav_grid_step`` (m), ``gridnav_origin`` (x y of cell (0, 0)'s centre),
+``gridnav_camera_height`` (m).
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GridnavError
+
+#: Gap between the floor and the bottom of the probe, so that the floor, rugs and
+#: thresholds lower than this never block.
+CLEARANCE_M = 0.02
+DEFAULT_GRID_STEP_M = 0.5
+DEFAULT_ROBOT_RADIUS_M = 0.18   # a TurtleBot 2's base radius is about 0.18 m
+DEFAULT_ROBOT_HEIGHT_M = 0.40
+PROBE_BODY = "gridnav_probe"
+
+
+@dataclass
+class SceneGrid:
+    """The free cells of a scene at one grid step.
+
+    free : (nx, ny) bool, cell (i, j) centred at ``origin + (i, j) · step``
+    blocked : (M, 4) int32 walls ``(i0, j0, i1, j1)`` between free neighbours whose move collides
+    """
+
+    free: np.ndarray
+    blocked: np.ndarray
+    origin: tuple[float, float]
+    grid_step_m: float
+    floor_geom: str
+
+
+def load_model(path):
+    """Compile the MJCF at ``path`` (includes, meshes and textures relative to it)."""
+    import mujoco
+
+    path = Path(path)
+    if not path.is_file():
+        raise GridnavError(f"{path}: no such scene file")
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as error:  # MuJoCo reports XML, missing-file and compile errors this way
+        raise GridnavError(f"{path}: MuJoCo cannot load the scene: {_first_line(error)}") from None
+
+
+def load_spec(path):
+    import mujoco
+
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as error:
+        raise GridnavError(f"{path}: MuJoCo cannot load the scene: {_first_line(error)}") from None
+
+
+def _first_line(error) -> str:
+    text = " ".join(str(error).split())
+    return text[:400]
+
+
+def scene_numeric(model, name: str):
+    """The data of a ``<custom><numeric>`` named ``name``, or None."""
+    import mujoco
+
+    index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    if index < 0:
+        return None
+    start, size = model.numeric_adr[index], model.numeric_size[index]
+    return model.numeric_data[start:start + size].copy()
+
+
+def find_floor(model, path, floor_geom: str | None = None) -> int:
+    """Geom id of the floor: ``floor_geom`` by name, else the one plane (or a geom named 'floor')."""
+    import mujoco
+
+    if floor_geom:
+        index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor_geom)
+        if index < 0:
+            raise GridnavError(f"{path}: no geom named {floor_geom!r} (--floor-geom)")
+        return index
+    planes = np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)
+    if len(planes) == 1:
+        return int(planes[0])
+    named = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    if named >= 0:
+        return named
+    found = "no plane" if not len(planes) else f"{len(planes)} planes"
+    raise GridnavError(f"{path}: cannot tell the floor: the scene has {found} and no geom named 'floor'; "
+                       f"name the floor geom with --floor-geom")
+
+
+def floor_extent(model, data, floor: int, path) -> tuple[np.ndarray, np.ndarray]:
+    """(xy_min, xy_max) of the floor: a plane's or box's extent, else the obstacles' bounding box."""
+    import mujoco
+
+    size = model.geom_size[floor]
+    centre = data.geom_xpos[floor][:2]
+    kind = int(model.geom_type[floor])
+    if kind in (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_BOX)) and size[0] > 0 and size[1] > 0:
+        axes = np.abs(data.geom_xmat[floor].reshape(3, 3)[:2, :2]) @ size[:2]
+        return centre - axes, centre + axes
+    obstacles = obstacle_geoms(model, floor)
+    if not len(obstacles):
+        raise GridnavError(f"{path}: the floor is unbounded and nothing stands on it: no grid to build")
+    lo = np.min([data.geom_xpos[g][:2] - model.geom_rbound[g] for g in obstacles], axis=0)
+    hi = np.max([data.geom_xpos[g][:2] + model.geom_rbound[g] for g in obstacles], axis=0)
+    return lo, hi
+
+
+def obstacle_geoms(model, floor: int) -> np.ndarray:
+    """Geoms that take part in collisions, other than the floor and gridnav's probes."""
+    import mujoco
+
+    probe = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PROBE_BODY)
+    collide = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    ids = np.flatnonzero(collide)
+    if probe >= 0:
+        ids = ids[model.geom_bodyid[ids] != probe]
+    return ids[ids != floor]
+
+
+def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DEFAULT_ROBOT_RADIUS_M,
+               robot_height: float = DEFAULT_ROBOT_HEIGHT_M, floor_geom: str | None = None) -> SceneGrid:
+    """Free cells and blocked moves of the scene at ``path`` (see the module docstring)."""
+    import mujoco
+
+    path = Path(path)
+    if not robot_radius > 0 or not robot_height > CLEARANCE_M:
+        raise GridnavError(f"robot radius must be > 0 and height > {CLEARANCE_M} m, got {robot_radius}, {robot_height}")
+    base = load_model(path)
+    step = float(grid_step or _scalar(scene_numeric(base, "gridnav_grid_step")) or DEFAULT_GRID_STEP_M)
+    spec = load_spec(path)
+    half_height = (robot_height - CLEARANCE_M) / 2
+    body = spec.worldbody.add_body(name=PROBE_BODY, mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
+    disc = body.add_geom(name="gridnav_probe_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                         size=[robot_radius, half_height, 0], contype=0, conaffinity=0)
+    sweep = spec.worldbody.add_body(name=PROBE_BODY + "_sweep", mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
+    sweep_geom = sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
+                                size=[step / 2, robot_radius, half_height], contype=0, conaffinity=0)
+    try:
+        model = spec.compile()
+    except ValueError as error:
+        raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
+    del disc, sweep_geom
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    floor = find_floor(model, path, floor_geom)
+    floor_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, floor) or f"geom {floor}"
+    obstacles = obstacle_geoms(model, floor)
+    lo, hi = floor_extent(model, data, floor, path)
+    origin = scene_numeric(base, "gridnav_origin")
+    origin = np.asarray(origin[:2], dtype=np.float64) if origin is not None and len(origin) >= 2 else lo + step / 2
+    counts = np.floor((hi - origin) / step + 0.5 + 1e-9).astype(int)
+    if (counts < 1).any():
+        raise GridnavError(f"{path}: the floor ({hi[0] - lo[0]:.2f} x {hi[1] - lo[1]:.2f} m) is smaller "
+                           f"than one grid step of {step} m")
+    disc_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_disc")
+    sweep_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_sweep")
+    disc_mocap = model.body_mocapid[model.geom_bodyid[disc_id]]
+    sweep_mocap = model.body_mocapid[model.geom_bodyid[sweep_id]]
+    reach = np.hypot(step / 2, robot_radius) + np.hypot(half_height, 1e-9)
+
+    def clear(probe: int, mocap: int, x: float, y: float, quat=(1, 0, 0, 0)) -> bool:
+        data.mocap_pos[mocap][:2] = (x, y)
+        data.mocap_quat[mocap] = quat
+        mujoco.mj_kinematics(model, data)
+        centre = data.geom_xpos[probe]
+        for g in obstacles:  # a cheap bounding-sphere test first
+            if np.linalg.norm(data.geom_xpos[g] - centre) > model.geom_rbound[g] + reach and model.geom_rbound[g] > 0:
+                continue
+            if mujoco.mj_geomDistance(model, data, probe, int(g), 1e-3, None) < 0:
+                return False
+        return True
+
+    free = np.zeros(counts, dtype=bool)
+    for i, j in np.ndindex(*counts):
+        x, y = origin + np.array([i, j]) * step
+        free[i, j] = clear(disc_id, disc_mocap, x, y)
+    if not free.any():
+        raise GridnavError(f"{path}: no free cell: a robot of radius {robot_radius} m fits nowhere on the "
+                           f"{counts[0]} x {counts[1]} grid of step {step} m (try a smaller --robot-radius)")
+    blocked = []
+    along_y = (np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4))  # the sweep box turned 90 degrees about z
+    for i, j in np.argwhere(free):
+        x, y = origin + np.array([i, j]) * step
+        if i + 1 < counts[0] and free[i + 1, j] and not clear(sweep_id, sweep_mocap, x + step / 2, y):
+            blocked.append((i, j, i + 1, j))
+        if j + 1 < counts[1] and free[i, j + 1] and not clear(sweep_id, sweep_mocap, x, y + step / 2, along_y):
+            blocked.append((i, j, i, j + 1))
+    return SceneGrid(free=free, blocked=np.array(blocked, dtype=np.int32).reshape(-1, 4),
+                     origin=(float(origin[0]), float(origin[1])), grid_step_m=step, floor_geom=floor_name)
+
+
+def _scalar(values):
+    return None if values is None or not len(values) else float(values[0])
