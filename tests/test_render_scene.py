@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 
@@ -129,10 +130,44 @@ def test_gl_backend(tmp_path, backend):
         pytest.skip(f"{backend} is not available here: {reason}")
     scene = write_scene(tmp_path)
     out = tmp_path / f"{backend}.h5"
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     code = subprocess.run([sys.executable, "-m", "gridnav.cli", "render-scene", str(scene), "-o", str(out),
-                           "--gl", backend, *SMALL], capture_output=True, text=True)
+                           "--gl", backend, *SMALL], capture_output=True, text=True, env=env)
     assert code.returncode == 0, code.stderr
     assert f"GL {backend}" in code.stdout
     assert validate(out) == []
     with h5py.File(out) as f:
         assert f["observations/rgb"][()].std() > 10
+
+
+BUNDLED = sorted((__import__("pathlib").Path(__file__).resolve().parents[1] / "scenes").glob("*.xml"))
+
+
+def test_six_bundled_scenes():
+    names = {p.stem for p in BUNDLED}
+    assert {"kitchen", "living_room", "bathroom", "tiny_bathroom", "office_corridor", "common_room"} <= names
+
+
+@pytest.mark.parametrize("scene", BUNDLED, ids=lambda p: p.stem)
+def test_bundled_scene_renders_into_a_connected_grid(tmp_path, scene):
+    out = tmp_path / f"{scene.stem}.h5"
+    result = CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(out), "--size", "16x16",
+                                       "--samples", "1", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert validate(out) == []
+    grid = load_grid(out)
+    cells = len(np.unique(grid.cell, axis=0))
+    assert 20 <= cells <= 150
+    assert (grid.shortest_path >= 0).all()  # one connected grid: every state reaches every other
+    assert grid.rgb.std() > 10
+
+
+def test_conflicting_pyopengl_platform_is_refused(tmp_path):
+    scene = write_scene(tmp_path)
+    env = dict(os.environ, PYOPENGL_PLATFORM="osmesa")
+    env.pop("MUJOCO_GL", None)
+    code = subprocess.run([sys.executable, "-m", "gridnav.cli", "render-scene", str(scene), "-o",
+                           str(tmp_path / "x.h5"), "--gl", "egl", *SMALL], capture_output=True, text=True, env=env)
+    assert code.returncode == 1
+    assert "PYOPENGL_PLATFORM is 'osmesa'" in code.stderr and "Traceback" not in code.stderr
+    assert not (tmp_path / "x.h5").exists()
