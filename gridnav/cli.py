@@ -241,15 +241,20 @@ def merge(parts, output):
 
 @main.command()
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
-              show_default=True, help="Folder for demo.h5, its preview and its scene.")
+              show_default=True, help="Folder for the grid file and its preview.")
+@click.option("--scene", type=click.Path(dir_okay=False, path_type=Path), help="Scene [default: scenes/kitchen.xml].")
 @click.option("--size", type=click.IntRange(8, 1024), default=64, show_default=True, help="View size in pixels.")
-@click.option("--views", type=click.IntRange(1, 64), default=3, show_default=True, help="Views per state.")
+@click.option("--samples", type=click.IntRange(1, 64), default=3, show_default=True, help="Views per state.")
+@click.option("--workers", type=click.IntRange(1, 64), default=1, show_default=True, help="Rendering processes.")
 @click.option("--seed", type=int, default=0, show_default=True)
-def demo(out, size, views, seed):
-    """The main job on bundled defaults: build, render, validate and preview a grid."""
+def demo(out, scene, size, samples, workers, seed):
+    """The main job on bundled defaults: render a bundled scene, validate and preview it."""
     from .demo import DemoConfig, run_demo
 
-    facts = run_demo(DemoConfig(out=out, size=size, views=views, seed=seed), echo=click.echo)
+    config = DemoConfig(out=out, size=size, samples=samples, workers=workers, seed=seed)
+    if scene is not None:
+        config.scene = scene
+    facts = run_demo(config, echo=click.echo)
     click.echo(json.dumps({k: facts[k] for k in ("env_name", "states", "cells", "views_per_state",
                                                  "grid_step_m", "file_size_bytes")}))
 

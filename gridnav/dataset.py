@@ -191,9 +191,14 @@ class GridWriter:
         f.create_dataset("observations/pose", shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
                          compression="gzip")
         f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip")
+        self._depth = None
         if depth:
-            f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
-                             chunks=(1, k, h, w), **self._image_filters)
+            self._depth = f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
+                                           chunks=(1, k, h, w), **self._image_filters)
+        # poses and validity are small: kept here and written once, at commit
+        self._rgb = f["observations/rgb"]
+        self._view_pose = np.zeros((n, k, 3), dtype=np.float32)
+        self._valid = np.zeros((n, k), dtype=bool)
         cam = f.create_group("camera")
         cam.attrs.update({
             "width": int(camera.width), "height": int(camera.height), "fovy_deg": float(camera.fovy_deg),
@@ -243,14 +248,13 @@ class GridWriter:
         if not 0 <= start <= self.num_states - b:
             raise GridnavError(f"{self.path}: states {start}..{start + b - 1} are outside 0..{self.num_states - 1}")
         valid = np.ones((b, self.num_views), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-        f = self._file
-        f["observations/rgb"][start:start + b] = rgb
-        f["observations/pose"][start:start + b] = np.asarray(pose, dtype=np.float32)
-        f["observations/valid"][start:start + b] = valid
+        self._rgb[start:start + b] = rgb
+        self._view_pose[start:start + b] = pose
+        self._valid[start:start + b] = valid
         if depth is not None:
-            if "observations/depth" not in f:
+            if self._depth is None:
                 raise GridnavError(f"{self.path}: depth given but the writer was created with depth=False")
-            f["observations/depth"][start:start + b] = np.asarray(depth, dtype=np.float32)
+            self._depth[start:start + b] = np.asarray(depth, dtype=np.float32)
         self._written[start:start + b] = True
 
     def commit(self):
@@ -262,6 +266,8 @@ class GridWriter:
             self.discard()
             raise GridnavError(f"{self.path}: views of {len(missing)} states were never written "
                                f"(first: state {missing[0]}); nothing was written")
+        self._file["observations/pose"][...] = self._view_pose
+        self._file["observations/valid"][...] = self._valid
         self._file.flush()
         self._file.close()
         self._file = None

@@ -113,21 +113,21 @@ class ViewRenderer:
         cam.azimuth = math.degrees(yaw)
         self._renderer.update_scene(self.data, cam)
 
-    def render(self, x: float, y: float, yaw: float, height_m: float):
-        """(H, W, 3) uint8 view from (x, y, height_m) looking along ``yaw``."""
+    def render(self, x: float, y: float, yaw: float, height_m: float, out=None):
+        """(H, W, 3) uint8 view from (x, y, height_m) looking along ``yaw`` (into ``out`` if given)."""
         if self._depth:
             self._renderer.disable_depth_rendering()
             self._depth = False
         self._place(x, y, yaw, height_m)
-        return self._renderer.render()
+        return self._renderer.render(out=out)
 
-    def render_depth(self, x: float, y: float, yaw: float, height_m: float):
-        """(H, W) float32 depth in metres from the same camera."""
+    def render_depth(self, x: float, y: float, yaw: float, height_m: float, out=None):
+        """(H, W) float32 depth in metres from the same camera (into ``out`` if given)."""
         if not self._depth:
             self._renderer.enable_depth_rendering()
             self._depth = True
         self._place(x, y, yaw, height_m)
-        return self._renderer.render().astype("float32")
+        return self._renderer.render(out=out)
 
     def close(self):
         renderer, self._renderer = self._renderer, None

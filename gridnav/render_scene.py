@@ -155,17 +155,21 @@ class _StateRenderer:
         from .scene import load_model
 
         self.renderer = ViewRenderer(load_model(scene), width, height, fovy, shadows=shadows)
+        self.size = (height, width)
         self.depth = depth
         self.camera_height = camera_height
 
     def __call__(self, view_pose: np.ndarray):
         """view_pose : (B, K, 3) -> rgb (B, K, H, W, 3) uint8, depth (B, K, H, W) float32 or None."""
         h = self.camera_height
-        rgb = np.stack([np.stack([self.renderer.render(x, y, yaw, h) for x, y, yaw in views]) for views in view_pose])
+        rgb = np.empty(view_pose.shape[:2] + self.size + (3,), dtype=np.uint8)
+        for b, k in np.ndindex(*view_pose.shape[:2]):
+            self.renderer.render(*view_pose[b, k], h, out=rgb[b, k])
         depth = None
         if self.depth:
-            depth = np.stack([np.stack([self.renderer.render_depth(x, y, yaw, h) for x, y, yaw in views])
-                              for views in view_pose])
+            depth = np.empty(view_pose.shape[:2] + self.size, dtype=np.float32)
+            for b, k in np.ndindex(*view_pose.shape[:2]):
+                self.renderer.render_depth(*view_pose[b, k], h, out=depth[b, k])
         return rgb, depth
 
 
@@ -173,8 +177,12 @@ _worker: _StateRenderer | None = None
 
 
 def _start_worker(backend, *args):
+    import os
+
     from .render import select_gl
 
+    # one software-GL thread per worker process: the workers already fill the cores
+    os.environ.setdefault("LP_NUM_THREADS", "1")
     select_gl(backend)
     global _worker
     _worker = _StateRenderer(*args)
@@ -191,9 +199,9 @@ def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int,
     if config.workers == 1:
         render = _StateRenderer(*args)
         try:
-            for s in range(start, stop):
-                rgb, depth = render(plan.view_pose[s:s + 1])
-                yield s, rgb, depth
+            for first in range(start, stop, TASK_STATES):
+                rgb, depth = render(plan.view_pose[first:min(first + TASK_STATES, stop)])
+                yield first, rgb, depth
         finally:
             render.renderer.close()
         return
