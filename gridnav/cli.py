@@ -213,7 +213,7 @@ def _shard(ctx, param, value):
 @click.option("--gl", type=click.Choice(["auto", "egl", "osmesa"]), default="auto", show_default=True,
               help="Headless GL backend; auto tries EGL, then OSMesa (MUJOCO_GL, when set, wins).")
 @click.option("--shadows/--no-shadows", default=False, show_default=True,
-              help="Shadows use a 256 shadow map (MuJoCo's default 4096 is ~19x slower on CPU GL).")
+              help="Shadows, with a 256 shadow map (MuJoCo's default 4096 is far slower on software GL).")
 @click.option("--depth", is_flag=True, help="Also store depth images (metres).")
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(1, 256),
               help="Rendering processes.")

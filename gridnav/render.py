@@ -14,8 +14,8 @@ from .errors import GridnavError
 
 GL_BACKENDS = ("egl", "osmesa")
 GL_CHOICES = ("auto",) + GL_BACKENDS
-#: Shadow map size used when shadows are on. MuJoCo's default, 4096, costs about 19x the
-#: frame time of a shadowless frame on Mesa's llvmpipe; 256 costs about 2x.
+#: Shadow map size used when shadows are on; MuJoCo's default, 4096, is far slower on
+#: Mesa's software GL (``tools/bench_render.py --shadows`` measures the 256 map's cost).
 SHADOW_SIZE = 256
 _PROBE = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free(); print('ok')"
 _INSTALL_HINT = ("install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or OSMesa (Debian: libosmesa6), "

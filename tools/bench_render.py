@@ -31,10 +31,11 @@ runs = []
 with tempfile.TemporaryDirectory() as tmp:
     def config(workers):
         return RenderConfig(scene={scene!r}, output=tmp + "/out.h5", width={size}, height={size},
-                            samples={samples}, gl=os.environ["MUJOCO_GL"], workers=workers)
+                            samples={samples}, gl=os.environ["MUJOCO_GL"], workers=workers, shadows={shadows})
     plan = plan_scene(config(1), os.environ["MUJOCO_GL"])
     for _ in range({repeat}):
-        run = {{"bare": bare_loop({scene!r}, plan.view_pose, {size}, config(1).fovy, plan.camera_height_m)}}
+        run = {{"bare": bare_loop({scene!r}, plan.view_pose, {size}, config(1).fovy, plan.camera_height_m,
+                                 {shadows})}}
         for workers in (1, 2):
             start = time.perf_counter()
             render_scene(config(workers), progress=False, echo=lambda *_: None)
@@ -45,7 +46,7 @@ print(json.dumps({{"views": int(plan.view_pose.shape[0] * plan.view_pose.shape[1
 """
 
 
-def bare_loop(scene, view_pose, size, fovy, height_m):
+def bare_loop(scene, view_pose, size, fovy, height_m, shadows=False):
     """Seconds to render every pose with a plain mujoco.Renderer loop (as a user would write it)."""
     import time
 
@@ -55,7 +56,7 @@ def bare_loop(scene, view_pose, size, fovy, height_m):
     model.vis.global_.fovy = fovy
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
     model.vis.global_.offheight = max(model.vis.global_.offheight, size)
-    model.vis.quality.shadowsize = 0
+    model.vis.quality.shadowsize = 256 if shadows else 0
     model.vis.quality.offsamples = 0
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -77,7 +78,7 @@ def measure(args, threads=None):
     if threads:
         env["LP_NUM_THREADS"] = str(threads)
     code = MEASURE.format(tools=str(Path(__file__).resolve().parent), scene=str(args.scene), size=args.size,
-                          samples=args.samples, repeat=args.repeat)
+                          samples=args.samples, repeat=args.repeat, shadows=args.shadows)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -88,11 +89,15 @@ def main():
     parser.add_argument("--size", type=int, default=128)
     parser.add_argument("--samples", type=int, default=5)
     parser.add_argument("--repeat", type=int, default=3, help="interleaved rounds of the three runs")
+    parser.add_argument("--shadows", action="store_true", help="render with render-scene's 256 shadow map")
+    parser.add_argument("--single-thread-only", action="store_true", help="only the LP_NUM_THREADS=1 block")
     args = parser.parse_args()
-    print(f"{args.scene.name}, {args.size}x{args.size}, {args.samples} views per state, shadows off, "
+    print(f"{args.scene.name}, {args.size}x{args.size}, {args.samples} views per state, "
+          f"shadows {'256' if args.shadows else 'off'}, "
           f"GL {os.environ.get('MUJOCO_GL', 'egl')}, {os.cpu_count()} CPUs; {args.repeat} interleaved rounds, "
           f"rates are medians, ratios medians of each round's ratio")
-    for threads, label in ((None, "llvmpipe threads: default"), (1, "LP_NUM_THREADS=1 (one GL thread a process)")):
+    blocks = ((None, "llvmpipe threads: default"), (1, "LP_NUM_THREADS=1 (one GL thread a process)"))
+    for threads, label in blocks[1:] if args.single_thread_only else blocks:
         result = measure(args, threads)
         views, runs = result["views"], result["runs"]
 
