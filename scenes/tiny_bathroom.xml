@@ -15,7 +15,7 @@
     <texture name="tiles_white" type="2d" file="tiles_white.png"/>
     <material name="floor" texture="tiles_white" texrepeat="3 3" specular="0.1"/>
     <material name="wall" texture="marble" texrepeat="2 1" specular="0.1"/>
-    <material name="ceiling" texture="plaster" texrepeat="2.8 2.4" specular="0.1"/>
+    <material name="ceiling" texture="plaster" texrepeat="3.2 2.4" specular="0.1"/>
     <material name="porcelain" rgba="0.97 0.97 0.97 1" specular="0.5"/>
     <material name="tray" rgba="0.8 0.82 0.85 1" specular="0.1"/>
     <material name="towel" texture="fabric_blue" texrepeat="1 1" specular="0.1"/>
@@ -24,18 +24,19 @@
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.8 0.85 0.9" rgb2="0.4 0.45 0.5" width="32" height="32"/>
   </asset>
   <worldbody>
-    <light pos="0.7 1.2 2.4" dir="0 0 -1" diffuse="0.45 0.45 0.42" specular="0.1 0.1 0.1" attenuation="1 0 0" castshadow="true"/>
-    <light pos="2.1 1.2 2.4" dir="0 0 -1" diffuse="0.45 0.45 0.42" specular="0.1 0.1 0.1" attenuation="1 0 0" castshadow="true"/>
-    <geom name="floor" type="plane" pos="1.4 1.2 0" size="1.4 1.2 0.1" material="floor"/>
-    <geom name="ceiling" type="plane" pos="1.4 1.2 2.5" euler="180 0 0" size="1.4 1.2 0.1" material="ceiling" contype="0" conaffinity="0"/>
+    <light pos="0.8 1.2 2.4" dir="0 0 -1" diffuse="0.45 0.45 0.42" specular="0.1 0.1 0.1" attenuation="1 0 0" castshadow="true"/>
+    <light pos="2.4 1.2 2.4" dir="0 0 -1" diffuse="0.45 0.45 0.42" specular="0.1 0.1 0.1" attenuation="1 0 0" castshadow="true"/>
+    <geom name="floor" type="plane" pos="1.6 1.2 0" size="1.6 1.2 0.1" material="floor"/>
+    <geom name="ceiling" type="plane" pos="1.6 1.2 2.5" euler="180 0 0" size="1.6 1.2 0.1" material="ceiling" contype="0" conaffinity="0"/>
     <geom name="wall_0" type="box" pos="-0.05 1.2 1.25" size="0.05 1.3 1.25" material="wall"/>
-    <geom name="wall_1" type="box" pos="2.85 1.2 1.25" size="0.05 1.3 1.25" material="wall"/>
-    <geom name="wall_2" type="box" pos="1.4 -0.05 1.25" size="1.5 0.05 1.25" material="wall"/>
-    <geom name="wall_3" type="box" pos="1.4 2.45 1.25" size="1.5 0.05 1.25" material="wall"/>
-    <geom name="toilet" type="mesh" mesh="toilet" pos="2.55 0.4 0" euler="0 0 180" material="porcelain"/>
+    <geom name="wall_1" type="box" pos="3.25 1.2 1.25" size="0.05 1.3 1.25" material="wall"/>
+    <geom name="wall_2" type="box" pos="1.6 -0.05 1.25" size="1.7 0.05 1.25" material="wall"/>
+    <geom name="wall_3" type="box" pos="1.6 2.45 1.25" size="1.7 0.05 1.25" material="wall"/>
+    <geom name="toilet" type="mesh" mesh="toilet" pos="2.95 0.4 0" euler="0 0 180" material="porcelain"/>
     <geom name="sink" type="mesh" mesh="sink" pos="0.3 2.1 0" euler="0 0 0" material="porcelain"/>
-    <geom name="shower_tray" type="box" pos="2.4 2 0.04" size="0.4 0.4 0.04" euler="0 0 0" material="tray"/>
-    <geom name="shower_wall" type="box" pos="1.98 2 0.95" size="0.02 0.4 0.95" euler="0 0 0" material="tray"/>
+    <geom name="shower_tray" type="box" pos="2.8 2 0.04" size="0.4 0.4 0.04" euler="0 0 0" material="tray"/>
+    <geom name="shower_wall" type="box" pos="2.38 2 0.95" size="0.02 0.4 0.95" euler="0 0 0" material="tray"/>
+    <geom name="laundry_basket" type="box" pos="1.4 1 0.25" size="0.15 0.15 0.25" euler="0 0 0" material="towel"/>
     <geom name="towel_rack" type="box" pos="0.25 0.7 0.5" size="0.25 0.15 0.5" euler="0 0 0" material="towel"/>
   </worldbody>
 </mujoco>

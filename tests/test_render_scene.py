@@ -171,3 +171,53 @@ def test_conflicting_pyopengl_platform_is_refused(tmp_path):
     assert code.returncode == 1
     assert "PYOPENGL_PLATFORM is 'osmesa'" in code.stderr and "Traceback" not in code.stderr
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_includes_meshes_and_textures_resolve_relative_to_the_scene(tmp_path, monkeypatch):
+    import cv2
+    import trimesh
+
+    folder = tmp_path / "scene"
+    (folder / "assets").mkdir(parents=True)
+    trimesh.creation.box(extents=(0.3, 0.3, 0.6)).export(folder / "assets" / "crate.obj")
+    cv2.imwrite(str(folder / "assets" / "wood.png"), np.full((16, 16, 3), (40, 90, 160), np.uint8))
+    (folder / "walls.xml").write_text(
+        '<mujoco><worldbody>'
+        '<geom type="box" pos="-0.05 0.75 0.5" size="0.05 0.85 0.5"/>'
+        '<geom type="box" pos="2.05 0.75 0.5" size="0.05 0.85 0.5"/>'
+        '<geom type="box" pos="1 -0.05 0.5" size="1.1 0.05 0.5"/>'
+        '<geom type="box" pos="1 1.55 0.5" size="1.1 0.05 0.5"/>'
+        '</worldbody></mujoco>')
+    (folder / "room.xml").write_text(
+        '<mujoco><compiler meshdir="assets" texturedir="assets"/>'
+        '<asset><mesh name="crate" file="crate.obj"/><texture name="wood" type="2d" file="wood.png"/>'
+        '<material name="wood" texture="wood"/></asset>'
+        '<include file="walls.xml"/>'
+        '<worldbody><light pos="1 0.75 3" dir="0 0 -1"/>'
+        '<geom name="floor" type="plane" pos="1 0.75 0" size="1 0.75 0.1" material="wood"/>'
+        '<geom type="mesh" mesh="crate" pos="1.25 0.75 0.3"/></worldbody></mujoco>')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    result = CliRunner().invoke(main, ["render-scene", str(folder / "room.xml"), "-o", "out.h5", *SMALL])
+    assert result.exit_code == 0, result.output
+    grid = load_grid(elsewhere / "out.h5")
+    np.testing.assert_array_equal(_free(grid).T[::-1], [[1, 1, 1, 1], [1, 1, 0, 1], [1, 1, 1, 1]])
+
+
+def test_missing_texture_is_named(tmp_path):
+    scene = write_scene(tmp_path, ROOM.replace('builtin="checker"', 'file="gone.png"'), "tex.xml")
+    result = CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(tmp_path / "o.h5"), *SMALL])
+    assert result.exit_code == 1 and "gone.png" in result.output
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_no_working_gl_backend_says_what_was_tried():
+    code = ("import gridnav.render as r\n"
+            "r.probe_gl = lambda backend: f'simulated failure of {backend}'\n"
+            "r.select_gl('auto')\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.returncode != 0
+    assert "tried egl: simulated failure of egl; osmesa: simulated failure of osmesa" in out.stderr
+    assert "libosmesa6" in out.stderr

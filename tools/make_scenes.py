@@ -360,14 +360,15 @@ def bathroom() -> Room:
 
 
 def tiny_bathroom() -> Room:
-    r = Room("tiny_bathroom", 2.8, 2.4, step=0.4, floor="tiles_white", wall="marble", floor_repeat=(3, 3))
+    r = Room("tiny_bathroom", 3.2, 2.4, step=0.4, floor="tiles_white", wall="marble", floor_repeat=(3, 3))
     r.material("porcelain", None, rgba="0.97 0.97 0.97 1", specular=0.5)
     r.material("tray", None, rgba="0.8 0.82 0.85 1")
     r.material("towel", "fabric_blue")
-    r.mesh("toilet", "toilet", 2.55, 0.4, "porcelain", yaw=180)
+    r.mesh("toilet", "toilet", 2.95, 0.4, "porcelain", yaw=180)
     r.mesh("sink", "sink", 0.3, 2.1, "porcelain")
-    r.box("shower_tray", 2.4, 2.0, 0.4, 0.4, 0.08, "tray")
-    r.box("shower_wall", 1.98, 2.0, 0.02, 0.4, 1.9, "tray")
+    r.box("shower_tray", 2.8, 2.0, 0.4, 0.4, 0.08, "tray")
+    r.box("shower_wall", 2.38, 2.0, 0.02, 0.4, 1.9, "tray")
+    r.box("laundry_basket", 1.4, 1.0, 0.15, 0.15, 0.5, "towel")
     r.box("towel_rack", 0.25, 0.7, 0.25, 0.15, 1.0, "towel")
     return r
 

@@ -20,7 +20,7 @@ THEMES = {
     "kitchen": "counters on two walls, an island, a fridge and a pantry, a dining table with chairs",
     "living_room": "sofa facing a TV stand, coffee table on a rug, armchair, bookshelf, lamp, plant",
     "bathroom": "bathtub, toilet, pedestal sink, glass partition, cabinet, hamper",
-    "tiny_bathroom": "toilet, sink, shower tray with a wall, towel rack, in 2.8 m x 2.4 m",
+    "tiny_bathroom": "toilet, sink, shower tray with a wall, towel rack, laundry basket",
     "office_corridor": "a 10 m corridor with doors, water cooler, printer, bench, filing cabinet, plants",
     "common_room": "two pillars, round tables with chairs, sofa, vending machine, armchair",
 }
@@ -41,7 +41,7 @@ def overhead(model, width=320, height=240):
     size = model.geom_size[floor][:2]
     camera = mujoco.MjvCamera()
     camera.lookat[:] = (*data.geom_xpos[floor][:2], 0.0)
-    camera.distance = 1.9 * max(size[0], size[1] * width / height)
+    camera.distance = 2.6 * max(size[0], size[1] * width / height)
     camera.azimuth, camera.elevation = 90.0, -70.0
     with mujoco.Renderer(model, height, width) as renderer:
         renderer.update_scene(data, camera)
