@@ -239,6 +239,55 @@ def merge(parts, output):
     merge_parts(parts, output, echo=click.echo)
 
 
+def _pair(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        x, y = (float(v) for v in value.replace(",", " ").split())
+    except ValueError:
+        raise click.BadParameter(f"expected two numbers 'X Y' or 'X,Y', got {value!r}") from None
+    return x, y
+
+
+@main.command("import-real")
+@click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
+              help="The grid file to write; the coverage report goes beside it as NAME.coverage.json.")
+@click.option("--grid-step", required=True, type=click.FloatRange(min=0, min_open=True),
+              help="Grid step α in metres at which the photos were taken.")
+@click.option("--pattern", help='Filename template such as "{x}_{y}_{yaw}.jpg" (also {k}, a shot index).')
+@click.option("--poses", type=existing_file, help="Pose manifest CSV with columns image, x, y, yaw (m, deg).")
+@click.option("--units", type=click.Choice(["cells", "m"]), default="cells", show_default=True,
+              help="Pattern x, y: grid indices or metres.")
+@click.option("--yaw-units", type=click.Choice(["deg", "index"]), default="deg", show_default=True,
+              help="Pattern yaw: degrees or a rotation index 0..3.")
+@click.option("--origin", default="0 0", show_default=True, callback=_pair,
+              help="World x, y in metres of cell (0, 0).")
+@click.option("--pos-tolerance", type=click.FloatRange(min=0), help="Metres from the cell centre [default: α/4].")
+@click.option("--yaw-tolerance", default=20.0, show_default=True, type=click.FloatRange(0, 45),
+              help="Degrees from the rotation.")
+@click.option("--calibration", type=existing_file, help="ROS camera_info YAML: undistort the photos.")
+@click.option("--size", default="128x128", show_default=True, callback=_size,
+              help="Stored image size WIDTHxHEIGHT (centre crop to its aspect, then resize).")
+@click.option("--blocked", type=existing_file, help="Blocked moves, one 'i0 j0 i1 j1' per line.")
+@click.option("--occupancy", type=existing_file, help="Occupancy map: a ROS map_server YAML, or an image.")
+@click.option("--occupancy-resolution", type=click.FloatRange(min=0, min_open=True),
+              help="Metres per pixel of an occupancy image.")
+@click.option("--occupancy-origin", callback=_pair, help="World x, y of an occupancy image's bottom-left corner.")
+@click.option("--require-all-rotations", is_flag=True, help="Fail when a photographed cell lacks a rotation.")
+@click.option("--strict", is_flag=True, help="Fail when any file is rejected.")
+@click.option("--env-name", help="Environment name [default: the folder's name].")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Decoding threads.")
+def import_real(folder, output, size, poses, calibration, blocked, occupancy, **options):
+    """Import a folder of robot photos taken at grid positions into a grid file."""
+    from .real import ImportConfig, import_real as run
+
+    config = ImportConfig(folder=str(folder), output=str(output), width=size[0], height=size[1],
+                          poses=poses and str(poses), calibration=calibration and str(calibration),
+                          blocked=blocked and str(blocked), occupancy=occupancy and str(occupancy), **options)
+    run(config, echo=click.echo)
+
+
 @main.command()
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
               show_default=True, help="Folder for the grid file and its preview.")

@@ -1,0 +1,598 @@
+"""``gridnav import-real``: folders of robot photos taken at grid positions into a grid file.
+
+Three input layouts (see ``data/README.md`` for details):
+
+- **pattern**: ``--pattern "{x}_{y}_{yaw}.jpg"`` matched against every image file's name (or
+  path relative to the folder, when the pattern has a ``/``); ``x``, ``y`` are grid indices
+  (``--units cells``) or metres (``--units m``), ``yaw`` degrees (``--yaw-units deg``) or a
+  rotation index (``--yaw-units index``), and ``{k}`` an optional shot index.
+- **manifest**: ``--poses poses.csv`` with columns ``image, x, y, yaw`` (metres, degrees):
+  continuous odometry or map poses, snapped to the grid.
+- **info**: an ``images/`` folder beside an ``info.txt`` of lines
+  ``index grid_x grid_y grid_rot odom_x odom_y odom_yaw map_x map_y map_yaw``, as written by
+  TurtleBot grid collectors; the grid indices are used as given and the map pose is each
+  shot's actual pose.
+
+Poses in metres are snapped to the nearest cell ``origin + (i, j)·α`` and rotation (0 faces
++x, counter-clockwise); a shot further than ``--pos-tolerance`` or ``--yaw-tolerance`` from
+it is rejected. The shots of one state become its K views, best first: by position error
+plus α/90° times the yaw error. Every state needs all four rotations of its cell (turns
+always succeed): a cell that lacks some is left out and reported (fatal with
+``--require-all-rotations``). Forward and backward moves join neighbouring photographed
+cells unless ``--blocked`` lists the wall or ``--occupancy`` shows one on the way.
+"""
+
+import csv
+import hashlib
+import json
+import math
+import re
+import struct
+import time
+from collections import Counter, defaultdict
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import GridnavError
+
+IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
+NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
+INFO_COLUMNS = ("index", "grid_x", "grid_y", "grid_rot", "odom_x", "odom_y", "odom_yaw", "map_x", "map_y", "map_yaw")
+
+
+@dataclass
+class ImportConfig:
+    """Options of ``gridnav import-real`` (one source of defaults; saved in provenance)."""
+
+    folder: str
+    output: str
+    pattern: str | None = None
+    poses: str | None = None
+    units: str = "cells"                # pattern x, y: "cells" or "m"
+    yaw_units: str = "deg"              # pattern yaw: "deg" or "index"
+    grid_step: float | None = None      # α in metres; required for poses in metres
+    origin: tuple[float, float] = (0.0, 0.0)
+    pos_tolerance: float | None = None  # metres; default α/4
+    yaw_tolerance: float = 20.0         # degrees
+    calibration: str | None = None
+    width: int = 128
+    height: int = 128
+    blocked: str | None = None
+    occupancy: str | None = None        # ROS map_server YAML, or an image with the two options below
+    occupancy_resolution: float | None = None
+    occupancy_origin: tuple[float, float] | None = None
+    require_all_rotations: bool = False
+    strict: bool = False
+    env_name: str | None = None
+    workers: int = 2
+
+
+@dataclass
+class Shot:
+    """One photo and the state it shows."""
+
+    path: Path
+    name: str                 # path relative to the input folder
+    cell: tuple[int, int]
+    rotation: int
+    pose: tuple[float, float, float]   # actual x, y (m), yaw (rad)
+    error_m: float = 0.0
+    error_deg: float = 0.0
+    order: int = 0            # {k} or input order, to break ties
+
+
+@dataclass
+class Report:
+    """The coverage report: what was imported, what was left out and why."""
+
+    rejected: list = field(default_factory=list)   # {"file", "reason"}
+    notes: list = field(default_factory=list)      # {"file", "note"}
+    warnings: list = field(default_factory=list)
+
+    def reject(self, name, reason):
+        self.rejected.append({"file": str(name), "reason": reason})
+
+    def note(self, name, text):
+        self.notes.append({"file": str(name), "note": text})
+
+
+# ---------------------------------------------------------------- layouts
+
+def collect_shots(config: ImportConfig, report: Report) -> tuple[list[Shot], str]:
+    """The shots of the folder in its layout, and the layout's name."""
+    folder = Path(config.folder)
+    if not folder.is_dir():
+        raise GridnavError(f"{folder}: no such folder of photos")
+    if config.poses:
+        return _manifest_shots(folder, Path(config.poses), config, report), "manifest"
+    if config.pattern:
+        return _pattern_shots(folder, config, report), "pattern"
+    if (folder / "info.txt").is_file() and (folder / "images").is_dir():
+        return _info_shots(folder, config, report), "info"
+    raise GridnavError(f"{folder}: cannot tell the layout: pass --pattern (names such as 3_4_90.jpg) or "
+                       f"--poses poses.csv, or give a folder holding images/ and info.txt")
+
+
+def _step(config, what):
+    if not config.grid_step:
+        raise GridnavError(f"{what} are in metres: pass --grid-step (the grid step α in metres)")
+    return float(config.grid_step)
+
+
+def _snap(config: ImportConfig, x: float, y: float, yaw_deg: float):
+    """(cell, rotation, nominal error m, error deg) of a pose in metres and degrees."""
+    step = _step(config, "poses")
+    ox, oy = config.origin
+    cell = (round((x - ox) / step), round((y - oy) / step))
+    rotation = round(yaw_deg / 90.0) % 4
+    error_m = math.hypot(x - (ox + cell[0] * step), y - (oy + cell[1] * step))
+    error_deg = abs((yaw_deg - rotation * 90.0 + 180.0) % 360.0 - 180.0)
+    return cell, rotation, error_m, error_deg
+
+
+def _accept_snapped(config, report, name, x, y, yaw_deg) -> tuple | None:
+    cell, rotation, error_m, error_deg = _snap(config, x, y, yaw_deg)
+    tolerance = config.pos_tolerance if config.pos_tolerance is not None else config.grid_step / 4
+    if error_m > tolerance:
+        report.reject(name, f"pose beyond tolerance: {error_m:.3f} m from cell {cell} (tolerance {tolerance:g} m)")
+        return None
+    if error_deg > config.yaw_tolerance:
+        report.reject(name, f"pose beyond tolerance: yaw {yaw_deg:.1f} deg is {error_deg:.1f} deg from "
+                            f"rotation {rotation} ({rotation * 90} deg; tolerance {config.yaw_tolerance:g} deg)")
+        return None
+    return cell, rotation, error_m, error_deg
+
+
+def _images(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+
+
+def compile_pattern(pattern: str) -> re.Pattern:
+    """A regex for a filename template: ``{x}``, ``{y}``, ``{yaw}`` (required) and ``{k}``; the rest literal."""
+    parts = re.split(r"(\{[^}]*\})", pattern)
+    regex, seen = "", set()
+    for part in parts:
+        if part.startswith("{") and part.endswith("}"):
+            name = part[1:-1]
+            if name not in ("x", "y", "yaw", "k") or name in seen:
+                raise GridnavError(f"--pattern {pattern!r}: unknown or repeated placeholder {part} "
+                                   f"(use {{x}}, {{y}}, {{yaw}} and optionally {{k}}, once each)")
+            seen.add(name)
+            regex += f"(?P<{name}>[^/]+?)"
+        else:
+            regex += re.escape(part)
+    missing = {"x", "y", "yaw"} - seen
+    if missing:
+        raise GridnavError(f"--pattern {pattern!r} lacks {', '.join('{' + m + '}' for m in sorted(missing))}")
+    return re.compile(regex + r"\Z", re.IGNORECASE)
+
+
+def _pattern_shots(folder, config, report) -> list[Shot]:
+    regex = compile_pattern(config.pattern)
+    by_path = "/" in config.pattern
+    shots = []
+    for order, path in enumerate(_images(folder)):
+        name = path.relative_to(folder).as_posix()
+        match = regex.match(name if by_path else path.name)
+        if not match:
+            report.reject(name, f"name not matching the pattern {config.pattern!r}")
+            continue
+        fields = match.groupdict()
+        bad = [f"{key}={value!r}" for key, value in fields.items() if not re.fullmatch(NUMBER, value)]
+        if bad:
+            report.reject(name, f"non-numeric field {', '.join(bad)}")
+            continue
+        x, y, yaw = float(fields["x"]), float(fields["y"]), float(fields["yaw"])
+        k = int(float(fields.get("k") or 0))
+        yaw_deg = yaw * 90.0 if config.yaw_units == "index" else yaw
+        if config.units == "m":
+            snapped = _accept_snapped(config, report, name, x, y, yaw_deg)
+            if snapped is None:
+                continue
+            cell, rotation, error_m, error_deg = snapped
+            pose = (x, y, math.radians(yaw_deg))
+        else:
+            if x != round(x) or y != round(y) or (config.yaw_units == "index" and yaw != round(yaw)):
+                report.reject(name, f"x, y must be whole grid indices with --units cells, got {x:g}, {y:g}")
+                continue
+            cell = (int(x), int(y))
+            rotation = round(yaw_deg / 90.0) % 4
+            error_deg = abs((yaw_deg - rotation * 90.0 + 180.0) % 360.0 - 180.0)
+            if error_deg > config.yaw_tolerance:
+                report.reject(name, f"pose beyond tolerance: yaw {yaw_deg:g} deg is {error_deg:.1f} deg from "
+                                    f"rotation {rotation} (tolerance {config.yaw_tolerance:g} deg)")
+                continue
+            error_m = 0.0
+            step = float(config.grid_step)
+            pose = (config.origin[0] + cell[0] * step, config.origin[1] + cell[1] * step, math.radians(yaw_deg))
+        shots.append(Shot(path, name, cell, rotation, pose, error_m, error_deg, order=k))
+    return shots
+
+
+def _manifest_shots(folder, manifest: Path, config, report) -> list[Shot]:
+    if not manifest.is_file():
+        raise GridnavError(f"{manifest}: no such pose manifest")
+    with open(manifest, newline="") as stream:
+        reader = csv.DictReader(stream)
+        columns = [c.strip() for c in (reader.fieldnames or [])]
+        missing = [c for c in ("image", "x", "y", "yaw") if c not in columns]
+        if missing:
+            raise GridnavError(f"{manifest}: the pose manifest lacks the column(s) {', '.join(missing)} "
+                               f"(expected a header line: image,x,y,yaw)")
+        report.warnings += [f"{manifest.name}: extra column {c!r} ignored" for c in columns
+                            if c not in ("image", "x", "y", "yaw")]
+        rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k} for row in reader]
+    shots = []
+    for line, row in enumerate(rows, start=2):
+        name = row["image"]
+        bad = [f"{key}={row[key]!r}" for key in ("x", "y", "yaw") if not re.fullmatch(NUMBER, row[key])]
+        if bad:
+            report.reject(name or f"{manifest.name} line {line}", f"non-numeric field {', '.join(bad)} "
+                                                                   f"({manifest.name} line {line})")
+            continue
+        path = folder / name
+        if not path.is_file():
+            report.reject(name, f"listed in {manifest.name} line {line} but not found in {folder}")
+            continue
+        x, y, yaw_deg = float(row["x"]), float(row["y"]), float(row["yaw"])
+        snapped = _accept_snapped(config, report, name, x, y, yaw_deg)
+        if snapped is None:
+            continue
+        cell, rotation, error_m, error_deg = snapped
+        shots.append(Shot(path, name, cell, rotation, (x, y, math.radians(yaw_deg)), error_m, error_deg, order=line))
+    return shots
+
+
+def _info_shots(folder, config, report) -> list[Shot]:
+    images = {}
+    for path in _images(folder / "images"):
+        if re.fullmatch(r"\d+", path.stem):
+            images.setdefault(int(path.stem), path)
+    shots = []
+    for number, text in enumerate((folder / "info.txt").read_text().splitlines(), start=1):
+        fields = text.replace(",", " ").split()
+        if not fields or fields[0].startswith("#") or fields[0] == "index":
+            continue
+        where = f"info.txt line {number}"
+        if len(fields) != len(INFO_COLUMNS):
+            report.reject(where, f"expected {len(INFO_COLUMNS)} fields ({' '.join(INFO_COLUMNS)}), got {len(fields)}")
+            continue
+        bad = [f"{c}={v!r}" for c, v in zip(INFO_COLUMNS, fields) if not re.fullmatch(NUMBER, v)]
+        if bad:
+            report.reject(where, f"non-numeric field {', '.join(bad)}")
+            continue
+        value = dict(zip(INFO_COLUMNS, (float(v) for v in fields)))
+        index = int(value["index"])
+        path = images.get(index)
+        if path is None:
+            report.reject(where, f"no image {index} in images/ (expected images/{index}.jpg or .png)")
+            continue
+        cell = (int(value["grid_x"]), int(value["grid_y"]))
+        rotation = int(value["grid_rot"]) % 4
+        pose = (value["map_x"], value["map_y"], value["map_yaw"])
+        error_m = error_deg = 0.0
+        if config.grid_step:
+            ox, oy = config.origin
+            error_m = math.hypot(pose[0] - (ox + cell[0] * config.grid_step), pose[1] - (oy + cell[1] * config.grid_step))
+            error_deg = abs((math.degrees(pose[2]) - rotation * 90.0 + 180.0) % 360.0 - 180.0)
+        shots.append(Shot(path, path.relative_to(folder).as_posix(), cell, rotation, pose, error_m, error_deg,
+                          order=index))
+    return shots
+
+
+# ---------------------------------------------------------------- images
+
+def image_facts(data: bytes) -> tuple[str, list[str], str | None]:
+    """(format, notes, problem) from a photo's bytes, without decoding it."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        if len(data) < 33 or b"IEND" not in data[-16:]:
+            return "png", [], "truncated PNG (no IEND chunk at the end)"
+        depth, colour = data[24], data[25]
+        notes = []
+        if depth == 16:
+            notes.append("16-bit PNG scaled to 8 bits")
+        if colour in (0, 4):
+            notes.append("grayscale PNG converted to RGB")
+        return "png", notes, None
+    if data[:2] == b"\xff\xd8":
+        if data.rstrip(b"\x00")[-2:] != b"\xff\xd9":
+            return "jpeg", [], "truncated JPEG (no end-of-image marker)"
+        orientation = _exif_orientation(data)
+        notes = [f"turned upright by its EXIF orientation {orientation}"] if orientation not in (None, 1) else []
+        return "jpeg", notes, None
+    return "other", [], None
+
+
+def _exif_orientation(data: bytes) -> int | None:
+    """The EXIF orientation tag (1..8) of a JPEG, or None."""
+    i = 2
+    while i + 4 <= len(data) and data[i] == 0xFF:
+        marker, length = data[i + 1], struct.unpack(">H", data[i + 2:i + 4])[0]
+        if marker == 0xE1 and data[i + 4:i + 10] == b"Exif\x00\x00":
+            tiff = data[i + 10:i + 2 + length]
+            endian = "<" if tiff[:2] == b"II" else ">"
+            try:
+                offset = struct.unpack(endian + "I", tiff[4:8])[0]
+                count = struct.unpack(endian + "H", tiff[offset:offset + 2])[0]
+                for n in range(count):
+                    entry = tiff[offset + 2 + 12 * n:offset + 14 + 12 * n]
+                    if struct.unpack(endian + "H", entry[:2])[0] == 0x0112:
+                        return struct.unpack(endian + "H", entry[8:10])[0]
+            except struct.error:
+                return None
+            return None
+        if marker in (0xDA, 0xD9):
+            break
+        i += 2 + length
+    return None
+
+
+def decode(path: Path):
+    """(image RGB uint8, sha256, notes, problem) of one photo; image None when it is rejected."""
+    import cv2
+
+    try:
+        data = path.read_bytes()
+    except OSError as error:
+        return None, None, [], f"unreadable ({error.strerror})"
+    digest = hashlib.sha256(data).hexdigest()
+    _, notes, problem = image_facts(data)
+    if problem:
+        return None, digest, notes, problem
+    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)  # applies EXIF orientation
+    if image is None:
+        return None, digest, notes, "unreadable (not an image OpenCV can decode, or corrupt)"
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB), digest, notes, None
+
+
+# ---------------------------------------------------------------- walls
+
+def read_blocked(path) -> np.ndarray:
+    """(M, 4) walls ``i0 j0 i1 j1`` from a text file, one per line ('#' comments)."""
+    walls = []
+    for number, text in enumerate(Path(path).read_text().splitlines(), start=1):
+        text = text.split("#")[0].replace(",", " ").strip()
+        if not text:
+            continue
+        try:
+            values = [int(v) for v in text.split()]
+        except ValueError:
+            raise GridnavError(f"{path} line {number}: expected four integers i0 j0 i1 j1, got {text!r}") from None
+        if len(values) != 4 or abs(values[0] - values[2]) + abs(values[1] - values[3]) != 1:
+            raise GridnavError(f"{path} line {number}: a blocked move joins two adjacent cells: i0 j0 i1 j1, "
+                               f"got {text!r}")
+        walls.append(values)
+    return np.array(walls, dtype=np.int64).reshape(-1, 4)
+
+
+def read_occupancy(config: ImportConfig):
+    """(raster uint8 255 free, origin (x, y), resolution) from a map_server YAML or an image."""
+    import cv2
+    import yaml
+
+    path = Path(config.occupancy)
+    negate, free_thresh, origin, resolution = 0, 0.196, config.occupancy_origin, config.occupancy_resolution
+    image_path = path
+    if path.suffix.lower() in (".yaml", ".yml"):
+        try:
+            meta = yaml.safe_load(path.read_text())
+            image_path = path.parent / meta["image"]
+            resolution = float(meta["resolution"])
+            origin = tuple(float(v) for v in meta["origin"][:2])
+            negate = int(meta.get("negate", 0))
+            free_thresh = float(meta.get("free_thresh", free_thresh))
+        except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as error:
+            raise GridnavError(f"{path}: not a ROS map_server YAML (image, resolution, origin): {error}") from None
+    elif resolution is None or origin is None:
+        raise GridnavError(f"{path}: an occupancy image needs --occupancy-resolution and --occupancy-origin "
+                           f"(or pass a map_server YAML)")
+    gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise GridnavError(f"{image_path}: cannot read the occupancy image")
+    occupied_probability = gray / 255.0 if negate else (255 - gray) / 255.0
+    free = occupied_probability < free_thresh
+    # map_server images have row 0 at the top (largest y); the schema's raster has row 0 at the origin
+    return (np.flipud(free) * 255).astype(np.uint8), origin, resolution
+
+
+def occupancy_walls(free: np.ndarray, origin_xy, step, raster, raster_origin, resolution) -> np.ndarray:
+    """Walls between neighbouring cells whose straight segment crosses an occupied pixel."""
+    rows, cols = raster.shape
+    walls = []
+    for i, j in np.argwhere(free):
+        for di, dj in ((1, 0), (0, 1)):
+            a, b = (i, j), (i + di, j + dj)
+            if b[0] >= free.shape[0] or b[1] >= free.shape[1] or not free[b]:
+                continue
+            t = np.linspace(0, 1, max(3, int(math.ceil(step / resolution)) * 2 + 1))
+            x = origin_xy[0] + (a[0] + t * di) * step
+            y = origin_xy[1] + (a[1] + t * dj) * step
+            c = np.floor((x - raster_origin[0]) / resolution).astype(int)
+            r = np.floor((y - raster_origin[1]) / resolution).astype(int)
+            inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+            if (raster[r[inside], c[inside]] < 128).any():
+                walls.append((a[0], a[1], b[0], b[1]))
+    return np.array(walls, dtype=np.int64).reshape(-1, 4)
+
+
+# ---------------------------------------------------------------- the import
+
+def import_real(config: ImportConfig, echo=print) -> dict:
+    """Import the photo folder into a grid file and write its coverage report; returns the report."""
+    from .calibration import ImageTransform, load_calibration
+    from .dataset import Camera, GridWriter, Noise, Occupancy, file_sha256
+    from .grid import build_grid
+
+    started = time.perf_counter()
+    output = Path(config.output)
+    if not config.grid_step or config.grid_step <= 0:
+        raise GridnavError("pass --grid-step: the grid step α in metres at which the photos were taken")
+    report = Report()
+    shots, layout = collect_shots(config, report)
+    calibration = load_calibration(config.calibration) if config.calibration else None
+    if calibration:
+        report.warnings += [f"{Path(config.calibration).name}: {w}" for w in calibration.warnings]
+
+    # decode, undistort and resize every shot, both cores at once (OpenCV releases the GIL)
+    source_size = (calibration.width, calibration.height) if calibration else _first_size(shots)
+    transform = ImageTransform(source_size, (config.width, config.height), calibration) if source_size else None
+
+    def process(shot):
+        image, digest, notes, problem = decode(shot.path)
+        if image is not None and (image.shape[1], image.shape[0]) != source_size:
+            what = "the calibration's" if calibration else "the first photo's"
+            problem = (f"wrong size: {image.shape[1]}x{image.shape[0]}, expected {what} "
+                       f"{source_size[0]}x{source_size[1]}")
+            image = None
+        return (transform(image) if image is not None else None), digest, notes, problem
+
+    if calibration and shots:
+        first = next((s for s in shots if (img := decode(s.path)[0]) is not None), None)
+        if first is not None and (img.shape[1], img.shape[0]) != source_size:
+            raise GridnavError(f"{config.calibration}: the calibration is for {source_size[0]}x{source_size[1]} "
+                               f"images but {first.name} is {img.shape[1]}x{img.shape[0]}; use the "
+                               f"calibration of the camera that took the photos")
+    with ThreadPoolExecutor(max(1, config.workers)) as pool:
+        results = list(pool.map(process, shots))
+    kept, images, seen, hashes = [], [], {}, {}
+    for shot, (image, digest, notes, problem) in zip(shots, results):
+        if problem:
+            report.reject(shot.name, problem)
+            continue
+        if digest in seen:
+            report.reject(shot.name, f"duplicate of {seen[digest]} (same bytes)")
+            continue
+        seen[digest] = shot.name
+        hashes[shot.name] = digest
+        for note in notes:
+            report.note(shot.name, note)
+        kept.append(shot)
+        images.append(image)
+
+    # states: every photographed (cell, rotation); cells need all four rotations
+    by_state = defaultdict(list)
+    for index, shot in enumerate(kept):
+        by_state[(shot.cell, shot.rotation)].append(index)
+    rotations = defaultdict(set)
+    for cell, rotation in by_state:
+        rotations[cell].add(rotation)
+    missing = {cell: sorted({0, 1, 2, 3} - r) for cell, r in rotations.items() if len(r) < 4}
+    if missing and config.require_all_rotations:
+        listed = "; ".join(f"cell {c}: {m}" for c, m in sorted(missing.items())[:5])
+        raise GridnavError(f"{config.folder}: {len(missing)} photographed cells lack rotations ({listed}) and "
+                           f"--require-all-rotations is set; nothing was written")
+    complete = sorted(c for c, r in rotations.items() if len(r) == 4)
+    if config.strict and report.rejected:
+        first = report.rejected[0]
+        raise GridnavError(f"{config.folder}: {len(report.rejected)} files rejected and --strict is set (first: "
+                           f"{first['file']}: {first['reason']}); nothing was written")
+    if not complete:
+        _write_report(output, report, config, layout, None, missing, kept, [], [])
+        raise GridnavError(f"{config.folder}: no valid state remains: no photographed cell has all four "
+                           f"rotations ({len(kept)} photos accepted, {len(report.rejected)} rejected); "
+                           f"nothing was written (the coverage report is in {_report_path(output)})")
+
+    cells = np.array(complete)
+    low = cells.min(axis=0)
+    free = np.zeros(tuple(cells.max(axis=0) - low + 1), dtype=bool)
+    free[tuple((cells - low).T)] = True
+    step = float(config.grid_step)
+    origin_xy = (config.origin[0] + low[0] * step, config.origin[1] + low[1] * step)
+    walls = [np.empty((0, 4), dtype=np.int64)]
+    if config.blocked:
+        walls.append(read_blocked(config.blocked) - np.tile(low, 2))
+    occupancy = None
+    if config.occupancy:
+        raster, raster_origin, resolution = read_occupancy(config)
+        walls.append(occupancy_walls(free, origin_xy, step, raster, raster_origin, resolution))
+        occupancy = Occupancy(raster, raster_origin, resolution)
+    graph = build_grid(free, blocked=np.concatenate(walls))
+    dropped = sorted(set(map(tuple, (cells - low).tolist())) - set(map(tuple, graph.cell.tolist())))
+
+    # views: the shots of each state, best first
+    n = graph.num_states
+    order = [sorted(by_state[(tuple(int(v) for v in c + low), int(r))],
+                    key=lambda i: (kept[i].error_m + step * kept[i].error_deg / 90.0, kept[i].order, kept[i].name))
+             for c, r in zip(graph.cell, graph.rotation)]
+    k = max(len(o) for o in order)
+    pose = np.column_stack([origin_xy[0] + graph.cell[:, 0] * step, origin_xy[1] + graph.cell[:, 1] * step,
+                            graph.rotation * (np.pi / 2)]).astype(np.float32)
+    fovy = (float(np.degrees(2 * np.arctan2(config.height / 2, transform.intrinsics[1, 1])))
+            if calibration else float("nan"))
+    camera = Camera(config.width, config.height, fovy, transform.intrinsics, float("nan"), bool(calibration))
+    provenance = {
+        "command": "gridnav import-real", "options": {key: str(v) for key, v in vars(config).items()},
+        "layout": layout, "images": len(kept), "images_sha256": hashlib.sha256(
+            "".join(sorted(hashes.values())).encode()).hexdigest(),
+        "inputs_sha256": {str(p): file_sha256(p) for p in (config.poses, config.calibration, config.blocked,
+                                                           config.occupancy) if p},
+        "grid_origin": list(origin_xy), "cells_without_all_rotations": len(missing),
+        "cells_not_connected": len(dropped),
+    }
+    used = []
+    with GridWriter(output, env_name=config.env_name or Path(config.folder).resolve().name, source="real",
+                    grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
+                    next_state=graph.next_state, camera=camera, num_views=k, noise=Noise("none"),
+                    provenance=provenance, occupancy=occupancy) as writer:
+        for s in range(n):
+            views = np.zeros((1, k, config.height, config.width, 3), dtype=np.uint8)
+            view_pose = np.repeat(pose[s:s + 1, None], k, axis=1)
+            valid = np.zeros((1, k), dtype=bool)
+            for slot, i in enumerate(order[s]):
+                views[0, slot] = images[i]
+                view_pose[0, slot] = kept[i].pose
+                valid[0, slot] = True
+                used.append(kept[i])
+            writer.write_views(s, views, view_pose, valid)
+    result = _write_report(output, report, config, layout, graph, missing, kept, [len(o) for o in order], used,
+                           dropped)
+    seconds = time.perf_counter() - started
+    echo(f"{output}: {result['states']} states ({result['cells']} cells), {len(used)} photos, "
+         f"{len(report.rejected)} rejected, {len(missing)} cells lacking rotations, in {seconds:.1f} s; "
+         f"coverage report {_report_path(output)}")
+    for item in report.rejected[:20]:
+        echo(f"  rejected {item['file']}: {item['reason']}")
+    if len(report.rejected) > 20:
+        echo(f"  ... and {len(report.rejected) - 20} more (see the report)")
+    for warning in report.warnings:
+        echo(f"  warning: {warning}")
+    return result
+
+
+def _first_size(shots):
+    for shot in shots:
+        image = decode(shot.path)[0]
+        if image is not None:
+            return image.shape[1], image.shape[0]
+    return None
+
+
+def _report_path(output: Path) -> Path:
+    return output.with_name(output.stem + ".coverage.json")
+
+
+def _write_report(output, report, config, layout, graph, missing, kept, shots_per_state, used, dropped=()):
+    from .dataset import atomic_output
+
+    def stats(values):
+        if not values:
+            return None
+        return {"mean": float(np.mean(values)), "median": float(np.median(values)), "max": float(np.max(values))}
+
+    result = {
+        "folder": str(config.folder), "output": str(output), "layout": layout,
+        "cells": 0 if graph is None else int(len(np.unique(graph.cell, axis=0))),
+        "states": 0 if graph is None else graph.num_states,
+        "photos_accepted": len(kept), "photos_used": len(used), "photos_rejected": len(report.rejected),
+        "shots_per_state": {str(k): v for k, v in sorted(Counter(shots_per_state).items())},
+        "missing_rotations": [{"cell": list(c), "rotations": m} for c, m in sorted(missing.items())],
+        "cells_not_connected": [list(c) for c in dropped],
+        "pose_error_m": stats([s.error_m for s in used]), "yaw_error_deg": stats([s.error_deg for s in used]),
+        "rejected": report.rejected, "notes": report.notes, "warnings": report.warnings,
+    }
+    with atomic_output(_report_path(output)) as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    return result
