@@ -339,3 +339,20 @@ def test_cli_import_info_preview(tmp_path):
     assert result.exit_code == 1 and "cannot tell the layout" in result.output
     result = runner.invoke(main, ["import-real", "--help"])
     assert result.exit_code == 0 and "--pattern" in result.output
+
+
+def test_pattern_in_metres_and_rotation_indices(tmp_path):
+    folder = tmp_path / "metres"
+    folder.mkdir()
+    for photo, ((x, y), r) in zip(OFFICE, STATES):
+        shutil.copy(photo, folder / f"pose_{x * 0.5 + 0.02:.2f}_{y * 0.5 - 0.01:.2f}_{r}.png")
+    shutil.copy(OFFICE[8], folder / "pose_0.30_0.00_0.png")   # 0.2 m from both cell centres
+    out = tmp_path / "metres.h5"
+    report = run(dict(folder=str(folder), output=str(out), pattern="pose_{x}_{y}_{yaw}.png", units="m",
+                      yaw_units="index", grid_step=0.5, pos_tolerance=0.1))
+    assert validate(out) == []
+    assert [r["file"] for r in report["rejected"]] == ["pose_0.30_0.00_0.png"]
+    assert report["pose_error_m"]["max"] == pytest.approx(np.hypot(0.02, 0.01), abs=1e-6)
+    grid = load_grid(out)
+    assert grid.num_states == 8
+    np.testing.assert_allclose(grid.view_pose[:, 0, :2] - grid.pose[:, :2], [[0.02, -0.01]] * 8, atol=1e-6)
