@@ -437,7 +437,13 @@ def import_real(config: ImportConfig, echo=print) -> dict:
         report.warnings += [f"{Path(config.calibration).name}: {w}" for w in calibration.warnings]
 
     # decode, undistort and resize every shot, both cores at once (OpenCV releases the GIL)
-    source_size = (calibration.width, calibration.height) if calibration else _first_size(shots)
+    first = next(((shot, image) for shot in shots if (image := decode(shot.path)[0]) is not None), None)
+    first_size = None if first is None else (first[1].shape[1], first[1].shape[0])
+    if calibration and first_size and first_size != (calibration.width, calibration.height):
+        raise GridnavError(f"{config.calibration}: the calibration is for {calibration.width}x{calibration.height} "
+                           f"images but {first[0].name} is {first_size[0]}x{first_size[1]}; use the "
+                           f"calibration of the camera that took the photos")
+    source_size = (calibration.width, calibration.height) if calibration else first_size
     transform = ImageTransform(source_size, (config.width, config.height), calibration) if source_size else None
 
     def process(shot):
@@ -449,12 +455,6 @@ def import_real(config: ImportConfig, echo=print) -> dict:
             image = None
         return (transform(image) if image is not None else None), digest, notes, problem
 
-    if calibration and shots:
-        first = next((s for s in shots if (img := decode(s.path)[0]) is not None), None)
-        if first is not None and (img.shape[1], img.shape[0]) != source_size:
-            raise GridnavError(f"{config.calibration}: the calibration is for {source_size[0]}x{source_size[1]} "
-                               f"images but {first.name} is {img.shape[1]}x{img.shape[0]}; use the "
-                               f"calibration of the camera that took the photos")
     with ThreadPoolExecutor(max(1, config.workers)) as pool:
         results = list(pool.map(process, shots))
     kept, images, seen, hashes = [], [], {}, {}
@@ -560,14 +560,6 @@ def import_real(config: ImportConfig, echo=print) -> dict:
     for warning in report.warnings:
         echo(f"  warning: {warning}")
     return result
-
-
-def _first_size(shots):
-    for shot in shots:
-        image = decode(shot.path)[0]
-        if image is not None:
-            return image.shape[1], image.shape[0]
-    return None
 
 
 def _report_path(output: Path) -> Path:

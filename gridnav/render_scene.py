@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GridnavError
-from .render import GL_CHOICES
+from .render import GL_CHOICES, SHADOW_SIZE
 
 PART_SCHEMA = "gridnav.grid.part"
 DEFAULT_CAMERA_HEIGHT_M = 0.3
@@ -122,7 +122,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
         "gl_backend": backend, "grid_step_m": step, "grid_origin": list(found.origin),
         "floor_geom": found.floor_geom, "free_cells": int(found.free.sum()),
         "blocked_moves": int(len(found.blocked)), "cells_not_connected": graph.dropped_cells,
-        "camera_height_m": height, "shadow_size": 256 if config.shadows else 0,
+        "camera_height_m": height, "shadow_size": SHADOW_SIZE if config.shadows else 0,
     }
     return Plan(env_name=config.env_name or scene.stem, grid_step_m=step, cell=graph.cell,
                 rotation=graph.rotation, pose=pose, next_state=graph.next_state, view_pose=view_pose,

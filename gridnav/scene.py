@@ -145,16 +145,15 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     spec = load_spec(path)
     half_height = (robot_height - CLEARANCE_M) / 2
     body = spec.worldbody.add_body(name=PROBE_BODY, mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
-    disc = body.add_geom(name="gridnav_probe_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+    body.add_geom(name="gridnav_probe_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                          size=[robot_radius, half_height, 0], contype=0, conaffinity=0)
     sweep = spec.worldbody.add_body(name=PROBE_BODY + "_sweep", mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
-    sweep_geom = sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
+    sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
                                 size=[step / 2, robot_radius, half_height], contype=0, conaffinity=0)
     try:
         model = spec.compile()
     except ValueError as error:
         raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
-    del disc, sweep_geom
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     floor = find_floor(model, path, floor_geom)
