@@ -1,0 +1,153 @@
+"""``GridNavEnv``: target-driven navigation over one or several grid files (gymnasium API).
+
+Spaces
+    action : ``Discrete(4)`` in :data:`gridnav.schema.ACTION_NAMES` order
+    observation : ``Dict(current=Box(0, 255, (S, S, 3), uint8), target=Box(...))``: a view of
+        the current state, drawn at random among its valid views at every step (the paper's
+        viewpoint noise), and view 0 of the target state.
+
+Episodes
+    ``reset`` picks an environment (uniformly, or ``options={"env_index": i}``), a target
+    state (uniformly, or from ``targets``) and a start state with a finite shortest path of
+    at least one action to it. The episode *terminates* when the agent reaches the target
+    state (cell and rotation) and is *truncated* after ``max_steps`` (t_lm) actions.
+
+Reward, as in the paper: R = −p_stp·l − p_cr·n_cr + r_ter − p_ter, paid per step: −p_stp on
+every step, −p_cr more on a blocked move (the agent stays), +r_ter on arrival, −p_ter on
+truncation. See :class:`Rewards` for the defaults.
+
+``info``: ``env_index``, ``env_name``, ``collisions`` (so far), ``steps``, ``shortest_path``
+(the start's distance to the target), ``state``, ``target``.
+
+Files are loaded into memory once and their images resized once to ``image_size``; a step
+is an array lookup.
+"""
+
+from dataclasses import dataclass
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from .errors import GridnavError
+from .schema import ACTION_NAMES
+
+
+@dataclass(frozen=True)
+class Rewards:
+    """Reward terms. r_ter = 10 and p_stp = 0.01 are Zhu et al. 2017's values (a goal is worth
+    a thousand steps); p_cr = 0.1 makes a collision cost ten steps, so bumping into walls is
+    never a cheap way to wait; p_ter = 1 makes running out of time worse than a long detour."""
+
+    p_stp: float = 0.01
+    p_cr: float = 0.1
+    r_ter: float = 10.0
+    p_ter: float = 1.0
+
+
+@dataclass
+class _Environment:
+    name: str
+    views: np.ndarray          # (N, K, S, S, 3) uint8
+    valid: np.ndarray          # (N, K) bool
+    next_state: np.ndarray     # (N, 4)
+    shortest_path: np.ndarray  # (N, N)
+    targets: np.ndarray        # target states to draw from
+
+
+def load_environments(paths, image_size: int = 64, targets=None) -> list[_Environment]:
+    """Read grid files into memory, resizing every view once to ``image_size``."""
+    import cv2
+
+    from .dataset import load_grid
+
+    if not paths:
+        raise GridnavError("no grid file given: pass at least one file written by render-scene or import-real")
+    environments = []
+    for index, path in enumerate(paths):
+        grid = load_grid(path, depth=False)
+        if grid.num_states < 2:
+            raise GridnavError(f"{path}: only {grid.num_states} state; navigation needs at least two")
+        n, k = grid.valid.shape
+        views = np.empty((n, k, image_size, image_size, 3), dtype=np.uint8)
+        for s, v in np.ndindex(n, k):
+            views[s, v] = cv2.resize(grid.rgb[s, v], (image_size, image_size), interpolation=cv2.INTER_AREA)
+        chosen = np.arange(n) if targets is None or targets[index] is None else np.asarray(targets[index])
+        if len(chosen) == 0 or chosen.min() < 0 or chosen.max() >= n:
+            raise GridnavError(f"{path}: targets must be states in 0..{n - 1}, got {list(chosen)}")
+        environments.append(_Environment(grid.env_name, views, grid.valid.copy(), grid.next_state.astype(np.int64),
+                                         grid.shortest_path.astype(np.int32), chosen))
+    return environments
+
+
+class GridNavEnv(gymnasium.Env):
+    """Navigation to a target view on grid environments (see the module docstring).
+
+    paths : grid files; targets : optional, per file a list of target states (or None)
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, paths, *, image_size: int = 64, max_steps: int = 200, rewards: Rewards = Rewards(),
+                 targets=None):
+        self.environments = load_environments(paths, image_size, targets)
+        self.max_steps = int(max_steps)
+        self.rewards = rewards
+        box = spaces.Box(0, 255, (image_size, image_size, 3), dtype=np.uint8)
+        self.observation_space = spaces.Dict({"current": box, "target": box})
+        self.action_space = spaces.Discrete(len(ACTION_NAMES))
+        self._env = None
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        options = options or {}
+        index = options.get("env_index")
+        index = int(rng.integers(len(self.environments))) if index is None else int(index)
+        if not 0 <= index < len(self.environments):
+            raise GridnavError(f"env_index {index} is not in 0..{len(self.environments) - 1}")
+        env = self.environments[index]
+        for _ in range(1000):
+            target = int(env.targets[rng.integers(len(env.targets))])
+            distance = env.shortest_path[:, target]
+            starts = np.flatnonzero(distance > 0)
+            if len(starts):
+                break
+        else:
+            raise GridnavError(f"{env.name}: no start state can reach any of the targets")
+        self._index, self._env = index, env
+        self._target, self._state = target, int(starts[rng.integers(len(starts))])
+        self._steps, self._collisions = 0, 0
+        self._optimal = int(distance[self._state])
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if self._env is None:
+            raise GridnavError("call reset() before step()")
+        env, rewards = self._env, self.rewards
+        nxt = int(env.next_state[self._state, int(action)])
+        reward = -rewards.p_stp
+        if nxt < 0:
+            self._collisions += 1
+            reward -= rewards.p_cr
+        else:
+            self._state = nxt
+        self._steps += 1
+        terminated = self._state == self._target
+        truncated = not terminated and self._steps >= self.max_steps
+        if terminated:
+            reward += rewards.r_ter
+        elif truncated:
+            reward -= rewards.p_ter
+        return self._observation(), float(reward), terminated, truncated, self._info()
+
+    def _observation(self):
+        env = self._env
+        valid = np.flatnonzero(env.valid[self._state])
+        view = int(valid[self.np_random.integers(len(valid))])
+        # copies: gymnasium requires that returned observations own their data
+        return {"current": env.views[self._state, view].copy(), "target": env.views[self._target, 0].copy()}
+
+    def _info(self):
+        return {"env_index": self._index, "env_name": self._env.name, "collisions": self._collisions,
+                "steps": self._steps, "shortest_path": self._optimal, "state": self._state, "target": self._target}

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from conftest import make_grid
+from gridnav.dataset import write_grid
+from gridnav.env import GridNavEnv, Rewards
+from gridnav.errors import GridnavError
+from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT
+
+
+@pytest.fixture
+def two_files(tmp_path):
+    paths = []
+    for seed, name in ((0, "a"), (1, "b")):
+        path = tmp_path / f"{name}.h5"
+        write_grid(path, make_grid(views=3, size=12, seed=seed, name=name))
+        paths.append(path)
+    return paths
+
+
+def test_check_env(two_files):
+    env = GridNavEnv(two_files, image_size=16)
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert obs["current"].shape == (16, 16, 3) and obs["target"].dtype == np.uint8
+    assert info["shortest_path"] > 0 and info["env_name"] in ("a", "b")
+
+
+def test_reward_accounting_on_a_hand_worked_episode(two_files):
+    rewards = Rewards(p_stp=0.01, p_cr=0.1, r_ter=10.0, p_ter=1.0)
+    env = GridNavEnv(two_files[:1], image_size=8, rewards=rewards, targets=[[1]])
+    # the L-room: state 0 is cell (0, 0) facing +x, the target state 1 is the same cell facing +y
+    obs, info = env.reset(seed=3)
+    env._state, env._optimal = 0, 1    # start where the hand-worked episode starts
+    _, r, terminated, truncated, info = env.step(BACKWARD)   # a wall behind: collision
+    assert r == pytest.approx(-0.01 - 0.1) and not terminated and info["collisions"] == 1 and info["state"] == 0
+    _, r, terminated, truncated, info = env.step(TURN_LEFT)  # faces +y: the target
+    assert r == pytest.approx(-0.01 + 10.0) and terminated and not truncated and info["steps"] == 2
+
+
+def test_truncation_pays_the_time_penalty(two_files):
+    env = GridNavEnv(two_files[:1], image_size=8, max_steps=3, targets=[[1]])
+    env.reset(seed=0)
+    env._state = 0   # (0, 0) facing +x, a wall behind: backing up never moves
+    results = [env.step(BACKWARD) for _ in range(3)]
+    assert [r[3] for r in results] == [False, False, True] and not any(r[2] for r in results)
+    assert sum(r[1] for r in results) == pytest.approx(-3 * 0.01 - 3 * 0.1 - 1.0)
+    assert results[-1][4]["collisions"] == 3
+
+
+def test_views_are_drawn_among_valid_ones(two_files):
+    env = GridNavEnv(two_files[:1], image_size=12)
+    env.reset(seed=1)
+    data = env.environments[0]
+    seen = set()
+    for _ in range(60):
+        obs, *_ = env.step(TURN_LEFT)
+        match = [k for k in range(data.views.shape[1]) if (data.views[env._state, k] == obs["current"]).all()]
+        assert match and data.valid[env._state, match[0]]
+        seen.add(match[0])
+        np.testing.assert_array_equal(obs["target"], data.views[env._target, 0])
+    assert len(seen) >= 2
+
+
+def test_starts_reach_the_target(two_files):
+    env = GridNavEnv(two_files, image_size=8)
+    for seed in range(20):
+        _, info = env.reset(seed=seed, options={"env_index": seed % 2})
+        assert info["env_index"] == seed % 2 and info["shortest_path"] >= 1
+
+
+def test_bad_input(tmp_path, two_files):
+    with pytest.raises(GridnavError, match="no grid file"):
+        GridNavEnv([])
+    single = tmp_path / "one.h5"
+    write_grid(single, make_grid(free=np.ones((1, 1), bool)))
+    env = GridNavEnv([single])  # one cell still has four states
+    assert env.environments[0].views.shape[0] == 4
+    with pytest.raises(GridnavError, match="targets must be states"):
+        GridNavEnv(two_files[:1], targets=[[999]])
