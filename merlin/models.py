@@ -1,0 +1,125 @@
+"""MERLIN and the Zhu et al. 2017 baseline: networks over a current view and a target view.
+
+Both take ``current`` and ``target`` as ``(B, 3, S, S)`` float tensors in [0, 1] and share
+one convolutional feature extractor over the two images (a Siamese network). Pretrained
+ResNet-50 features, which Zhu et al. used, cannot be downloaded here, so the baseline runs on
+the same extractor as MERLIN, trained from scratch: a documented deviation from the paper.
+"""
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+class FeatureExtractor(nn.Module):
+    """E_f: a small CNN applied with the same weights to both images.
+
+    Output: ``(B, feature_dim)``. The flatten size comes from a dummy forward pass.
+    """
+
+    #: The smallest input the three convolutions accept.
+    MIN_SIZE = 36
+
+    def __init__(self, image_size: int = 64, feature_dim: int = 512):
+        super().__init__()
+        if image_size < self.MIN_SIZE:
+            raise ValueError(f"image_size must be at least {self.MIN_SIZE} pixels for this extractor, got {image_size}")
+        self.conv = nn.Sequential(
+            nn.Conv2d(3, 32, 8, stride=4), nn.ReLU(),
+            nn.Conv2d(32, 64, 4, stride=2), nn.ReLU(),
+            nn.Conv2d(64, 64, 3, stride=1), nn.ReLU(),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            flat = self.conv(torch.zeros(1, 3, image_size, image_size)).shape[1]
+        self.linear = nn.Sequential(nn.Linear(flat, feature_dim), nn.ReLU())
+        self.feature_dim = feature_dim
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.linear(self.conv(image))
+
+
+class Merlin(nn.Module):
+    """MERLIN: experts blended by attention, and a room classifier on the shared features.
+
+    F(s) = [N_c(E_f(current)), N_t(E_f(target))] with a LayerNorm per branch; expert i gives a
+    softmax policy A_i and a value V_i; the attention network gives W = softmax over experts;
+    π = Σ_i W_i·A_i and V = Σ_i W_i·V_i; the room classifier RC gives room logits from F(s).
+    The RL loss reaches the experts, the attention network and E_f, never RC (RC's output is
+    not in it); the RC loss reaches only RC and E_f (nothing else computes RC's input).
+    """
+
+    def __init__(self, n_experts: int, n_rooms: int, image_size: int = 64, feature_dim: int = 512,
+                 hidden: int = 512, n_actions: int = 4):
+        super().__init__()
+        self.extractor = FeatureExtractor(image_size, feature_dim)
+        self.norm_current = nn.LayerNorm(feature_dim)
+        self.norm_target = nn.LayerNorm(feature_dim)
+        joint = 2 * feature_dim
+        self.experts = nn.ModuleList(nn.Sequential(nn.Linear(joint, hidden), nn.ReLU()) for _ in range(n_experts))
+        self.expert_policy = nn.ModuleList(nn.Linear(hidden, n_actions) for _ in range(n_experts))
+        self.expert_value = nn.ModuleList(nn.Linear(hidden, 1) for _ in range(n_experts))
+        self.attention = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_experts))
+        self.room_classifier = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_rooms))
+
+    def features(self, current: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.norm_current(self.extractor(current)), self.norm_target(self.extractor(target))], 1)
+
+    def forward(self, current: torch.Tensor, target: torch.Tensor) -> dict:
+        """policy (B, A) probabilities, value (B,), weights (B, n), room_logits (B, rooms)."""
+        f = self.features(current, target)
+        hidden = [expert(f) for expert in self.experts]
+        policies = torch.stack([F.softmax(head(h), -1) for head, h in zip(self.expert_policy, hidden)], 1)
+        values = torch.stack([head(h).squeeze(-1) for head, h in zip(self.expert_value, hidden)], 1)
+        weights = F.softmax(self.attention(f), -1)
+        return {
+            "policy": (weights.unsqueeze(-1) * policies).sum(1),
+            "value": (weights * values).sum(1),
+            "weights": weights,
+            "room_logits": self.room_classifier(f),
+        }
+
+
+def room_loss(room_logits: torch.Tensor, room: torch.Tensor, kind: str = "paper") -> torch.Tensor:
+    """L_rc, batch mean: the paper's 1 − RC(F(s))·M_τ (M_τ one-hot), or cross-entropy."""
+    if kind == "paper":
+        return (1 - F.softmax(room_logits, -1).gather(1, room.unsqueeze(1)).squeeze(1)).mean()
+    if kind == "cross_entropy":
+        return F.cross_entropy(room_logits, room)
+    raise ValueError(f"room loss must be 'paper' or 'cross_entropy', got {kind!r}")
+
+
+class Zhu2017(nn.Module):
+    """Zhu et al. 2017's target-driven actor-critic on MERLIN's feature extractor.
+
+    Siamese 512-unit layer with shared weights on both branches, a 512-unit fusion layer,
+    then per head a 512-unit hidden layer with policy and value outputs. ``heads = 1`` is the
+    Joint Expert (all environments) or an Expert_i (one); ``heads = n`` selects the head by
+    the true environment id (an oracle: the agent is told where it is).
+    """
+
+    def __init__(self, heads: int = 1, image_size: int = 64, feature_dim: int = 512, n_actions: int = 4):
+        super().__init__()
+        self.extractor = FeatureExtractor(image_size, feature_dim)
+        self.siamese = nn.Sequential(nn.Linear(feature_dim, 512), nn.ReLU())
+        self.fusion = nn.Sequential(nn.Linear(1024, 512), nn.ReLU())
+        self.hidden = nn.ModuleList(nn.Sequential(nn.Linear(512, 512), nn.ReLU()) for _ in range(heads))
+        self.policy_head = nn.ModuleList(nn.Linear(512, n_actions) for _ in range(heads))
+        self.value_head = nn.ModuleList(nn.Linear(512, 1) for _ in range(heads))
+
+    def forward(self, current: torch.Tensor, target: torch.Tensor, env_index: torch.Tensor | None = None) -> dict:
+        fused = self.fusion(torch.cat([self.siamese(self.extractor(current)),
+                                       self.siamese(self.extractor(target))], 1))
+        if len(self.hidden) == 1:
+            h = self.hidden[0](fused)
+            return {"policy": F.softmax(self.policy_head[0](h), -1), "value": self.value_head[0](h).squeeze(-1)}
+        if env_index is None:
+            raise ValueError("a Zhu2017 model with per-environment heads needs env_index")
+        policy = torch.empty(len(fused), self.policy_head[0].out_features, device=fused.device)
+        value = torch.empty(len(fused), device=fused.device)
+        for head in env_index.unique().tolist():
+            rows = env_index == head
+            h = self.hidden[head](fused[rows])
+            policy[rows] = F.softmax(self.policy_head[head](h), -1)
+            value[rows] = self.value_head[head](h).squeeze(-1)
+        return {"policy": policy, "value": value}

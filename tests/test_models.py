@@ -1,0 +1,83 @@
+"""MERLIN's and the baseline's forward passes, and MERLIN's gradient routing."""
+
+import pytest
+import torch
+
+from merlin.models import Merlin, Zhu2017, room_loss
+
+
+def batch(n=6, size=40, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand(n, 3, size, size, generator=g), torch.rand(n, 3, size, size, generator=g)
+
+
+def test_merlin_outputs():
+    torch.manual_seed(0)
+    model = Merlin(n_experts=3, n_rooms=4, image_size=40, feature_dim=64, hidden=32)
+    out = model(*batch())
+    assert out["policy"].shape == (6, 4) and out["value"].shape == (6,)
+    assert out["weights"].shape == (6, 3) and out["room_logits"].shape == (6, 4)
+    torch.testing.assert_close(out["policy"].sum(1), torch.ones(6))
+    torch.testing.assert_close(out["weights"].sum(1), torch.ones(6))
+
+
+def _grads(module):
+    return [p.grad for p in module.parameters()]
+
+
+def _touched(module) -> bool:
+    return any(g is not None and g.abs().sum() > 0 for g in _grads(module))
+
+
+def test_rl_loss_never_reaches_the_room_classifier():
+    torch.manual_seed(0)
+    model = Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=64, hidden=32)
+    out = model(*batch())
+    actions = torch.tensor([0, 1, 2, 3, 0, 1])
+    returns = torch.randn(6)
+    advantage = returns - out["value"].detach()
+    log_prob = torch.log(out["policy"].gather(1, actions[:, None]).squeeze(1))
+    entropy = -(out["policy"] * torch.log(out["policy"])).sum(1)
+    loss = -(log_prob * advantage).mean() + 0.5 * (returns - out["value"]).pow(2).mean() - 0.01 * entropy.mean()
+    loss.backward()
+    assert not _touched(model.room_classifier)
+    assert _touched(model.extractor) and _touched(model.attention)
+    assert all(_touched(e) for e in model.experts)
+
+
+@pytest.mark.parametrize("kind", ["paper", "cross_entropy"])
+def test_room_loss_reaches_only_the_classifier_and_the_extractor(kind):
+    torch.manual_seed(0)
+    model = Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=64, hidden=32)
+    out = model(*batch())
+    room_loss(out["room_logits"], torch.tensor([0, 1, 2, 0, 1, 2]), kind).backward()
+    assert _touched(model.room_classifier) and _touched(model.extractor)
+    for part in (model.attention, *model.experts, *model.expert_policy, *model.expert_value):
+        assert not _touched(part)
+
+
+def test_paper_room_loss_value():
+    logits = torch.tensor([[0.0, 0.0], [10.0, -10.0]])
+    # uniform over two rooms: 1 - 0.5; confident and right: about 0
+    torch.testing.assert_close(room_loss(logits, torch.tensor([1, 0])), torch.tensor((0.5 + 0.0) / 2), atol=1e-6,
+                               rtol=0)
+
+
+def test_zhu2017_heads():
+    torch.manual_seed(0)
+    joint = Zhu2017(heads=1, image_size=40, feature_dim=64)
+    out = joint(*batch())
+    assert out["policy"].shape == (6, 4) and out["value"].shape == (6,)
+    oracle = Zhu2017(heads=3, image_size=40, feature_dim=64)
+    env = torch.tensor([0, 1, 2, 0, 1, 2])
+    out = oracle(*batch(), env_index=env)
+    torch.testing.assert_close(out["policy"].sum(1), torch.ones(6))
+    out["value"][env == 1].sum().backward()
+    assert _touched(oracle.hidden[1]) and not _touched(oracle.hidden[0]) and not _touched(oracle.hidden[2])
+    with pytest.raises(ValueError, match="env_index"):
+        oracle(*batch())
+
+
+def test_too_small_images_are_refused():
+    with pytest.raises(ValueError, match="at least 36"):
+        Merlin(n_experts=1, n_rooms=1, image_size=32)
