@@ -83,14 +83,18 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[_Enviro
 class GridNavEnv(gymnasium.Env):
     """Navigation to a target view on grid environments (see the module docstring).
 
-    paths : grid files; targets : optional, per file a list of target states (or None)
+    paths : grid files; targets : optional, per file a list of target states (or None);
+    environments : instead of paths, environments already loaded by :func:`load_environments`
+    (the trainer loads them once and shares them between its worker processes)
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, paths, *, image_size: int = 64, max_steps: int = 200, rewards: Rewards = Rewards(),
-                 targets=None):
-        self.environments = load_environments(paths, image_size, targets)
+    def __init__(self, paths=None, *, image_size: int = 64, max_steps: int = 200, rewards: Rewards = Rewards(),
+                 targets=None, environments=None):
+        self.environments = environments if environments is not None else load_environments(paths, image_size,
+                                                                                             targets)
+        image_size = self.environments[0].views.shape[2]
         self.max_steps = int(max_steps)
         self.rewards = rewards
         box = spaces.Box(0, 255, (image_size, image_size, 3), dtype=np.uint8)

@@ -62,12 +62,23 @@ class Merlin(nn.Module):
         self.attention = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_experts))
         self.room_classifier = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_rooms))
 
-    def features(self, current: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        return torch.cat([self.norm_current(self.extractor(current)), self.norm_target(self.extractor(target))], 1)
+    def encode_target(self, target: torch.Tensor) -> torch.Tensor:
+        """The target branch of F(s), reusable while the target stays the same."""
+        return self.norm_target(self.extractor(target))
 
-    def forward(self, current: torch.Tensor, target: torch.Tensor) -> dict:
-        """policy (B, A) probabilities, value (B,), weights (B, n), room_logits (B, rooms)."""
-        f = self.features(current, target)
+    def features(self, current: torch.Tensor, target: torch.Tensor | None = None,
+                 target_code: torch.Tensor | None = None) -> torch.Tensor:
+        code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
+        return torch.cat([self.norm_current(self.extractor(current)), code], 1)
+
+    def forward(self, current: torch.Tensor, target: torch.Tensor | None = None, env_index=None,
+                target_code: torch.Tensor | None = None) -> dict:
+        """policy (B, A) probabilities, value (B,), weights (B, n), room_logits (B, rooms).
+
+        ``target_code`` (from :meth:`encode_target`) may stand in for ``target``; ``env_index``
+        is accepted for a uniform interface with :class:`Zhu2017` and not used.
+        """
+        f = self.features(current, target, target_code)
         hidden = [expert(f) for expert in self.experts]
         policies = torch.stack([F.softmax(head(h), -1) for head, h in zip(self.expert_policy, hidden)], 1)
         values = torch.stack([head(h).squeeze(-1) for head, h in zip(self.expert_value, hidden)], 1)
@@ -107,9 +118,14 @@ class Zhu2017(nn.Module):
         self.policy_head = nn.ModuleList(nn.Linear(512, n_actions) for _ in range(heads))
         self.value_head = nn.ModuleList(nn.Linear(512, 1) for _ in range(heads))
 
-    def forward(self, current: torch.Tensor, target: torch.Tensor, env_index: torch.Tensor | None = None) -> dict:
-        fused = self.fusion(torch.cat([self.siamese(self.extractor(current)),
-                                       self.siamese(self.extractor(target))], 1))
+    def encode_target(self, target: torch.Tensor) -> torch.Tensor:
+        """The target branch before fusion, reusable while the target stays the same."""
+        return self.siamese(self.extractor(target))
+
+    def forward(self, current: torch.Tensor, target: torch.Tensor | None = None,
+                env_index: torch.Tensor | None = None, target_code: torch.Tensor | None = None) -> dict:
+        code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
+        fused = self.fusion(torch.cat([self.siamese(self.extractor(current)), code], 1))
         if len(self.hidden) == 1:
             h = self.hidden[0](fused)
             return {"policy": F.softmax(self.policy_head[0](h), -1), "value": self.value_head[0](h).squeeze(-1)}

@@ -1,0 +1,448 @@
+"""Multi-process A3C training of MERLIN and the Zhu et al. 2017 baseline on grid files.
+
+The main process loads the environments once into shared memory, builds the shared model
+and a shared optimiser (its statistics in shared memory too), and starts ``workers``
+processes. Each worker, on one torch thread, repeats: copy the shared weights, act for
+``t_max`` steps, compute n-step returns (bootstrapped from the value unless the episode
+ended at the target), the losses, clip the gradient norm, and apply its gradients to the
+shared model without locks (hogwild). Workers are split equally across environments; a
+worker with several environments takes them in turn, an episode each. The main process
+gathers episode results, writes metrics and checkpoints, shows progress, and detects
+convergence: the first step at which every environment's success rate over its last
+``window`` episodes is at least ``converged_at``.
+"""
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import multiprocessing as mp
+from torch.nn import functional as F
+
+from gridnav.errors import GridnavError
+
+from .config import TrainConfig, config_from_dict
+from .models import Merlin, Zhu2017, room_loss
+
+CHECKPOINT = "checkpoint.pt"
+METRICS_COLUMNS = ("step", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
+                   "policy_loss", "value_loss", "entropy", "rc_loss", "lr", "steps_per_s")
+
+
+# ---------------------------------------------------------------- pieces
+
+def build_model(config: TrainConfig, n_envs: int) -> torch.nn.Module:
+    if config.model == "merlin":
+        return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
+                      feature_dim=config.feature_dim, hidden=config.hidden)
+    return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
+                   feature_dim=config.feature_dim)
+
+
+def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> np.ndarray:
+    """n-step returns of a (T, M) rollout of M environments that reset when an episode ends.
+
+    R_t = r_t                    where the episode terminated at step t (reached the target)
+    R_t = r_t + γ·V(s_end)       where it was truncated at step t (``truncated_value[t]``)
+    R_t = r_t + γ·R_{t+1}        otherwise, with R_T = ``bootstrap`` = V(s_T)
+    """
+    rewards = np.asarray(rewards, dtype=np.float64)
+    returns = np.empty_like(rewards)
+    running = np.asarray(bootstrap, dtype=np.float64).copy()
+    for t in range(len(rewards) - 1, -1, -1):
+        running = rewards[t] + gamma * np.where(truncated[t], truncated_value[t], running)
+        running = np.where(terminated[t], rewards[t], running)
+        returns[t] = running
+    return returns
+
+
+def images(batch) -> torch.Tensor:
+    """(B, S, S, 3) uint8 -> (B, 3, S, S) float in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(batch)).permute(0, 3, 1, 2).float().div_(255)
+
+
+class _SharedStatistics:
+    """Optimiser state created at once and moved to shared memory, for all workers to update."""
+
+    def init_shared_state(self):
+        for group in self.param_groups:
+            for p in group["params"]:
+                state = self.state[p]
+                if not state:
+                    state["step"] = torch.zeros(())
+                    for name in self._buffers:
+                        state[name] = torch.zeros_like(p.data)
+        self.share_memory()
+
+    def share_memory(self):
+        for group in self.param_groups:
+            for p in group["params"]:
+                for value in self.state[p].values():
+                    if torch.is_tensor(value):
+                        value.share_memory_()
+
+
+class SharedRMSprop(_SharedStatistics, torch.optim.RMSprop):
+    _buffers = ("square_avg",)
+
+
+class SharedAdam(_SharedStatistics, torch.optim.Adam):
+    _buffers = ("exp_avg", "exp_avg_sq")
+
+
+def build_optimizer(config: TrainConfig, model):
+    if config.optimizer == "adam":
+        optimizer = SharedAdam(model.parameters(), lr=config.lr, foreach=True)
+    else:
+        optimizer = SharedRMSprop(model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha, eps=config.rmsprop_eps,
+                                  foreach=True)
+    optimizer.init_shared_state()
+    return optimizer
+
+
+def worker_environments(rank: int, workers: int, n_envs: int) -> list[int]:
+    """The environments of one worker: an equal share (workers >= envs) or a round-robin set."""
+    if workers >= n_envs:
+        return [rank % n_envs]
+    return list(range(rank, n_envs, workers))
+
+
+# ---------------------------------------------------------------- the worker
+
+def _fresh_stats() -> dict:
+    return {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "rc_loss": 0.0, "rc_correct": 0, "rc_total": 0,
+            "updates": 0}
+
+
+def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
+    """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
+    this process's own, the weights and the optimiser statistics are shared). It steps
+    ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once."""
+    from gridnav.env import GridNavEnv, Rewards, _Environment
+
+    torch.set_num_threads(1)
+    config = TrainConfig(**config_dict)
+    torch.manual_seed(config.seed * 1009 + rank)
+    environments = [_Environment(name, *(t.numpy() for t in tensors)) for name, tensors in payload]
+    rewards_config = Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter)
+    slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=rewards_config)
+             for _ in range(config.envs_per_worker)]
+    mine = worker_environments(rank, config.workers, len(environments))
+    merlin = config.model == "merlin"
+    rng = np.random.default_rng([config.seed, rank])
+    episodes = [0] * len(slots)
+
+    def start(j):
+        return slots[j].reset(seed=int(rng.integers(2**31)),
+                              options={"env_index": mine[(j + episodes[j]) % len(mine)]})
+
+    observations, infos = zip(*(start(j) for j in range(len(slots))))
+    observations, infos = list(observations), list(infos)
+    with torch.no_grad():
+        codes = model.encode_target(images(np.stack([o["target"] for o in observations])))
+    stats = _fresh_stats()
+    m = len(slots)
+    try:
+        while not stop.is_set() and counter.value < config.steps:
+            t_max = config.t_max
+            currents = np.empty((t_max, m) + observations[0]["current"].shape, dtype=np.uint8)
+            targets = np.empty_like(currents)
+            actions = np.empty((t_max, m), dtype=np.int64)
+            rooms = np.empty((t_max, m), dtype=np.int64)
+            rewards = np.zeros((t_max, m))
+            terminated = np.zeros((t_max, m), dtype=bool)
+            truncated = np.zeros((t_max, m), dtype=bool)
+            truncated_value = np.zeros((t_max, m))
+            finished = []
+            # 1. rollout: t_max lockstep steps of every slot, without gradients
+            with torch.no_grad():
+                for t in range(t_max):
+                    for j, o in enumerate(observations):
+                        currents[t, j], targets[t, j] = o["current"], o["target"]
+                        rooms[t, j] = infos[j]["env_index"]
+                    room = torch.from_numpy(rooms[t])
+                    out = model(images(currents[t]), env_index=room, target_code=codes)
+                    actions[t] = torch.multinomial(out["policy"], 1).squeeze(1).numpy()
+                    for j, env in enumerate(slots):
+                        obs, reward, term, trunc, info = env.step(int(actions[t, j]))
+                        rewards[t, j], terminated[t, j], truncated[t, j] = reward, term, trunc
+                        observations[j], infos[j] = obs, info
+                        if trunc:  # the episode did not end at a target: bootstrap from its last state
+                            truncated_value[t, j] = float(model(images(obs["current"][None]), env_index=room[j:j + 1],
+                                                                target_code=codes[j:j + 1])["value"][0])
+                        if term or trunc:
+                            finished.append((rooms[t, j], {"success": bool(term), "length": info["steps"],
+                                                           "collisions": info["collisions"],
+                                                           "shortest_path": info["shortest_path"]}))
+                            episodes[j] += 1
+                            observations[j], infos[j] = start(j)
+                            codes[j] = model.encode_target(images(observations[j]["target"][None]))[0]
+                bootstrap = model(images(np.stack([o["current"] for o in observations])),
+                                  env_index=torch.tensor([i["env_index"] for i in infos]), target_code=codes)["value"]
+            with counter.get_lock():
+                counter.value += t_max * m
+                step = counter.value
+            # 2. returns
+            returns = torch.from_numpy(n_step_returns(rewards, terminated, truncated, bootstrap.numpy(),
+                                                      truncated_value, config.gamma).reshape(-1)).float()
+            # 3. losses, on the rollout again, with gradients (the target branch included)
+            env_index = torch.from_numpy(rooms.reshape(-1))
+            shape = (-1,) + currents.shape[2:]
+            out = model(images(currents.reshape(shape)), images(targets.reshape(shape)), env_index=env_index)
+            policy = out["policy"].clamp_min(1e-8)
+            log_prob = policy.log().gather(1, torch.from_numpy(actions.reshape(-1, 1))).squeeze(1)
+            advantage = returns - out["value"]
+            n = len(returns)
+            policy_loss = -(log_prob * advantage.detach()).sum()
+            value_loss = 0.5 * advantage.pow(2).sum()
+            entropy = -(policy * policy.log()).sum()
+            loss = policy_loss + config.value_weight * value_loss - config.entropy * entropy
+            if merlin:
+                rc = room_loss(out["room_logits"], env_index, config.room_loss) * m
+                loss = loss + config.room_weight * rc
+                stats["rc_loss"] += rc.item() / m
+                stats["rc_correct"] += int((out["room_logits"].argmax(1) == env_index).sum())
+                stats["rc_total"] += n
+            # 4. step: clip the gradient norm, update the shared weights with the shared statistics
+            optimizer.zero_grad(set_to_none=False)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            lr = config.lr * max(0.0, 1.0 - step / config.steps)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            optimizer.step()
+            # 5. log
+            stats["policy_loss"] += policy_loss.item() / n
+            stats["value_loss"] += value_loss.item() / n
+            stats["entropy"] += entropy.item() / n
+            stats["updates"] += 1
+            if stats["updates"] >= 20:
+                queue.put(("losses", int(rooms[0, 0]), dict(stats, lr=lr)))
+                stats = _fresh_stats()
+            for room_id, result in finished:
+                queue.put(("episode", int(room_id), dict(result, step=step)))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        queue.put(("done", rank, None))
+
+
+# ---------------------------------------------------------------- the main process
+
+class _Tracker:
+    """Per-environment rolling episode statistics, losses, and convergence."""
+
+    def __init__(self, names, window, threshold, history=None):
+        self.names = names
+        self.window = window
+        self.threshold = threshold
+        self.episodes = [0] * len(names)
+        self.recent = [deque(maxlen=window) for _ in names]
+        self.losses = [dict() for _ in names]
+        self.converged = None
+        if history:
+            self.episodes = list(history["episodes"])
+            for recent, items in zip(self.recent, history["recent"]):
+                recent.extend(tuple(item) for item in items)
+            self.converged = history.get("converged")
+
+    def episode(self, env, result):
+        self.episodes[env] += 1
+        self.recent[env].append((int(result["success"]), int(result["length"])))
+        if self.converged is None and all(len(r) >= self.window for r in self.recent) and \
+                all(self.success(e) >= self.threshold for e in range(len(self.names))):
+            self.converged = {"step": int(result["step"]), "episodes": int(sum(self.episodes)),
+                              "episodes_per_env": list(self.episodes)}
+
+    def success(self, env) -> float:
+        r = self.recent[env]
+        return sum(s for s, _ in r) / len(r) if r else 0.0
+
+    def length(self, env) -> float:
+        r = self.recent[env]
+        return sum(n for _, n in r) / len(r) if r else float("nan")
+
+    def add_losses(self, env, stats):
+        total = self.losses[env]
+        for key, value in stats.items():
+            total[key] = total.get(key, 0) + value if key != "lr" else value
+
+    def rows(self, step, rate):
+        rows = []
+        for e, name in enumerate(self.names):
+            loss = self.losses[e]
+            updates = max(1, loss.get("updates", 0))
+            rc = loss.get("rc_correct", 0) / loss["rc_total"] if loss.get("rc_total") else float("nan")
+            rows.append({"step": step, "env": e, "env_name": name, "episodes": self.episodes[e],
+                         "rolling_success": round(self.success(e), 4), "rolling_length": round(self.length(e), 2),
+                         "rc_accuracy": round(rc, 4), "policy_loss": loss.get("policy_loss", 0) / updates,
+                         "value_loss": loss.get("value_loss", 0) / updates, "entropy": loss.get("entropy", 0) / updates,
+                         "rc_loss": loss.get("rc_loss", 0) / updates, "lr": loss.get("lr", float("nan")),
+                         "steps_per_s": round(rate, 1)})
+        self.losses = [dict() for _ in self.names]
+        return rows
+
+    def history(self) -> dict:
+        return {"episodes": list(self.episodes), "recent": [[list(item) for item in r] for r in self.recent],
+                "converged": self.converged}
+
+
+def _save_checkpoint(run: Path, model, optimizer, config, step, tracker):
+    tmp = run / f".{CHECKPOINT}.partial-{os.getpid()}"
+    torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "config": config.to_dict(),
+                "step": int(step), "history": tracker.history()}, tmp)
+    os.replace(tmp, run / CHECKPOINT)
+
+
+def load_checkpoint(run) -> dict:
+    path = Path(run) / CHECKPOINT
+    if not path.is_file():
+        raise GridnavError(f"{path}: no checkpoint (is {run} a gridnav train run folder?)")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a truncated or foreign file
+        raise GridnavError(f"{path}: cannot load the checkpoint ({' '.join(str(error).split())[:200]})") from None
+
+
+def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | None = None, echo=print) -> dict:
+    """Train into the run folder ``run``; returns the run summary (also in ``RUN/summary.json``)."""
+    from tqdm import tqdm
+
+    from gridnav.env import load_environments
+
+    config.check()
+    run = Path(run)
+    run.mkdir(parents=True, exist_ok=True)
+    checkpoint = load_checkpoint(run) if resume else None
+    if not resume and (run / CHECKPOINT).exists():
+        raise GridnavError(f"{run}: already holds a run; pass --resume {run} to continue it, or another --out")
+    torch.manual_seed(config.seed)
+    environments = load_environments(config.data, config.image_size, config.targets)
+    names = [e.name for e in environments]
+    payload = [(e.name, [torch.from_numpy(np.ascontiguousarray(a)).share_memory_() for a in
+                         (e.views, e.valid, e.next_state, e.shortest_path, e.targets)]) for e in environments]
+    model = build_model(config, len(environments))
+    start_step = 0
+    tracker = _Tracker(names, config.window, config.converged_at, checkpoint and checkpoint["history"])
+    if checkpoint:
+        model.load_state_dict(checkpoint["model"])
+        start_step = int(checkpoint["step"])
+    model.share_memory()
+    optimizer = build_optimizer(config, model)
+    if checkpoint:
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        optimizer.share_memory()
+    (run / "config.json").write_text(json.dumps(config.to_dict(), indent=2))
+    if start_step >= config.steps:
+        raise GridnavError(f"{run}: the run already has {start_step} of its {config.steps} steps; pass a larger "
+                           f"--steps to continue it")
+
+    context = mp.get_context("spawn")
+    counter = context.Value("q", start_step)
+    stop = context.Event()
+    queue = context.Queue()
+    processes = [context.Process(target=_worker, args=(rank, config.to_dict(), payload, model, optimizer, counter,
+                                                       stop, queue), daemon=True)
+                 for rank in range(config.workers)]
+    metrics_path = run / "metrics.csv"
+    new_metrics = not metrics_path.exists() or not resume
+    metrics = open(metrics_path, "w" if new_metrics else "a", newline="")
+    writer = csv.DictWriter(metrics, fieldnames=METRICS_COLUMNS)
+    if new_metrics:
+        writer.writeheader()
+    board = _tensorboard(run)
+    bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
+               disable=None if progress is None else not progress)
+    started, last_log, last_step, alive = time.perf_counter(), start_step, start_step, config.workers
+    for p in processes:
+        p.start()
+    try:
+        while alive:
+            try:
+                kind, env, data = queue.get(timeout=1.0)
+            except Exception:  # queue.Empty: check that the workers live
+                if not any(p.is_alive() for p in processes):
+                    raise GridnavError("the training workers stopped unexpectedly (see the messages above)")
+                continue
+            if kind == "done":
+                alive -= 1
+            elif kind == "episode":
+                tracker.episode(env, data)
+                if tracker.converged and config.stop_at_convergence:
+                    stop.set()
+            elif kind == "losses":
+                tracker.add_losses(env, data)
+            step = counter.value
+            bar.update(step - bar.n)
+            bar.set_postfix_str(" ".join(f"{n[:10]} {tracker.success(e):.0%}" for e, n in enumerate(names)),
+                                refresh=False)
+            if step - last_log >= config.log_every:
+                rate = (step - last_step) / max(1e-9, time.perf_counter() - started)
+                _log(writer, board, tracker.rows(step, rate), echo if bar.disable else None)
+                metrics.flush()
+                _save_checkpoint(run, model, optimizer, config, step, tracker)
+                last_log = step
+    finally:
+        stop.set()
+        for p in processes:
+            p.join(timeout=30)
+            if p.is_alive():
+                p.terminate()
+        bar.close()
+    seconds = time.perf_counter() - started
+    step = counter.value
+    rate = (step - start_step) / max(1e-9, seconds)
+    _log(writer, board, tracker.rows(step, rate), None)
+    metrics.close()
+    _save_checkpoint(run, model, optimizer, config, step, tracker)
+    summary = {"model": config.model, "environments": names, "steps": int(step), "episodes": tracker.episodes,
+               "rolling_success": [round(tracker.success(e), 4) for e in range(len(names))],
+               "rolling_length": [round(tracker.length(e), 2) for e in range(len(names))],
+               "converged": tracker.converged, "seconds": round(seconds, 1), "steps_per_s": round(rate, 1),
+               "workers": config.workers, "resumed_from_step": start_step if resume else None}
+    (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    if board:
+        board.close()
+    converged = (f"converged at step {tracker.converged['step']} ({tracker.converged['episodes']} episodes)"
+                 if tracker.converged else "not converged")
+    echo(f"{run}: {config.model}, {step} steps in {seconds:.0f} s ({rate:.0f} steps/s), {converged}; success "
+         + ", ".join(f"{n} {tracker.success(e):.0%}" for e, n in enumerate(names)))
+    return summary
+
+
+def _log(writer, board, rows, echo):
+    for row in rows:
+        writer.writerow(row)
+        if board:
+            for key in ("rolling_success", "rolling_length", "rc_accuracy", "policy_loss", "value_loss", "entropy",
+                        "rc_loss"):
+                value = row[key]
+                if not (isinstance(value, float) and math.isnan(value)):
+                    board.add_scalar(f"{row['env_name']}/{key}", value, row["step"])
+    if echo and rows:
+        echo(f"step {rows[0]['step']}: {rows[0]['steps_per_s']:.0f} steps/s; "
+             + ", ".join(f"{r['env_name']} {r['rolling_success']:.0%}" for r in rows))
+
+
+def _tensorboard(run: Path):
+    """A TensorBoard writer when tensorboard is installed, else None."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(run / "tensorboard"))
+
+
+def resolve_resume(run, overrides: dict) -> TrainConfig:
+    """The saved configuration of a run, with the given overrides applied."""
+    checkpoint = load_checkpoint(run)
+    values = dict(checkpoint["config"])
+    values.update(overrides)
+    return config_from_dict(values, f"{Path(run) / CHECKPOINT}")
