@@ -288,6 +288,81 @@ def import_real(folder, output, size, poses, calibration, blocked, occupancy, **
     run(config, echo=click.echo)
 
 
+TRAIN_OPTIONS = ("model", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max", "lr",
+                 "optimizer", "experts", "room_loss", "zhu_heads", "stop_at_convergence", "log_every")
+
+
+@main.command(context_settings={"ignore_unknown_options": False})
+@click.argument("more_data", nargs=-1, type=click.Path(path_type=Path), metavar="[FILES]...")
+@click.option("--data", multiple=True, type=click.Path(path_type=Path),
+              help="Grid files, one environment each: --data A.h5 B.h5 ... (or --data repeated).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder to create.")
+@click.option("--resume", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Continue the run in this folder from its last checkpoint.")
+@click.option("--config", "config_file", type=existing_file, help="Options from a TOML, YAML or JSON file.")
+@click.option("--model", type=click.Choice(["merlin", "zhu2017"]), help="[default: merlin]")
+@click.option("--steps", type=click.IntRange(1), help="Environment steps, all workers together [default: 100000].")
+@click.option("--workers", type=click.IntRange(1, 256), help="A3C worker processes [default: 2].")
+@click.option("--envs-per-worker", type=click.IntRange(1, 256), help="Episodes a worker steps in lockstep [default: 4].")
+@click.option("--seed", type=int, help="[default: 0]")
+@click.option("--image-size", type=click.IntRange(36, 512), help="Input size of the views [default: 64].")
+@click.option("--max-steps", type=click.IntRange(1), help="Episode step limit t_lm [default: 200].")
+@click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), help="Learning rate, decayed linearly [default: 7e-4].")
+@click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
+@click.option("--experts", type=click.IntRange(0), help="MERLIN experts, 0 for one per environment [default: 0].")
+@click.option("--room-loss", type=click.Choice(["paper", "cross_entropy"]), help="[default: paper]")
+@click.option("--zhu-heads", type=click.Choice(["shared", "per-env"]), help="zhu2017 heads [default: shared].")
+@click.option("--stop-at-convergence", is_flag=True, default=None, help="End when every environment has converged.")
+@click.option("--log-every", type=click.IntRange(1), help="Steps between metrics rows and checkpoints [default: 2000].")
+@click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
+def train(more_data, data, out, resume, config_file, progress, **options):
+    """Train MERLIN or the Zhu et al. 2017 baseline with multi-process A3C."""
+    from merlin.config import config_from_dict, read_config_file
+    from merlin.trainer import resolve_resume, train as run
+
+    overrides = {k: v for k, v in options.items() if v is not None}
+    files = [str(p) for p in (*data, *more_data)]
+    if files:
+        overrides["data"] = files
+    if resume:
+        if out and out != resume:
+            raise click.UsageError("--resume continues a run in its own folder; leave out --out")
+        config = resolve_resume(resume, overrides)
+        out = resume
+    else:
+        if out is None:
+            raise click.UsageError("pass --out RUN/ (a new run folder), or --resume RUN/")
+        values = read_config_file(config_file) if config_file else {}
+        values.update(overrides)
+        config = config_from_dict(values, str(config_file or "the command line"))
+    run(config, out, resume=bool(resume), progress=progress, echo=click.echo)
+
+
+@main.command()
+@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="[FILES]...")
+@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Grid files in the training order [default: the run's training files].")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
+@click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--max-steps", type=click.IntRange(1), help="Episode step limit [default: the run's].")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
+              help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
+def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
+    """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
+    from merlin.evaluate import evaluate as measure, markdown_table, write_report
+
+    report = measure(run, [str(p) for p in (*data, *more_data)] or None, episodes=episodes, greedy=greedy,
+                     seed=seed, max_steps=max_steps)
+    out = out or run / "evaluation"
+    write_report(report, out)
+    click.echo(markdown_table(report))
+    click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
+
+
 @main.command()
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
               show_default=True, help="Folder for the grid file and its preview.")

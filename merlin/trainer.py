@@ -107,6 +107,12 @@ def build_optimizer(config: TrainConfig, model):
     return optimizer
 
 
+def restore_optimizer(optimizer, state: dict):
+    """Load saved optimiser statistics and put them back in shared memory."""
+    optimizer.load_state_dict(state)
+    optimizer.share_memory()
+
+
 def worker_environments(rank: int, workers: int, n_envs: int) -> list[int]:
     """The environments of one worker: an equal share (workers >= envs) or a round-robin set."""
     if workers >= n_envs:
@@ -337,8 +343,7 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
     model.share_memory()
     optimizer = build_optimizer(config, model)
     if checkpoint:
-        optimizer.load_state_dict(checkpoint["optimizer"])
-        optimizer.share_memory()
+        restore_optimizer(optimizer, checkpoint["optimizer"])
     (run / "config.json").write_text(json.dumps(config.to_dict(), indent=2))
     if start_step >= config.steps:
         raise GridnavError(f"{run}: the run already has {start_step} of its {config.steps} steps; pass a larger "
@@ -361,6 +366,7 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
     bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)
     started, last_log, last_step, alive = time.perf_counter(), start_step, start_step, config.workers
+    first_seen = None  # (time, step) of the first report: the rate after start-up is measured from there
     for p in processes:
         p.start()
     try:
@@ -371,6 +377,8 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
                 if not any(p.is_alive() for p in processes):
                     raise GridnavError("the training workers stopped unexpectedly (see the messages above)")
                 continue
+            if first_seen is None:
+                first_seen = (time.perf_counter(), counter.value)
             if kind == "done":
                 alive -= 1
             elif kind == "episode":
@@ -399,13 +407,16 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
     seconds = time.perf_counter() - started
     step = counter.value
     rate = (step - start_step) / max(1e-9, seconds)
-    _log(writer, board, tracker.rows(step, rate), None)
+    if step != last_log:
+        _log(writer, board, tracker.rows(step, rate), None)
     metrics.close()
     _save_checkpoint(run, model, optimizer, config, step, tracker)
     summary = {"model": config.model, "environments": names, "steps": int(step), "episodes": tracker.episodes,
                "rolling_success": [round(tracker.success(e), 4) for e in range(len(names))],
                "rolling_length": [round(tracker.length(e), 2) for e in range(len(names))],
                "converged": tracker.converged, "seconds": round(seconds, 1), "steps_per_s": round(rate, 1),
+               "steps_per_s_after_startup": round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1)
+               if first_seen else None,
                "workers": config.workers, "resumed_from_step": start_step if resume else None}
     (run / "summary.json").write_text(json.dumps(summary, indent=2))
     if board:

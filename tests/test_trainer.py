@@ -1,0 +1,130 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from conftest import make_grid
+from gridnav.cli import main
+from gridnav.dataset import write_grid
+from gridnav.errors import GridnavError
+from merlin.config import TrainConfig, config_from_dict, read_config_file
+from merlin.evaluate import evaluate
+from merlin.trainer import (build_model, build_optimizer, load_checkpoint, n_step_returns, restore_optimizer,
+                            train, worker_environments)
+
+
+def test_n_step_returns_against_a_hand_computed_reference():
+    gamma = 0.9
+    # two environments, four steps; env 0 reaches its target at t = 1, env 1 is truncated at t = 2
+    rewards = np.array([[-0.01, -0.01], [10.0, -0.01], [-0.01, -1.01], [-0.01, -0.01]])
+    terminated = np.array([[0, 0], [1, 0], [0, 0], [0, 0]], dtype=bool)
+    truncated = np.array([[0, 0], [0, 0], [0, 1], [0, 0]], dtype=bool)
+    truncated_value = np.array([[0, 0], [0, 0], [0, 2.0], [0, 0]])
+    bootstrap = np.array([5.0, 3.0])
+    returns = n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma)
+    env0 = [-0.01 + 0.9 * 10.0, 10.0, -0.01 + 0.9 * (-0.01 + 0.9 * 5.0), -0.01 + 0.9 * 5.0]
+    r2 = -1.01 + 0.9 * 2.0
+    env1 = [-0.01 + 0.9 * (-0.01 + 0.9 * r2), -0.01 + 0.9 * r2, r2, -0.01 + 0.9 * 3.0]
+    np.testing.assert_allclose(returns[:, 0], env0)
+    np.testing.assert_allclose(returns[:, 1], env1)
+
+
+def test_workers_split_environments_equally():
+    assert [worker_environments(r, 4, 2) for r in range(4)] == [[0], [1], [0], [1]]
+    assert [worker_environments(r, 2, 4) for r in range(2)] == [[0, 2], [1, 3]]
+
+
+@pytest.fixture
+def corridor(tmp_path):
+    """Four cells in a row; each state's view is its own colour with a stripe as wide as its rotation."""
+    grid = make_grid(np.ones((4, 1), bool), views=1, size=40, seed=0, name="corridor")
+    palette = np.random.default_rng(0).integers(0, 256, (grid.num_states, 3))
+    for s in range(grid.num_states):
+        grid.rgb[s, 0] = palette[s]
+        grid.rgb[s, 0, :, : 5 * (1 + grid.rotation[s])] = 255 - palette[s]
+    path = tmp_path / "corridor.h5"
+    write_grid(path, grid)
+    return path
+
+
+def small(data, **kw):
+    values = dict(data=[str(p) for p in data], workers=2, image_size=40, feature_dim=64, hidden=64, max_steps=30,
+                  log_every=2000, seed=0)
+    values.update(kw)
+    return TrainConfig(**values)
+
+
+def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
+    run = tmp_path / "run"
+    summary = train(small([corridor], steps=12000, targets=[[13]]), run, progress=False, echo=lambda *_: None)
+    assert summary["steps"] >= 12000 and summary["episodes"][0] > 100
+    report = evaluate(run, episodes=50, greedy=True, seed=1)
+    assert report["overall"]["success_pct"] >= 90.0, report
+    assert report["environments"][0]["rc_accuracy_pct"] == 100.0
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("step,env,env_name,episodes,rolling_success")
+    assert json.loads((run / "config.json").read_text())["targets"] == [[13]]
+    checkpoint = load_checkpoint(run)
+    assert checkpoint["step"] == summary["steps"] and checkpoint["config"]["model"] == "merlin"
+
+
+def test_resume_continues_steps_and_optimiser_state(tmp_path, corridor):
+    run = tmp_path / "run"
+    train(small([corridor], steps=2000, model="zhu2017"), run, progress=False, echo=lambda *_: None)
+    first = load_checkpoint(run)
+    updates = float(next(iter(first["optimizer"]["state"].values()))["step"])
+    # the saved statistics load back into a fresh shared optimiser exactly
+    config = config_from_dict(first["config"], "checkpoint")
+    model = build_model(config, 1)
+    model.load_state_dict(first["model"])
+    optimizer = build_optimizer(config, model)
+    restore_optimizer(optimizer, first["optimizer"])
+    for saved, loaded in zip(first["optimizer"]["state"].values(), optimizer.state.values()):
+        torch.testing.assert_close(saved["square_avg"], loaded["square_avg"])
+        assert loaded["square_avg"].is_shared()
+    with pytest.raises(GridnavError, match="--resume"):
+        train(small([corridor], steps=2000), run, progress=False, echo=lambda *_: None)
+    result = CliRunner().invoke(main, ["train", "--resume", str(run), "--steps", "4000", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["resumed_from_step"] == first["step"] and summary["steps"] >= 4000
+    second = load_checkpoint(run)
+    # the optimiser's update count went on from the saved one instead of starting again
+    assert float(next(iter(second["optimizer"]["state"].values()))["step"]) > 1.5 * updates
+    assert sum(second["history"]["episodes"]) > sum(first["history"]["episodes"])
+
+
+def test_bad_input(tmp_path, corridor):
+    with pytest.raises(GridnavError, match="no training data"):
+        train(TrainConfig(data=[]), tmp_path / "a", progress=False)
+    with pytest.raises(GridnavError, match="no such grid file"):
+        train(TrainConfig(data=[str(tmp_path / "none.h5")]), tmp_path / "a", progress=False)
+    with pytest.raises(GridnavError, match="unknown option"):
+        config_from_dict({"data": [str(corridor)], "learning_rate": 1}, "cfg.toml")
+    bad = tmp_path / "cfg.toml"
+    bad.write_text("steps = [")
+    with pytest.raises(GridnavError, match="cannot parse"):
+        read_config_file(bad)
+    result = CliRunner().invoke(main, ["train", "--data", str(corridor), "--out", str(tmp_path / "r"),
+                                       "--config", str(bad)])
+    assert result.exit_code == 1 and "cfg.toml" in result.output and "Traceback" not in result.output
+    result = CliRunner().invoke(main, ["train", "--data", str(corridor)])
+    assert result.exit_code == 2 and "--out" in result.output
+
+
+def test_config_file_and_cli_overrides(tmp_path, corridor):
+    config = tmp_path / "train.toml"
+    config.write_text(f'data = ["{corridor}"]\nsteps = 500\nworkers = 1\nimage_size = 40\nfeature_dim = 32\n'
+                      f'hidden = 32\nmodel = "zhu2017"\n')
+    run = tmp_path / "run"
+    result = CliRunner().invoke(main, ["train", "--config", str(config), "--out", str(run), "--steps", "600",
+                                       "--no-progress"])
+    assert result.exit_code == 0, result.output
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["steps"] == 600 and saved["model"] == "zhu2017" and saved["workers"] == 1
+    result = CliRunner().invoke(main, ["evaluate", str(run), "--episodes", "4", "--out", str(tmp_path / "ev")])
+    assert result.exit_code == 0, result.output
+    assert "| corridor | 4 |" in result.output and (tmp_path / "ev.md").exists()
+    assert json.loads((tmp_path / "ev.json").read_text())["overall"]["rc_accuracy_pct"] is None
