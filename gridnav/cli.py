@@ -303,7 +303,7 @@ TRAIN_OPTIONS = ("model", "steps", "workers", "envs_per_worker", "seed", "image_
 @click.option("--model", type=click.Choice(["merlin", "zhu2017"]), help="[default: merlin]")
 @click.option("--steps", type=click.IntRange(1), help="Environment steps, all workers together [default: 100000].")
 @click.option("--workers", type=click.IntRange(1, 256), help="A3C worker processes [default: 2].")
-@click.option("--envs-per-worker", type=click.IntRange(1, 256), help="Episodes a worker steps in lockstep [default: 4].")
+@click.option("--envs-per-worker", type=click.IntRange(1, 256), help="Episodes a worker steps in lockstep; 1 is classic A3C [default: 16].")
 @click.option("--seed", type=int, help="[default: 0]")
 @click.option("--image-size", type=click.IntRange(36, 512), help="Input size of the views [default: 64].")
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit t_lm [default: 200].")

@@ -20,7 +20,7 @@ class TrainConfig:
     model: str = "merlin"              # merlin | zhu2017
     steps: int = 100_000               # environment steps, all workers together
     workers: int = 2                   # A3C worker processes, split equally across environments
-    envs_per_worker: int = 4           # episodes a worker steps in lockstep (1: one episode at a time)
+    envs_per_worker: int = 16          # episodes a worker steps in lockstep (1: classic A3C, one at a time)
     seed: int = 0
     image_size: int = 64               # views are resized once to image_size x image_size
     max_steps: int = 200               # t_lm, the episode step limit

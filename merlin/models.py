@@ -91,13 +91,16 @@ class Merlin(nn.Module):
         }
 
 
-def room_loss(room_logits: torch.Tensor, room: torch.Tensor, kind: str = "paper") -> torch.Tensor:
-    """L_rc, batch mean: the paper's 1 − RC(F(s))·M_τ (M_τ one-hot), or cross-entropy."""
+def room_loss(room_logits: torch.Tensor, room: torch.Tensor, kind: str = "paper", reduce: bool = True) -> torch.Tensor:
+    """L_rc: the paper's 1 − RC(F(s))·M_τ (M_τ one-hot), or cross-entropy; the batch mean,
+    or one value per sample with ``reduce=False``."""
     if kind == "paper":
-        return (1 - F.softmax(room_logits, -1).gather(1, room.unsqueeze(1)).squeeze(1)).mean()
-    if kind == "cross_entropy":
-        return F.cross_entropy(room_logits, room)
-    raise ValueError(f"room loss must be 'paper' or 'cross_entropy', got {kind!r}")
+        loss = 1 - F.softmax(room_logits, -1).gather(1, room.unsqueeze(1)).squeeze(1)
+    elif kind == "cross_entropy":
+        loss = F.cross_entropy(room_logits, room, reduction="none")
+    else:
+        raise ValueError(f"room loss must be 'paper' or 'cross_entropy', got {kind!r}")
+    return loss.mean() if reduce else loss
 
 
 class Zhu2017(nn.Module):

@@ -122,9 +122,12 @@ def worker_environments(rank: int, workers: int, n_envs: int) -> list[int]:
 
 # ---------------------------------------------------------------- the worker
 
-def _fresh_stats() -> dict:
-    return {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "rc_loss": 0.0, "rc_correct": 0, "rc_total": 0,
-            "updates": 0}
+def _fresh_stats(n_envs: int) -> dict:
+    """Per-environment sums of the loss terms over a worker's recent updates."""
+    stats = {name: np.zeros(n_envs) for name in ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct",
+                                                  "samples")}
+    stats["updates"] = 0
+    return stats
 
 
 def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
@@ -153,7 +156,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
     observations, infos = list(observations), list(infos)
     with torch.no_grad():
         codes = model.encode_target(images(np.stack([o["target"] for o in observations])))
-    stats = _fresh_stats()
+    stats = _fresh_stats(len(environments))
     m = len(slots)
     try:
         while not stop.is_set() and counter.value < config.steps:
@@ -205,17 +208,15 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
             policy = out["policy"].clamp_min(1e-8)
             log_prob = policy.log().gather(1, torch.from_numpy(actions.reshape(-1, 1))).squeeze(1)
             advantage = returns - out["value"]
-            n = len(returns)
-            policy_loss = -(log_prob * advantage.detach()).sum()
-            value_loss = 0.5 * advantage.pow(2).sum()
-            entropy = -(policy * policy.log()).sum()
-            loss = policy_loss + config.value_weight * value_loss - config.entropy * entropy
+            terms = {"policy_loss": -(log_prob * advantage.detach()), "value_loss": 0.5 * advantage.pow(2),
+                     "entropy": -(policy * policy.log()).sum(1)}
+            loss = (terms["policy_loss"].sum() + config.value_weight * terms["value_loss"].sum()
+                    - config.entropy * terms["entropy"].sum())
             if merlin:
-                rc = room_loss(out["room_logits"], env_index, config.room_loss) * m
-                loss = loss + config.room_weight * rc
-                stats["rc_loss"] += rc.item() / m
-                stats["rc_correct"] += int((out["room_logits"].argmax(1) == env_index).sum())
-                stats["rc_total"] += n
+                rc = room_loss(out["room_logits"], env_index, config.room_loss, reduce=False)
+                loss = loss + config.room_weight * rc.sum()  # summed per sample, like the RL terms
+                terms["rc_loss"] = rc
+                terms["rc_correct"] = (out["room_logits"].argmax(1) == env_index).float()
             # 4. step: clip the gradient norm, update the shared weights with the shared statistics
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
@@ -224,14 +225,18 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
             for group in optimizer.param_groups:
                 group["lr"] = lr
             optimizer.step()
-            # 5. log
-            stats["policy_loss"] += policy_loss.item() / n
-            stats["value_loss"] += value_loss.item() / n
-            stats["entropy"] += entropy.item() / n
+            # 5. log, per environment
+            rooms_flat = rooms.reshape(-1)
+            counts = np.bincount(rooms_flat, minlength=len(environments))
+            for name, values in terms.items():
+                stats[name] += np.bincount(rooms_flat, weights=values.detach().numpy(), minlength=len(environments))
+            stats["samples"] += counts
             stats["updates"] += 1
             if stats["updates"] >= 20:
-                queue.put(("losses", int(rooms[0, 0]), dict(stats, lr=lr)))
-                stats = _fresh_stats()
+                for e in np.flatnonzero(stats["samples"]):
+                    queue.put(("losses", int(e), {name: float(stats[name][e]) for name in stats if name != "updates"}
+                               | {"lr": lr}))
+                stats = _fresh_stats(len(environments))
             for room_id, result in finished:
                 queue.put(("episode", int(room_id), dict(result, step=step)))
     except KeyboardInterrupt:
@@ -284,14 +289,16 @@ class _Tracker:
         rows = []
         for e, name in enumerate(self.names):
             loss = self.losses[e]
-            updates = max(1, loss.get("updates", 0))
-            rc = loss.get("rc_correct", 0) / loss["rc_total"] if loss.get("rc_total") else float("nan")
+            samples = loss.get("samples", 0)
+
+            def mean(key):  # per sample, over the interval; NaN where nothing was learnt on it
+                return loss.get(key, 0.0) / samples if samples else float("nan")
+
             rows.append({"step": step, "env": e, "env_name": name, "episodes": self.episodes[e],
                          "rolling_success": round(self.success(e), 4), "rolling_length": round(self.length(e), 2),
-                         "rc_accuracy": round(rc, 4), "policy_loss": loss.get("policy_loss", 0) / updates,
-                         "value_loss": loss.get("value_loss", 0) / updates, "entropy": loss.get("entropy", 0) / updates,
-                         "rc_loss": loss.get("rc_loss", 0) / updates, "lr": loss.get("lr", float("nan")),
-                         "steps_per_s": round(rate, 1)})
+                         "rc_accuracy": mean("rc_correct"), "policy_loss": mean("policy_loss"),
+                         "value_loss": mean("value_loss"), "entropy": mean("entropy"), "rc_loss": mean("rc_loss"),
+                         "lr": loss.get("lr", float("nan")), "steps_per_s": round(rate, 1)})
         self.losses = [dict() for _ in self.names]
         return rows
 

@@ -50,7 +50,8 @@ def corridor(tmp_path):
 
 
 def small(data, **kw):
-    values = dict(data=[str(p) for p in data], workers=2, image_size=40, feature_dim=64, hidden=64, max_steps=30,
+    values = dict(data=[str(p) for p in data], workers=2, envs_per_worker=4, image_size=40, feature_dim=64, hidden=64,
+                  max_steps=30,
                   log_every=2000, seed=0)
     values.update(kw)
     return TrainConfig(**values)
@@ -116,7 +117,7 @@ def test_bad_input(tmp_path, corridor):
 
 def test_config_file_and_cli_overrides(tmp_path, corridor):
     config = tmp_path / "train.toml"
-    config.write_text(f'data = ["{corridor}"]\nsteps = 500\nworkers = 1\nimage_size = 40\nfeature_dim = 32\n'
+    config.write_text(f'data = ["{corridor}"]\nsteps = 500\nworkers = 1\nenvs_per_worker = 2\nimage_size = 40\nfeature_dim = 32\n'
                       f'hidden = 32\nmodel = "zhu2017"\n')
     run = tmp_path / "run"
     result = CliRunner().invoke(main, ["train", "--config", str(config), "--out", str(run), "--steps", "600",
