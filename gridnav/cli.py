@@ -288,8 +288,18 @@ def import_real(folder, output, size, poses, calibration, blocked, occupancy, **
     run(config, echo=click.echo)
 
 
-TRAIN_OPTIONS = ("model", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max", "lr",
-                 "optimizer", "experts", "room_loss", "zhu_heads", "stop_at_convergence", "log_every")
+def _targets(value):
+    """'0,5,9;*;3' -> [[0, 5, 9], None, [3]]."""
+    if value is None:
+        return None
+    lists = []
+    for part in value.split(";"):
+        part = part.strip()
+        try:
+            lists.append(None if part in ("", "*") else [int(v) for v in part.split(",")])
+        except ValueError:
+            raise click.BadParameter(f"expected state numbers such as '0,5,9;3', got {value!r}") from None
+    return lists
 
 
 @main.command(context_settings={"ignore_unknown_options": False})
@@ -313,6 +323,8 @@ TRAIN_OPTIONS = ("model", "steps", "workers", "envs_per_worker", "seed", "image_
 @click.option("--experts", type=click.IntRange(0), help="MERLIN experts, 0 for one per environment [default: 0].")
 @click.option("--room-loss", type=click.Choice(["paper", "cross_entropy"]), help="[default: paper]")
 @click.option("--zhu-heads", type=click.Choice(["shared", "per-env"]), help="zhu2017 heads [default: shared].")
+@click.option("--targets", callback=lambda ctx, param, value: _targets(value),
+              help='Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any).')
 @click.option("--stop-at-convergence", is_flag=True, default=None, help="End when every environment has converged.")
 @click.option("--log-every", type=click.IntRange(1), help="Steps between metrics rows and checkpoints [default: 2000].")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")

@@ -79,3 +79,23 @@ def test_bad_input(tmp_path, two_files):
     assert env.environments[0].views.shape[0] == 4
     with pytest.raises(GridnavError, match="targets must be states"):
         GridNavEnv(two_files[:1], targets=[[999]])
+
+
+def test_files_of_different_image_sizes_are_resized(tmp_path):
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    write_grid(a, make_grid(size=12, seed=0, name="a"))
+    write_grid(b, make_grid(size=20, seed=1, name="b"))
+    env = GridNavEnv([a, b], image_size=16)
+    assert [e.views.shape[2:] for e in env.environments] == [(16, 16, 3), (16, 16, 3)]
+
+
+def test_a_file_with_a_single_state_is_refused(tmp_path):
+    from gridnav.dataset import Camera, GridWriter
+
+    path = tmp_path / "one.h5"
+    with GridWriter(path, env_name="one", source="sim", grid_step_m=0.5, cell=[[0, 0]], rotation=[0],
+                    pose=[[0, 0, 0]], next_state=[[-1, -1, 0, 0]], camera=Camera.pinhole(8, 8, 60, 0.2),
+                    num_views=1) as w:
+        w.write_views(0, np.zeros((1, 1, 8, 8, 3), np.uint8), np.zeros((1, 1, 3)))
+    with pytest.raises(GridnavError, match="only 1 state"):
+        GridNavEnv([path])

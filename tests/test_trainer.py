@@ -59,9 +59,12 @@ def small(data, **kw):
 
 def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
     run = tmp_path / "run"
-    summary = train(small([corridor], steps=12000, targets=[[13]]), run, progress=False, echo=lambda *_: None)
-    assert summary["steps"] >= 12000 and summary["episodes"][0] > 100
-    report = evaluate(run, episodes=50, greedy=True, seed=1)
+    # hogwild updates are not deterministic, so the budget is generous and training stops at convergence
+    summary = train(small([corridor], steps=60000, targets=[[13]], stop_at_convergence=True), run, progress=False,
+                    echo=lambda *_: None)
+    assert summary["converged"] is not None, summary
+    assert summary["converged"]["step"] <= summary["steps"] < 60000 and summary["episodes"][0] >= 100
+    report = evaluate(run, episodes=50, seed=1)
     assert report["overall"]["success_pct"] >= 90.0, report
     assert report["environments"][0]["rc_accuracy_pct"] == 100.0
     rows = (run / "metrics.csv").read_text().splitlines()
@@ -129,3 +132,17 @@ def test_config_file_and_cli_overrides(tmp_path, corridor):
     assert result.exit_code == 0, result.output
     assert "| corridor | 4 |" in result.output and (tmp_path / "ev.md").exists()
     assert json.loads((tmp_path / "ev.json").read_text())["overall"]["rc_accuracy_pct"] is None
+
+
+def test_targets_option_and_mismatched_evaluation(tmp_path, corridor):
+    run = tmp_path / "run"
+    result = CliRunner().invoke(main, ["train", "--data", str(corridor), "--out", str(run), "--steps", "400",
+                                       "--workers", "1", "--envs-per-worker", "2", "--image-size", "40",
+                                       "--targets", "13,14", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((run / "config.json").read_text())["targets"] == [[13, 14]]
+    result = CliRunner().invoke(main, ["train", "--data", str(corridor), "--out", str(tmp_path / "x"),
+                                       "--targets", "a;b"])
+    assert result.exit_code == 2 and "expected state numbers" in result.output
+    result = CliRunner().invoke(main, ["evaluate", str(run), "--data", str(corridor), str(corridor)])
+    assert result.exit_code == 1 and "trained on 1 environments but 2 files" in result.output
