@@ -154,8 +154,6 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
 
     observations, infos = zip(*(start(j) for j in range(len(slots))))
     observations, infos = list(observations), list(infos)
-    with torch.no_grad():
-        codes = model.encode_target(images(np.stack([o["target"] for o in observations])))
     stats = _fresh_stats(len(environments))
     m = len(slots)
     try:
@@ -170,8 +168,10 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
             truncated = np.zeros((t_max, m), dtype=bool)
             truncated_value = np.zeros((t_max, m))
             finished = []
-            # 1. rollout: t_max lockstep steps of every slot, without gradients
+            # 1. rollout: t_max lockstep steps of every slot, without gradients; the targets are
+            #    encoded once a rollout, with the weights of the moment
             with torch.no_grad():
+                codes = model.encode_target(images(np.stack([o["target"] for o in observations])))
                 for t in range(t_max):
                     for j, o in enumerate(observations):
                         currents[t, j], targets[t, j] = o["current"], o["target"]
