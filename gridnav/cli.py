@@ -375,6 +375,30 @@ def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
     click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
 
 
+@main.command("plot-policy")
+@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--data", required=True, type=existing_file, help="The grid file to draw.")
+@click.option("--target", required=True, type=click.IntRange(0), help="The target state.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), callback=_output_path,
+              help="The PNG [default: RUN/policy_<target>.png].")
+@click.option("--start", type=click.IntRange(0), help="Start of the example episode [default: farthest state].")
+@click.option("--greedy", is_flag=True, help="Take the most likely action in the example episode.")
+@click.option("--video", type=click.Path(path_type=Path), callback=_output_path,
+              help="Also write the episode as an MP4: current view | target view | map.")
+@click.option("--env-index", type=click.IntRange(0), help="Room label of the file [default: its training position].")
+@click.option("--seed", default=0, show_default=True, type=int)
+def plot_policy(run, data, target, output, start, greedy, video, env_index, seed):
+    """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
+    from merlin.plot_policy import policy_map, write_outputs
+
+    image, states, frames, reached = policy_map(run, data, target, start=start, greedy=greedy, seed=seed,
+                                                env_index=env_index)
+    output = output or run / f"policy_{target}.png"
+    write_outputs(image, frames, output, video)
+    click.echo(f"wrote {output}" + (f" and {video}" if video else "") + f": episode of {len(states) - 1} actions, "
+               + ("reached the target" if reached else "did not reach the target"))
+
+
 @main.command()
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
               show_default=True, help="Folder for the grid file and its preview.")

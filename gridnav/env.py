@@ -8,8 +8,8 @@ Spaces
 
 Episodes
     ``reset`` picks an environment (uniformly, or ``options={"env_index": i}``), a target
-    state (uniformly, or from ``targets``) and a start state with a finite shortest path of
-    at least one action to it. The episode *terminates* when the agent reaches the target
+    state (uniformly, from ``targets``, or ``options["target"]``) and a start state with a
+    finite shortest path of at least one action to it (or ``options["start"]``). The episode *terminates* when the agent reaches the target
     state (cell and rotation) and is *truncated* after ``max_steps`` (t_lm) actions.
 
 Reward, as in the paper: R = −p_stp·l − p_cr·n_cr + r_ter − p_ter, paid per step: −p_stp on
@@ -111,16 +111,23 @@ class GridNavEnv(gymnasium.Env):
         if not 0 <= index < len(self.environments):
             raise GridnavError(f"env_index {index} is not in 0..{len(self.environments) - 1}")
         env = self.environments[index]
-        for _ in range(1000):
-            target = int(env.targets[rng.integers(len(env.targets))])
-            distance = env.shortest_path[:, target]
-            starts = np.flatnonzero(distance > 0)
-            if len(starts):
-                break
+        if "target" in options:
+            target = int(options["target"])
+            starts = np.flatnonzero(env.shortest_path[:, target] > 0)
         else:
-            raise GridnavError(f"{env.name}: no start state can reach any of the targets")
+            for _ in range(1000):
+                target = int(env.targets[rng.integers(len(env.targets))])
+                starts = np.flatnonzero(env.shortest_path[:, target] > 0)
+                if len(starts):
+                    break
+        if not len(starts):
+            raise GridnavError(f"{env.name}: no start state can reach the target")
+        start = int(starts[rng.integers(len(starts))]) if "start" not in options else int(options["start"])
+        if env.shortest_path[start, target] <= 0:
+            raise GridnavError(f"{env.name}: state {start} cannot reach target {target} (or is the target)")
+        distance = env.shortest_path[:, target]
         self._index, self._env = index, env
-        self._target, self._state = target, int(starts[rng.integers(len(starts))])
+        self._target, self._state = target, start
         self._steps, self._collisions = 0, 0
         self._optimal = int(distance[self._state])
         return self._observation(), self._info()

@@ -20,14 +20,24 @@ from gridnav.errors import GridnavError
 from .trainer import build_model, images, load_checkpoint
 
 
-def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed: int = 0,
-             max_steps: int | None = None) -> dict:
-    """Evaluate the checkpoint in ``run`` on ``data`` (default: its training files)."""
-    from gridnav.env import GridNavEnv, Rewards
+def load_run(run):
+    """(config, model in eval mode, step) of the checkpoint in a run folder."""
     from merlin.config import config_from_dict
 
     checkpoint = load_checkpoint(run)
     config = config_from_dict(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
+    model = build_model(config, len(config.data))
+    model.load_state_dict(checkpoint["model"])
+    model.eval()
+    return config, model, int(checkpoint["step"])
+
+
+def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed: int = 0,
+             max_steps: int | None = None) -> dict:
+    """Evaluate the checkpoint in ``run`` on ``data`` (default: its training files)."""
+    from gridnav.env import GridNavEnv, Rewards
+
+    config, model, step = load_run(run)
     data = list(data or config.data)
     if len(data) != len(config.data):
         raise GridnavError(f"{run} was trained on {len(config.data)} environments but {len(data)} files were given; "
@@ -36,9 +46,6 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     torch.set_num_threads(1)
     env = GridNavEnv(data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
                      rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=config.targets)
-    model = build_model(config, len(data))
-    model.load_state_dict(checkpoint["model"])
-    model.eval()
     n_envs = len(data)
     per_env = [episodes // n_envs + (1 if e < episodes % n_envs else 0) for e in range(n_envs)]
     rng = np.random.default_rng(seed)
@@ -76,7 +83,7 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     rc = [r["rc_accuracy_pct"] for r in results if r["rc_accuracy_pct"] is not None]
     overall.update(env="overall", file="", episodes=int(sum(per_env)),
                    rc_accuracy_pct=float(np.mean(rc)) if rc else None)
-    return {"run": str(run), "model": config.model, "steps": int(checkpoint["step"]), "greedy": greedy, "seed": seed,
+    return {"run": str(run), "model": config.model, "steps": step, "greedy": greedy, "seed": seed,
             "max_steps": max_steps or config.max_steps, "environments": results, "overall": overall}
 
 

@@ -10,7 +10,8 @@ from click.testing import CliRunner
 
 from gridnav.cli import main
 
-COMMANDS = ["info", "validate", "preview", "export", "import-zhu"]
+COMMANDS = ["info", "validate", "preview", "export", "import-zhu", "render-scene", "merge", "import-real", "train",
+            "evaluate", "plot-policy", "demo"]
 
 
 def run(*args):

@@ -1,0 +1,138 @@
+"""``gridnav plot-policy``: where a trained policy sends the agent, as in the paper's Figure 3.
+
+Over the top-down map of one grid file, each cell gets an arrow: the policy's expected
+move from that cell toward the fixed target, averaged over the cell's four rotations (for
+rotation r, P(forward) along heading r plus P(backward) against it), drawn with its
+length. The target cell is ringed, with a tick for its heading, and one complete example
+episode from ``start`` (default: the state farthest from the target) is drawn as a path.
+Optionally the episode is written as an MP4 video, frame by frame: current view | target
+view | map with the agent.
+"""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from gridnav.errors import GridnavError
+from gridnav.schema import BACKWARD, FORWARD, HEADINGS
+
+from .evaluate import load_run
+from .trainer import images
+
+ARROW = (200, 60, 20)
+PATH = (30, 30, 220)
+TARGET = (20, 160, 20)
+
+
+def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool = False, seed: int = 0,
+               env_index: int | None = None, cell_px: int | None = None):
+    """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
+    from gridnav.dataset import GridFile
+    from gridnav.env import GridNavEnv, Rewards
+    from gridnav.preview import _map
+
+    config, model, _ = load_run(run)
+    data = Path(data)
+    if env_index is None:  # the room label: the file's position in the training data, else 0
+        names = [Path(p).resolve() for p in config.data]
+        env_index = names.index(data.resolve()) if data.resolve() in names else 0
+    env = GridNavEnv([data], image_size=config.image_size, max_steps=config.max_steps,
+                     rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter))
+    grid = env.environments[0]
+    n = len(grid.next_state)
+    if not 0 <= target < n:
+        raise GridnavError(f"{data}: --target must be a state in 0..{n - 1}, got {target}")
+    room = torch.tensor([env_index])
+    with GridFile(data) as f:
+        cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
+        px = cell_px or int(np.clip(480 // (int((cell.max(0) - cell.min(0)).max()) + 3), 12, 64))
+        image = _map(f, px)
+    lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
+
+    def centre(c):
+        return int((c[0] - lo[0] + 0.5) * px), int((hi[1] - c[1] + 0.5) * px)
+
+    # policies of every state toward the target (view 0 as the current view)
+    with torch.no_grad():
+        code = model.encode_target(images(grid.views[target, 0][None]))
+        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]), env_index=room.expand(len(grid.views[s:s + 64])),
+                                         target_code=code)["policy"] for s in range(0, n, 64)]).numpy()
+    move = (probabilities[:, FORWARD, None] - probabilities[:, BACKWARD, None]) * HEADINGS[rotation]
+    for c in np.unique(cell, axis=0):
+        states = np.flatnonzero((cell == c).all(axis=1))
+        vector = move[states].mean(axis=0)
+        (u, v) = centre(c)
+        tip = (int(u + vector[0] * px * 0.9), int(v - vector[1] * px * 0.9))
+        if np.hypot(*vector) > 0.05:
+            cv2.arrowedLine(image, (u, v), tip, ARROW, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
+    tu, tv = centre(cell[target])
+    cv2.circle(image, (tu, tv), px // 2 - 2, TARGET, max(2, px // 10))
+    h = HEADINGS[rotation[target]]
+    cv2.line(image, (tu, tv), (int(tu + h[0] * px * 0.45), int(tv - h[1] * px * 0.45)), TARGET, max(2, px // 10))
+
+    # one example episode
+    distance = np.asarray(grid.shortest_path[:, target])
+    if start is None:
+        start = int(np.argmax(np.where(distance > 0, distance, -1)))
+    if not 0 <= start < n or distance[start] <= 0:
+        raise GridnavError(f"{data}: --start must be a state that can reach the target, got {start}")
+    obs, info = env.reset(seed=seed, options={"env_index": 0, "target": target, "start": start})
+    states, frames = [start], []
+    rng = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        while True:
+            frames.append((obs["current"], obs["target"]))
+            policy = model(images(obs["current"][None]), env_index=room, target_code=code)["policy"][0]
+            action = int(policy.argmax()) if greedy else int(torch.multinomial(policy, 1, generator=rng))
+            obs, _, terminated, truncated, info = env.step(action)
+            states.append(info["state"])
+            if terminated or truncated:
+                frames.append((obs["current"], obs["target"]))
+                break
+    points = [centre(cell[s]) for s in states]
+    for a, b in zip(points, points[1:]):
+        cv2.line(image, a, b, PATH, max(2, px // 10), cv2.LINE_AA)
+    cv2.circle(image, points[0], max(3, px // 6), PATH, -1)
+    outcome = "reached" if terminated else "not reached"
+    legend = (f"target state {target}; episode from state {start}: {len(states) - 1} actions, {outcome} "
+              f"(shortest {int(distance[start])})")
+    canvas = np.full((image.shape[0] + 30, max(image.shape[1], 560), 3), 255, np.uint8)
+    canvas[30:, :image.shape[1]] = image
+    cv2.putText(canvas, legend, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (30, 30, 30), 1, cv2.LINE_AA)
+    video = [_frame(current, target_view, image, centre(cell[s]), px) for (current, target_view), s in zip(frames, states)]
+    return canvas, states, video, bool(terminated)
+
+
+def _frame(current, target, image, agent, px):
+    """current view | target view | map with the agent, as one BGR frame."""
+    h = image.shape[0]
+    views = [cv2.resize(cv2.cvtColor(v, cv2.COLOR_RGB2BGR), (h, h), interpolation=cv2.INTER_NEAREST)
+             for v in (current, target)]
+    board = image.copy()
+    cv2.circle(board, agent, max(4, px // 4), (0, 200, 255), -1)
+    frame = np.hstack(views + [board])
+    return frame[: frame.shape[0] // 2 * 2, : frame.shape[1] // 2 * 2]  # even sizes for the codec
+
+
+def write_outputs(image, video, out: Path, video_path: Path | None, fps: int = 4):
+    """The PNG and, if asked, the MP4, each written atomically."""
+    from gridnav.dataset import atomic_output
+
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise GridnavError(f"{out}: OpenCV could not encode the plot as PNG")
+    with atomic_output(out) as tmp:
+        tmp.write_bytes(data.tobytes())
+    if video_path is not None:
+        with atomic_output(video_path) as tmp:
+            path = tmp.with_suffix(".mp4")
+            height, width = video[0].shape[:2]
+            writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+            if not writer.isOpened():
+                raise GridnavError(f"{video_path}: OpenCV cannot write MP4 video here (no mp4v encoder)")
+            for frame in video:
+                writer.write(frame)
+            writer.release()
+            path.replace(tmp)
