@@ -375,6 +375,43 @@ def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
     click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
 
 
+@main.group()
+def experiment():
+    """The paper's experiments on grid files."""
+
+
+@experiment.command("table")
+@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="[FILES]...")
+@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Grid files, one environment each: --data A.h5 B.h5 ...")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
+@click.option("--config", "config_file", type=existing_file, help="Training options from a TOML, YAML or JSON file.")
+@click.option("--steps", type=click.IntRange(1), help="Env steps per model and seed [default: the trainer's, 100000].")
+@click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
+@click.option("--seed", type=int, help="First seed [default: 0].")
+@click.option("--workers", type=click.IntRange(1, 256), help="A3C workers per run [default: 2].")
+@click.option("--envs-per-worker", type=click.IntRange(1, 256))
+@click.option("--image-size", type=click.IntRange(36, 512))
+@click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
+              help="Evaluation episodes per model and seed, split over the environments.")
+def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):
+    """Train Expert_1..n, the Joint Expert and MERLIN, evaluate each everywhere, tabulate."""
+    from merlin.config import config_from_dict, read_config_file
+    from merlin.experiment import run_table
+
+    files = [str(p) for p in (*data, *more_data)]
+    if len(files) < 2:
+        raise click.UsageError("pass at least two grid files: --data A.h5 B.h5 ...")
+    values = read_config_file(config_file) if config_file else {}
+    values.update({k: v for k, v in options.items() if v is not None})
+    values["data"] = files
+    base = config_from_dict(values, str(config_file or "the command line"))
+    base.check()
+    run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+
+
 @main.command("plot-policy")
 @click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--data", required=True, type=existing_file, help="The grid file to draw.")

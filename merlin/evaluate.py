@@ -6,7 +6,9 @@ success · shortest / max(length, shortest)), and for MERLIN the room classifier
 over every step. Episodes are split equally across the environments; the i-th file is
 taken to be the i-th training environment (its room label, and its fixed targets when the
 run was trained with ``targets``), so files other than the training files, such as a
-noisier rendering of the same scenes, are evaluated in order.
+noisier rendering of the same scenes, are evaluated in order. A zhu2017 model with one
+shared head uses no environment label and can be evaluated on any number of files (an
+Expert_i on every environment, as in the paper's tables).
 """
 
 import json
@@ -39,13 +41,15 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
 
     config, model, step = load_run(run)
     data = list(data or config.data)
-    if len(data) != len(config.data):
+    labelled = config.model == "merlin" or config.zhu_heads == "per-env"  # uses the environment index
+    if labelled and len(data) != len(config.data):
         raise GridnavError(f"{run} was trained on {len(config.data)} environments but {len(data)} files were given; "
                            f"pass one file per training environment, in the training order")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
+    targets = config.targets if len(data) == len(config.data) else None
     env = GridNavEnv(data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
-                     rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=config.targets)
+                     rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=targets)
     n_envs = len(data)
     per_env = [episodes // n_envs + (1 if e < episodes % n_envs else 0) for e in range(n_envs)]
     rng = np.random.default_rng(seed)

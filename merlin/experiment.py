@@ -1,0 +1,185 @@
+"""``gridnav experiment table``: the paper's Tables 1 and 2 on any set of grid files.
+
+Models, each trained with the same budget (``steps`` env steps) and the same seeds:
+Expert_i (zhu2017 on environment i alone), the Joint Expert (zhu2017 on all environments)
+and MERLIN (on all). Each is evaluated on every environment. The table gives, per model,
+the average episode length on each environment and overall, the average reach-goal %
+over the environments, the room classifier's accuracy (MERLIN) and the convergence step;
+with several seeds, mean ± std over seeds. Written as ``table.md``, ``table.csv`` and
+``table.json``, with the learning curves (rolling success, averaged over the environments a
+model trains on, against env steps) in ``curves.png``. Finished runs are kept under
+``runs/`` and reused when the table is made again with the same options.
+"""
+
+import csv
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .config import TrainConfig
+
+
+def models_for(files) -> list[tuple[str, str, list]]:
+    """(label, model, training files) of every model in the table."""
+    rows = [(f"Expert_{i + 1}", "zhu2017", [f]) for i, f in enumerate(files)]
+    rows.append(("Joint Expert", "zhu2017", list(files)))
+    rows.append(("MERLIN", "merlin", list(files)))
+    return rows
+
+
+def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, echo=print) -> dict:
+    """Train, evaluate and tabulate every model (see the module docstring)."""
+    from .evaluate import evaluate
+    from .trainer import train
+
+    out = Path(out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    files = [str(f) for f in files]
+    results = []
+    for label, model, data in models_for(files):
+        for seed in range(base.seed, base.seed + seeds):
+            run = out / "runs" / f"{label.replace(' ', '_').lower()}_seed{seed}"
+            config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared")
+            if not _finished(run, config):
+                if run.exists():
+                    import shutil
+
+                    shutil.rmtree(run)
+                echo(f"training {label}, seed {seed}: {config.steps} steps on {len(data)} environment(s)")
+                train(config, run, progress=False, echo=echo)
+            summary = json.loads((run / "summary.json").read_text())
+            report = evaluate(run, files, episodes=episodes, seed=seed)
+            results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
+    table = _tabulate(files, results)
+    _write(out, table, results)
+    _curves(out / "curves.png", results)
+    echo((out / "table.md").read_text())
+    return table
+
+
+def _finished(run: Path, config: TrainConfig) -> bool:
+    try:
+        saved = json.loads((run / "config.json").read_text())
+        summary = json.loads((run / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return saved == config.to_dict() and summary["steps"] >= config.steps
+
+
+def _tabulate(files, results) -> dict:
+    names = [r["evaluation"]["environments"][i]["env"] for r in results[:1] for i in range(len(files))]
+    rows = []
+    for label in dict.fromkeys(r["label"] for r in results):
+        mine = [r for r in results if r["label"] == label]
+
+        def stat(values):
+            values = [v for v in values if v is not None]
+            if not values:
+                return None
+            return {"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)}
+
+        envs = [stat([r["evaluation"]["environments"][i]["episode_length"] for r in mine]) for i in range(len(files))]
+        converged = [r["summary"]["converged"]["step"] if r["summary"]["converged"] else None for r in mine]
+        rows.append({
+            "model": label,
+            "episode_length": dict(zip(names, envs)),
+            "overall_episode_length": stat([r["evaluation"]["overall"]["episode_length"] for r in mine]),
+            "success_pct": stat([r["evaluation"]["overall"]["success_pct"] for r in mine]),
+            "spl": stat([r["evaluation"]["overall"]["spl"] for r in mine]),
+            "rc_accuracy_pct": stat([r["evaluation"]["overall"]["rc_accuracy_pct"] for r in mine]),
+            "converge_step": stat(converged),
+            "converged_runs": sum(c is not None for c in converged),
+            "seeds": len(mine),
+        })
+    return {"environments": names, "files": list(files), "rows": rows}
+
+
+def _text(value, digits=2) -> str:
+    if value is None:
+        return "–"
+    if value["n"] > 1:
+        return f"{value['mean']:.{digits}f} ± {value['std']:.{digits}f}"
+    return f"{value['mean']:.{digits}f}"
+
+
+def _write(out: Path, table: dict, results):
+    from gridnav.dataset import atomic_output
+
+    names = table["environments"]
+    header = ["model"] + [f"{n} ep. length" for n in names] + ["avg. ep. length", "reach goal %", "SPL",
+                                                               "RC accuracy %", "converge step"]
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    csv_rows = []
+    for row in table["rows"]:
+        converge = row["converge_step"]
+        converge_text = _text(converge, 0) + ("" if row["converged_runs"] == row["seeds"] else
+                                              f" ({row['converged_runs']}/{row['seeds']} runs)")
+        if converge is None:
+            converge_text = "not converged"
+        cells = ([row["model"]] + [_text(row["episode_length"][n]) for n in names]
+                 + [_text(row["overall_episode_length"]), _text(row["success_pct"], 1), _text(row["spl"], 3),
+                    _text(row["rc_accuracy_pct"], 1), converge_text])
+        lines.append("| " + " | ".join(cells) + " |")
+        csv_rows.append(dict(zip(header, cells)))
+    steps = results[0]["summary"]["steps"] if results else 0
+    seeds = table["rows"][0]["seeds"] if table["rows"] else 0
+    note = (f"Each model trained for {steps} env steps per run, {seeds} seed(s); evaluated on every environment "
+            f"({results[0]['evaluation']['overall']['episodes'] if results else 0} episodes per model and seed, "
+            f"sampled actions). Converge step: the first step at which every training environment's rolling "
+            f"success over 100 episodes reached 99%.")
+    with atomic_output(out / "table.md") as tmp:
+        tmp.write_text(note + "\n\n" + "\n".join(lines) + "\n")
+    with atomic_output(out / "table.csv") as tmp:
+        with open(tmp, "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=header)
+            writer.writeheader()
+            writer.writerows(csv_rows)
+    with atomic_output(out / "table.json") as tmp:
+        tmp.write_text(json.dumps(table, indent=2))
+
+
+def _curves(path: Path, results):
+    """Rolling success (mean over a model's training environments) against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from gridnav.dataset import atomic_output
+
+    figure, axes = plt.subplots(figsize=(7, 4.2))
+    for label in dict.fromkeys(r["label"] for r in results):
+        for k, r in enumerate(x for x in results if x["label"] == label):
+            steps, success = _curve(Path(r["run"]) / "metrics.csv")
+            axes.plot(steps, success, label=label if k == 0 else None,
+                      color=_colour(label), alpha=0.9 if k == 0 else 0.5)
+    axes.set_xlabel("env steps")
+    axes.set_ylabel("rolling success (last 100 episodes)")
+    axes.set_ylim(0, 1.02)
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    with atomic_output(path) as tmp:
+        figure.savefig(tmp, format="png", dpi=120)
+    plt.close(figure)
+
+
+def _curve(metrics: Path):
+    by_step = {}
+    with open(metrics, newline="") as stream:
+        for row in csv.DictReader(stream):
+            by_step.setdefault(int(row["step"]), []).append(float(row["rolling_success"]))
+    steps = sorted(by_step)
+    return steps, [float(np.mean(by_step[s])) for s in steps]
+
+
+def _colour(label: str):
+    """MERLIN red, the Joint Expert blue, the Expert_i in distinct greys."""
+    if label == "MERLIN":
+        return "tab:red"
+    if label == "Joint Expert":
+        return "tab:blue"
+    index = int(label.split("_")[1]) - 1
+    return str(0.25 + 0.5 * (index % 4) / 3)
