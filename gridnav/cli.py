@@ -412,6 +412,37 @@ def experiment_table(more_data, data, out, config_file, seeds, episodes, **optio
     run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
 
 
+@experiment.command("noise")
+@click.argument("scenes", nargs=-1, required=True, type=existing_file)
+@click.option("--merlin", "merlin_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A MERLIN run trained on these scenes, in this order.")
+@click.option("--joint", "joint_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A Joint Expert (zhu2017) run trained on these scenes, in this order.")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
+@click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True,
+              help="Noise ratios ρ (fractions of the grid step), comma-separated.")
+@click.option("--samples", default=50, show_default=True, type=click.IntRange(2), help="Views per state.")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
+@click.option("--max-steps", type=click.IntRange(1), help="A tighter time limit [default: the runs'].")
+@click.option("--size", default=64, show_default=True, type=click.IntRange(8, 1024), help="Render size (square).")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Rendering processes.")
+@click.option("--seed", default=0, show_default=True, type=int)
+def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episodes, max_steps, size, workers, seed):
+    """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4)."""
+    from merlin.experiment import run_noise
+
+    runs = {label: run for label, run in (("MERLIN", merlin_run), ("Joint Expert", joint_run)) if run}
+    if not runs:
+        raise click.UsageError("pass --merlin RUN and/or --joint RUN (runs trained on the scenes, in order)")
+    try:
+        levels = [float(v) for v in ratios.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"expected numbers such as 0,0.5,1, got {ratios!r}", param_hint="--ratios") from None
+    run_noise(list(scenes), runs, out, ratios=levels, samples=samples, episodes=episodes, max_steps=max_steps,
+              size=size, workers=workers, seed=seed, echo=click.echo)
+    click.echo(f"wrote {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
+
+
 @main.command("plot-policy")
 @click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--data", required=True, type=existing_file, help="The grid file to draw.")

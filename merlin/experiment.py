@@ -183,3 +183,74 @@ def _colour(label: str):
         return "tab:blue"
     index = int(label.split("_")[1]) - 1
     return str(0.25 + 0.5 * (index % 4) / 3)
+
+
+def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0), samples: int = 50,
+              episodes: int = 1000, max_steps: int | None = None, size: int = 64, workers: int = 1, seed: int = 0,
+              echo=print) -> dict:
+    """Success rate against uniform position noise, as in the paper's Figure 4.
+
+    At each ratio ρ every scene is rendered with ``samples`` views per state whose x, y
+    offsets are uniform in ±ρ·α (view 0 stays nominal; the environment draws a random view
+    each step), and each run in ``runs`` (label -> run folder, trained on the scenes in the
+    same order) is evaluated on the renders. Renders are cached under ``REPORT/renders/``.
+    Writes ``noise.csv``, ``noise.json`` and ``noise.png``.
+    """
+    from gridnav.dataset import atomic_output
+    from gridnav.render_scene import RenderConfig, render_scene
+
+    from .evaluate import evaluate
+
+    out = Path(out)
+    renders = out / "renders"
+    renders.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for ratio in ratios:
+        files = []
+        for scene in scenes:
+            path = renders / f"{Path(scene).stem}_uniform{ratio:g}_k{samples}.h5"
+            if not path.exists():
+                render_scene(RenderConfig(scene=str(scene), output=str(path), width=size, height=size,
+                                          samples=samples, noise="uniform", noise_ratio=ratio, seed=seed,
+                                          workers=workers), progress=False, echo=echo)
+            files.append(str(path))
+        for label, run in runs.items():
+            report = evaluate(run, files, episodes=episodes, seed=seed, max_steps=max_steps)
+            rows.append({"ratio": ratio, "model": label, "success_pct": report["overall"]["success_pct"],
+                         "episode_length": report["overall"]["episode_length"], "spl": report["overall"]["spl"],
+                         "episodes": report["overall"]["episodes"], "max_steps": report["max_steps"]})
+            echo(f"noise ratio {ratio:g}: {label} {report['overall']['success_pct']:.1f}% success")
+    with atomic_output(out / "noise.json") as tmp:
+        tmp.write_text(json.dumps({"scenes": [str(s) for s in scenes], "runs": {k: str(v) for k, v in runs.items()},
+                                   "samples": samples, "rows": rows}, indent=2))
+    with atomic_output(out / "noise.csv") as tmp:
+        with open(tmp, "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    _noise_plot(out / "noise.png", rows)
+    return {"rows": rows}
+
+
+def _noise_plot(path: Path, rows):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from gridnav.dataset import atomic_output
+
+    figure, axes = plt.subplots(figsize=(6, 4))
+    for label in dict.fromkeys(r["model"] for r in rows):
+        mine = [r for r in rows if r["model"] == label]
+        axes.plot([100 * r["ratio"] for r in mine], [r["success_pct"] for r in mine], marker="o", label=label,
+                  color=_colour(label) if label in ("MERLIN", "Joint Expert") else None)
+    axes.set_xlabel("uniform position noise (% of the grid step)")
+    axes.set_ylabel("success %")
+    axes.set_ylim(0, 102)
+    axes.grid(alpha=0.3)
+    axes.legend()
+    figure.tight_layout()
+    with atomic_output(path) as tmp:
+        figure.savefig(tmp, format="png", dpi=120)
+    plt.close(figure)

@@ -44,3 +44,39 @@ def test_experiment_table(tmp_path):
 def test_experiment_table_needs_two_files(tmp_path, grid_file):
     result = CliRunner().invoke(main, ["experiment", "table", "--data", str(grid_file), "--out", str(tmp_path / "r")])
     assert result.exit_code == 2 and "at least two" in result.output
+
+
+def test_experiment_noise(tmp_path):
+    from scenes import ROOM, write_scene
+
+    from merlin.config import TrainConfig
+    from merlin.trainer import train
+
+    scenes = [write_scene(tmp_path, ROOM, "a.xml"), write_scene(tmp_path, ROOM.replace("1 0 0 1", "0 1 1 1"), "b.xml")]
+    files = []
+    for scene in scenes:
+        out = tmp_path / f"{scene.stem}.h5"
+        assert CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(out), "--size", "40x40",
+                                         "--samples", "1", "--no-progress"]).exit_code == 0
+        files.append(str(out))
+    runs = {}
+    for model in ("merlin", "zhu2017"):
+        runs[model] = tmp_path / model
+        train(TrainConfig(data=files, model=model, steps=300, workers=1, envs_per_worker=2, image_size=40,
+                          feature_dim=32, hidden=32, max_steps=20), runs[model], progress=False, echo=lambda *_: None)
+    out = tmp_path / "noise"
+    result = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
+                                       "--joint", str(runs["zhu2017"]), "--out", str(out), "--ratios", "0,1",
+                                       "--samples", "3", "--episodes", "6", "--size", "40", "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    rows = json.loads((out / "noise.json").read_text())["rows"]
+    assert [(r["ratio"], r["model"]) for r in rows] == [(0.0, "MERLIN"), (0.0, "Joint Expert"), (1.0, "MERLIN"),
+                                                         (1.0, "Joint Expert")]
+    assert all(r["episodes"] == 6 for r in rows)
+    assert cv2.imread(str(out / "noise.png")) is not None
+    # the renders use uniform noise of the requested ratio and the requested number of views
+    import h5py
+
+    with h5py.File(out / "renders" / "a_uniform1_k3.h5") as f:
+        assert f["noise"].attrs["model"] == "uniform" and f["noise"].attrs["ratio"] == 1.0
+        assert f["observations/rgb"].shape[1] == 3
