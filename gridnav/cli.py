@@ -468,23 +468,45 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
 
 
 @main.command()
-@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
-              show_default=True, help="Folder for the grid file and its preview.")
-@click.option("--scene", type=click.Path(dir_okay=False, path_type=Path), help="Scene [default: scenes/kitchen.xml].")
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
+              show_default=True, help="Folder for the rendered files.")
+@click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
 @click.option("--size", type=click.IntRange(8, 1024), default=64, show_default=True, help="View size in pixels.")
-@click.option("--samples", type=click.IntRange(1, 64), default=3, show_default=True, help="Views per state.")
-@click.option("--workers", type=click.IntRange(1, 64), default=1, show_default=True, help="Rendering processes.")
+@click.option("--samples", type=click.IntRange(1, 1000), default=5, show_default=True, help="Views per state.")
+@click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Rendering processes.")
 @click.option("--seed", type=int, default=0, show_default=True)
-def demo(out, scene, size, samples, workers, seed):
-    """The main job on bundled defaults: render a bundled scene, validate and preview it."""
+def data(out, scenes, size, samples, workers, seed):
+    """Render the bundled scenes at their defaults (skipped when up to date)."""
+    from .bundled import PAPER_SCENES, render_bundled
+
+    render_bundled(out, scenes or PAPER_SCENES, size=size, samples=samples, workers=workers, seed=seed,
+                   echo=click.echo)
+
+
+@main.command()
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
+              show_default=True, help="Folder for the run (OUT/merlin, replaced each time) and the preview.")
+@click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
+              show_default=True, help="Folder of the rendered scenes (reused when up to date).")
+@click.option("--quick", is_flag=True, help="A few minutes: 150,000 steps and 3 views per state.")
+@click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
+@click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,500,000; 150,000 with --quick].")
+@click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
+@click.option("--size", type=click.IntRange(8, 1024), help="Render size [default: 64].")
+@click.option("--image-size", type=click.IntRange(36, 512), help="Model input size [default: 64].")
+@click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000].")
+@click.option("--workers", type=click.IntRange(1, 64), help="Processes [default: 2].")
+@click.option("--seed", type=int, help="[default: 0]")
+def demo(out, data_dir, quick, scenes, **options):
+    """The main job on bundled defaults: render the paper's four rooms, train MERLIN, evaluate."""
     from .demo import DemoConfig, run_demo
 
-    config = DemoConfig(out=out, size=size, samples=samples, workers=workers, seed=seed)
-    if scene is not None:
-        config.scene = scene
-    facts = run_demo(config, echo=click.echo)
-    click.echo(json.dumps({k: facts[k] for k in ("env_name", "states", "cells", "views_per_state",
-                                                 "grid_step_m", "file_size_bytes")}))
+    changes = {k: v for k, v in options.items() if v is not None}
+    changes.update(out=out, data=data_dir)
+    if scenes:
+        changes["scenes"] = list(scenes)
+    config = DemoConfig.quick(**changes) if quick else DemoConfig(**changes)
+    run_demo(config, echo=click.echo)
 
 
 if __name__ == "__main__":

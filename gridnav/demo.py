@@ -1,18 +1,22 @@
-"""``gridnav demo``: the main job on bundled defaults, end to end on this machine.
+"""``gridnav demo``: the main job on bundled defaults: render → train MERLIN → evaluate.
 
-It renders a bundled MuJoCo scene (``scenes/kitchen.xml`` by default) into a grid file at
-the scene's default grid step (free space from the scene's collision geometry, noisy views
-rendered headlessly, the file written atomically), validates the file, and draws its
-preview. Later issues extend this job to render → train → evaluate.
+1. The paper's four simulated rooms (kitchen, living room, bathroom, tiny bathroom) are
+   rendered at their defaults into ``data/`` (64x64, 5 views per state; skipped when the
+   files are up to date, see :mod:`gridnav.bundled`).
+2. MERLIN is trained on the four with multi-process A3C into ``OUT/merlin`` (replaced
+   when the demo runs again).
+3. The run is evaluated on the four rooms and the result table printed and saved as
+   ``OUT/merlin/evaluation.md`` and ``.json``; a preview of the kitchen is drawn.
+
+The default budget (1,500,000 env steps) takes about 20 minutes on 2 CPU cores;
+``--quick`` (150,000 steps, 3 views per state) a few minutes.
 """
 
-from dataclasses import dataclass
+import shutil
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import GridnavError
-
-#: The scenes bundled with a source checkout of gridnav.
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+from .bundled import PAPER_SCENES
 
 
 @dataclass
@@ -20,33 +24,43 @@ class DemoConfig:
     """Options of ``gridnav demo`` (one source of defaults)."""
 
     out: Path = Path("runs/demo")
-    scene: Path = SCENES / "kitchen.xml"
+    data: Path = Path("data")
+    scenes: list = field(default_factory=lambda: list(PAPER_SCENES))
     size: int = 64
-    samples: int = 3
-    workers: int = 1
+    samples: int = 5
+    steps: int = 1_500_000
+    workers: int = 2
+    episodes: int = 1000
+    image_size: int = 64
     seed: int = 0
+
+    @classmethod
+    def quick(cls, **changes):
+        return cls(**{"steps": 150_000, "samples": 3, **changes})
 
 
 def run_demo(config: DemoConfig, echo=print) -> dict:
-    """Render, validate and preview the demo grid; returns the file's summary."""
-    from .preview import write_preview
-    from .render_scene import RenderConfig, render_scene
-    from .summary import summary
-    from .validate import validate
+    """Render, train, evaluate; returns the evaluation report."""
+    from merlin.config import TrainConfig
+    from merlin.evaluate import evaluate, markdown_table, write_report
+    from merlin.trainer import train
 
-    scene = Path(config.scene)
-    if not scene.is_file():
-        raise GridnavError(f"{scene}: the bundled scene is missing; run gridnav demo from a source checkout "
-                           f"of gridnav (pip install -e .) or pass --scene")
+    from .bundled import render_bundled
+    from .preview import write_preview
+
+    files = render_bundled(config.data, config.scenes, size=config.size, samples=config.samples,
+                           workers=config.workers, seed=config.seed, echo=echo)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / f"{scene.stem}.h5"
-    render_scene(RenderConfig(scene=str(scene), output=str(path), width=config.size, height=config.size,
-                              samples=config.samples, workers=config.workers, seed=config.seed), echo=echo)
-    problems = validate(path)
-    if problems:
-        raise GridnavError(f"{path}: the demo wrote an invalid file: {problems[0]}")
-    preview = out / f"{scene.stem}_preview.png"
-    write_preview(path, preview)
-    echo(f"{path}: valid; preview in {preview}")
-    return summary(path)
+    write_preview(files[0], out / f"{files[0].stem}_preview.png")
+    run = out / "merlin"
+    if run.exists():
+        shutil.rmtree(run)  # the demo's own run folder: a fresh run each time
+    train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
+                      image_size=config.image_size, seed=config.seed, log_every=max(2000, config.steps // 20)),
+          run, echo=echo)
+    report = evaluate(run, episodes=config.episodes, seed=config.seed)
+    write_report(report, run / "evaluation")
+    echo(markdown_table(report))
+    echo(f"wrote {run / 'evaluation.md'}, {run / 'evaluation.json'} and {out / (files[0].stem + '_preview.png')}")
+    return report

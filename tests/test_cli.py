@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from gridnav.cli import main
 
 COMMANDS = ["info", "validate", "preview", "export", "import-zhu", "render-scene", "merge", "import-real", "train",
-            "evaluate", "plot-policy", "demo"]
+            "evaluate", "plot-policy", "demo", "data", "experiment"]
 
 
 def run(*args):

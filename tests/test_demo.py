@@ -7,21 +7,32 @@ from gridnav.cli import main
 from gridnav.validate import validate
 
 
-def test_demo_renders_a_bundled_scene(tmp_path):
-    out = tmp_path / "demo"
-    result = CliRunner().invoke(main, ["demo", "-o", str(out), "--size", "16", "--samples", "2"])
+def test_demo_renders_trains_and_evaluates(tmp_path):
+    out, data = tmp_path / "demo", tmp_path / "data"
+    args = ["demo", "-o", str(out), "--data", str(data), "--scenes", "tiny_bathroom", "--scenes", "bathroom",
+            "--size", "40", "--samples", "2", "--image-size", "40", "--steps", "600", "--episodes", "8",
+            "--workers", "1"]
+    result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
-    path = out / "kitchen.h5"
-    assert validate(path) == []
-    assert (out / "kitchen_preview.png").stat().st_size > 0
-    facts = json.loads(result.output.strip().splitlines()[-1])
-    assert facts["env_name"] == "kitchen" and facts["views_per_state"] == 2 and facts["cells"] >= 20
-    with h5py.File(path) as f:
-        assert f["observations/rgb"].shape[1:] == (2, 16, 16, 3)
-        assert f["observations/rgb"][()].std() > 10  # real renders, not blank images
-        assert json.loads(f.attrs["provenance"])["gl_backend"] in ("egl", "osmesa")
+    for name in ("tiny_bathroom", "bathroom"):
+        assert validate(data / f"{name}.h5") == []
+    assert (out / "tiny_bathroom_preview.png").stat().st_size > 0
+    report = json.loads((out / "merlin" / "evaluation.json").read_text())
+    assert [e["env"] for e in report["environments"]] == ["tiny_bathroom", "bathroom"]
+    assert report["overall"]["episodes"] == 8 and "| **overall** |" in result.output
+    with h5py.File(data / "bathroom.h5") as f:
+        assert f["observations/rgb"].shape[1:] == (2, 40, 40, 3)
+    # run again: the renders are up to date and reused
+    before = (data / "bathroom.h5").stat().st_mtime_ns
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0 and "bathroom.h5: up to date" in result.output
+    assert (data / "bathroom.h5").stat().st_mtime_ns == before
 
 
-def test_demo_without_the_scene_is_a_clean_error(tmp_path):
-    result = CliRunner().invoke(main, ["demo", "-o", str(tmp_path), "--scene", str(tmp_path / "none.xml")])
-    assert result.exit_code == 1 and "none.xml" in result.output and "pass --scene" in result.output
+def test_data_command_and_unknown_scene(tmp_path):
+    result = CliRunner().invoke(main, ["data", "-o", str(tmp_path), "--scenes", "tiny_bathroom", "--size", "16",
+                                       "--samples", "1", "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    assert validate(tmp_path / "tiny_bathroom.h5") == []
+    result = CliRunner().invoke(main, ["data", "-o", str(tmp_path), "--scenes", "attic"])
+    assert result.exit_code == 1 and "no bundled scene 'attic'" in result.output
