@@ -488,13 +488,13 @@ def data(out, scenes, size, samples, workers, seed):
               show_default=True, help="Folder for the run (OUT/merlin, replaced each time) and the preview.")
 @click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder of the rendered scenes (reused when up to date).")
-@click.option("--quick", is_flag=True, help="A few minutes: 150,000 steps and 3 views per state.")
+@click.option("--quick", is_flag=True, help="A few minutes: 150,000 steps, 3 views per state, 200 episodes.")
 @click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
 @click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,500,000; 150,000 with --quick].")
 @click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
 @click.option("--size", type=click.IntRange(8, 1024), help="Render size [default: 64].")
 @click.option("--image-size", type=click.IntRange(36, 512), help="Model input size [default: 64].")
-@click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000].")
+@click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000; 200 with --quick].")
 @click.option("--workers", type=click.IntRange(1, 64), help="Processes [default: 2].")
 @click.option("--seed", type=int, help="[default: 0]")
 def demo(out, data_dir, quick, scenes, **options):

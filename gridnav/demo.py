@@ -8,8 +8,8 @@
 3. The run is evaluated on the four rooms and the result table printed and saved as
    ``OUT/merlin/evaluation.md`` and ``.json``; a preview of the kitchen is drawn.
 
-The default budget (1,500,000 env steps) takes about 20 minutes on 2 CPU cores;
-``--quick`` (150,000 steps, 3 views per state) a few minutes.
+The default budget (1,500,000 env steps, 1,000 evaluation episodes) takes about 25 minutes
+on 2 CPU cores; ``--quick`` (150,000 steps, 3 views per state, 200 episodes) a few minutes.
 """
 
 import shutil
@@ -36,7 +36,7 @@ class DemoConfig:
 
     @classmethod
     def quick(cls, **changes):
-        return cls(**{"steps": 150_000, "samples": 3, **changes})
+        return cls(**{"steps": 150_000, "samples": 3, "episodes": 200, **changes})
 
 
 def run_demo(config: DemoConfig, echo=print) -> dict:
