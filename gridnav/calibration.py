@@ -137,7 +137,6 @@ class ImageTransform:
         # pixel-centre convention: x' = (x + 0.5) * s - 0.5 after the crop
         centre = np.array([[1, 0, 0.5 * (tw / cw - 1)], [0, 1, 0.5 * (th / ch - 1)], [0, 0, 1.0]])
         self.intrinsics = centre @ scale @ shift @ intrinsics if self.calibration is not None else intrinsics
-        self.undistorts = self.calibration is not None
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         if self._maps is not None:

@@ -22,7 +22,7 @@ import numpy as np
 from . import __version__
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
-from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES
+from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES, distance_dtype
 
 #: Filters of the image datasets by name. The default, none, was chosen with
 #: ``tools/bench_storage.py`` (figures in ``data/README.md``): on real photos gzip saves 12%
@@ -219,7 +219,7 @@ class GridWriter:
         n = self.num_states
         if shortest_path is not None:
             shortest_path = np.asarray(shortest_path)
-            dtype = np.int16 if shortest_path.max(initial=0) <= np.iinfo(np.int16).max else np.int32
+            dtype = distance_dtype(int(shortest_path.max(initial=0)))
             blocks = [(np.arange(n), shortest_path)]
         else:
             dtype, blocks = np.int16, iter_shortest_paths(cell, rotation, next_state)

@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .errors import GridnavError
-from .schema import BACKWARD, FORWARD, HEADINGS, NONE, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
+from .schema import BACKWARD, FORWARD, HEADINGS, NONE, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT, distance_dtype
 
 
 @dataclass
@@ -263,7 +263,7 @@ class _AxisSearch:
         if not self.canonical:
             order = np.argsort(states)
             states, rows = states[order], rows[order]
-        return states, rows.astype(np.int16 if rows.max(initial=0) <= np.iinfo(np.int16).max else np.int32)
+        return states, rows.astype(distance_dtype(int(rows.max(initial=0))))
 
 
 def _iter_axis_paths(rotation, cell_id, states_of_cell, axis_next, block):

@@ -84,7 +84,6 @@ class ViewRenderer:
     def __init__(self, model, width: int, height: int, fovy_deg: float, *, shadows: bool = False):
         import mujoco
 
-        self._mujoco = mujoco
         model.vis.global_.fovy = float(fovy_deg)
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), int(width))
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), int(height))

@@ -170,15 +170,14 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     sweep_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_sweep")
     disc_mocap = model.body_mocapid[model.geom_bodyid[disc_id]]
     sweep_mocap = model.body_mocapid[model.geom_bodyid[sweep_id]]
-    reach = np.hypot(step / 2, robot_radius) + np.hypot(half_height, 1e-9)
 
     def clear(probe: int, mocap: int, x: float, y: float, quat=(1, 0, 0, 0)) -> bool:
         data.mocap_pos[mocap][:2] = (x, y)
         data.mocap_quat[mocap] = quat
         mujoco.mj_kinematics(model, data)
-        centre = data.geom_xpos[probe]
-        for g in obstacles:  # a cheap bounding-sphere test first
-            if np.linalg.norm(data.geom_xpos[g] - centre) > model.geom_rbound[g] + reach and model.geom_rbound[g] > 0:
+        centre, reach = data.geom_xpos[probe], model.geom_rbound[probe]
+        for g in obstacles:  # bounding spheres apart: no contact (planes have rbound 0: always test)
+            if model.geom_rbound[g] > 0 and np.linalg.norm(data.geom_xpos[g] - centre) > model.geom_rbound[g] + reach:
                 continue
             if mujoco.mj_geomDistance(model, data, probe, int(g), 1e-3, None) < 0:
                 return False

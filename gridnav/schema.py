@@ -28,11 +28,6 @@ def parse_version(text: str) -> tuple[int, int]:
     return int(major), int(minor)
 
 
-def nominal_yaw(rotation: np.ndarray) -> np.ndarray:
-    """Yaw in radians, in [0, 2π), of the nominal pose of each rotation index."""
-    return np.asarray(rotation, dtype=np.float64) * (np.pi / 2)
-
-
 def distance_dtype(max_distance: int) -> np.dtype:
     """int16 when every distance fits (the usual case), else int32."""
     return np.dtype(np.int16) if max_distance <= np.iinfo(np.int16).max else np.dtype(np.int32)
