@@ -394,6 +394,11 @@ def experiment():
 @click.option("--envs-per-worker", type=click.IntRange(1, 256))
 @click.option("--image-size", type=click.IntRange(36, 512))
 @click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
+@click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
+@click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
+@click.option("--targets", callback=lambda ctx, param, value: _targets(value),
+              help='Fixed target states per environment, in training and evaluation, e.g. "0,5;3;*".')
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per model and seed, split over the environments.")
 def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):

@@ -35,8 +35,14 @@ def load_run(run):
 
 
 def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed: int = 0,
-             max_steps: int | None = None) -> dict:
-    """Evaluate the checkpoint in ``run`` on ``data`` (default: its training files)."""
+             max_steps: int | None = None, targets=None, batch: int = 64) -> dict:
+    """Evaluate the checkpoint in ``run`` on ``data`` (default: its training files).
+
+    ``targets``: per file, the target states to draw from (default: the run's own fixed
+    targets when ``data`` has as many files as it was trained on, else every state).
+    Up to ``batch`` episodes of one environment are stepped together, one forward pass for
+    all of them; the result depends on ``seed`` and ``batch``, not on the machine's speed.
+    """
     from gridnav.env import GridNavEnv, Rewards
 
     config, model, step = load_run(run)
@@ -45,41 +51,60 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     if labelled and len(data) != len(config.data):
         raise GridnavError(f"{run} was trained on {len(config.data)} environments but {len(data)} files were given; "
                            f"pass one file per training environment, in the training order")
+    if targets is None and len(data) == len(config.data):
+        targets = config.targets
+    if targets is not None and len(targets) != len(data):
+        raise GridnavError(f"targets lists {len(targets)} environments but {len(data)} files were given")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
-    targets = config.targets if len(data) == len(config.data) else None
-    env = GridNavEnv(data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
-                     rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=targets)
+    first = GridNavEnv(data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
+                       rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=targets)
+    slots = [first] + [GridNavEnv(environments=first.environments, max_steps=first.max_steps, rewards=first.rewards)
+                       for _ in range(max(1, batch) - 1)]
     n_envs = len(data)
+    if episodes < n_envs:
+        raise GridnavError(f"{episodes} episodes cannot cover {n_envs} environments; pass --episodes {n_envs} or more")
     per_env = [episodes // n_envs + (1 if e < episodes % n_envs else 0) for e in range(n_envs)]
     rng = np.random.default_rng(seed)
     results = []
     with torch.no_grad():
         for e, count in enumerate(per_env):
-            lengths, successes, collisions, spl, rc_right, rc_steps = [], [], [], [], 0, 0
-            for _ in range(count):
-                obs, info = env.reset(seed=int(rng.integers(2**31)), options={"env_index": e})
-                code = model.encode_target(images(obs["target"][None]))
-                room = torch.tensor([e])
-                while True:
-                    out = model(images(obs["current"][None]), env_index=room, target_code=code)
-                    if "room_logits" in out:
-                        rc_right += int(out["room_logits"].argmax(1)[0] == e)
-                        rc_steps += 1
-                    policy = out["policy"][0]
-                    action = int(policy.argmax()) if greedy else int(torch.multinomial(policy, 1))
-                    obs, _, terminated, truncated, info = env.step(action)
+            episode_seeds = [int(x) for x in rng.integers(2**31, size=count)][::-1]
+            outcomes, rc_right, rc_steps = [], 0, 0
+            observations, codes = {}, {}  # per busy slot: its observation, its target's code
+
+            def begin(j):
+                obs, _ = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
+                observations[j] = obs
+                codes[j] = model.encode_target(images(obs["target"][None]))[0]
+
+            for j in range(min(len(slots), count)):
+                begin(j)
+            while observations:
+                active = sorted(observations)
+                out = model(images(np.stack([observations[j]["current"] for j in active])),
+                            env_index=torch.full((len(active),), e),
+                            target_code=torch.stack([codes[j] for j in active]))
+                if "room_logits" in out:
+                    rc_right += int((out["room_logits"].argmax(1) == e).sum())
+                    rc_steps += len(active)
+                policy = out["policy"]
+                actions = policy.argmax(1) if greedy else torch.multinomial(policy, 1).squeeze(1)
+                for j, action in zip(active, actions.tolist()):
+                    obs, _, terminated, truncated, info = slots[j].step(action)
+                    observations[j] = obs
                     if terminated or truncated:
-                        break
-                lengths.append(info["steps"])
-                successes.append(terminated)
-                collisions.append(info["collisions"])
-                shortest = info["shortest_path"]
-                spl.append(terminated * shortest / max(info["steps"], shortest))
+                        shortest = info["shortest_path"]
+                        outcomes.append((info["steps"], terminated, info["collisions"],
+                                         terminated * shortest / max(info["steps"], shortest)))
+                        del observations[j]
+                        if episode_seeds:
+                            begin(j)
+            lengths, successes, collisions, spl = (np.array(column, dtype=float) for column in zip(*outcomes))
             results.append({
-                "env": env.environments[e].name, "file": str(data[e]), "episodes": count,
-                "episode_length": float(np.mean(lengths)), "success_pct": 100 * float(np.mean(successes)),
-                "collisions": float(np.mean(collisions)), "spl": float(np.mean(spl)),
+                "env": first.environments[e].name, "file": str(data[e]), "episodes": count,
+                "episode_length": float(lengths.mean()), "success_pct": 100 * float(successes.mean()),
+                "collisions": float(collisions.mean()), "spl": float(spl.mean()),
                 "rc_accuracy_pct": 100 * rc_right / rc_steps if rc_steps else None,
             })
     overall = {key: float(np.mean([r[key] for r in results])) for key in
@@ -88,7 +113,8 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     overall.update(env="overall", file="", episodes=int(sum(per_env)),
                    rc_accuracy_pct=float(np.mean(rc)) if rc else None)
     return {"run": str(run), "model": config.model, "steps": step, "greedy": greedy, "seed": seed,
-            "max_steps": max_steps or config.max_steps, "environments": results, "overall": overall}
+            "max_steps": max_steps or config.max_steps, "batch": len(slots), "environments": results,
+            "overall": overall}
 
 
 def markdown_table(report: dict) -> str:

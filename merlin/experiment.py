@@ -9,6 +9,9 @@ with several seeds, mean ± std over seeds. Written as ``table.md``, ``table.csv
 ``table.json``, with the learning curves (rolling success, averaged over the environments a
 model trains on, against env steps) in ``curves.png``. Finished runs are kept under
 ``runs/`` and reused when the table is made again with the same options.
+
+With fixed ``targets`` (per environment), every model is evaluated on those targets, and an
+Expert_i trains on its own environment's targets, as in Zhu et al.'s per-scene targets.
 """
 
 import csv
@@ -21,11 +24,11 @@ import numpy as np
 from .config import TrainConfig
 
 
-def models_for(files) -> list[tuple[str, str, list]]:
-    """(label, model, training files) of every model in the table."""
-    rows = [(f"Expert_{i + 1}", "zhu2017", [f]) for i, f in enumerate(files)]
-    rows.append(("Joint Expert", "zhu2017", list(files)))
-    rows.append(("MERLIN", "merlin", list(files)))
+def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
+    """(label, model, indices of its training files) of every model in the table."""
+    rows = [(f"Expert_{i + 1}", "zhu2017", [i]) for i in range(n_files)]
+    rows.append(("Joint Expert", "zhu2017", list(range(n_files))))
+    rows.append(("MERLIN", "merlin", list(range(n_files))))
     return rows
 
 
@@ -38,10 +41,12 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
     (out / "runs").mkdir(parents=True, exist_ok=True)
     files = [str(f) for f in files]
     results = []
-    for label, model, data in models_for(files):
+    for label, model, own in models_for(len(files)):
+        data = [files[i] for i in own]
+        targets = None if base.targets is None else [base.targets[i] for i in own]  # an Expert_i: its own
         for seed in range(base.seed, base.seed + seeds):
             run = out / "runs" / f"{label.replace(' ', '_').lower()}_seed{seed}"
-            config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared")
+            config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
             if not _finished(run, config):
                 if run.exists():
                     import shutil
@@ -50,7 +55,7 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
                 echo(f"training {label}, seed {seed}: {config.steps} steps on {len(data)} environment(s)")
                 train(config, run, progress=False, echo=echo)
             summary = json.loads((run / "summary.json").read_text())
-            report = evaluate(run, files, episodes=episodes, seed=seed)
+            report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
     table = _tabulate(files, results)
     _write(out, table, results)

@@ -18,7 +18,8 @@ def test_experiment_table(tmp_path):
         files.append(str(path))
     out = tmp_path / "report"
     args = ["experiment", "table", "--data", *files, "--out", str(out), "--steps", "300", "--seeds", "2",
-            "--workers", "1", "--envs-per-worker", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "8"]
+            "--workers", "1", "--envs-per-worker", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "8",
+            "--targets", "1;2,3"]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "table.json").read_text())
@@ -34,6 +35,10 @@ def test_experiment_table(tmp_path):
     assert cv2.imread(str(out / "curves.png")) is not None
     runs = sorted(p.name for p in (out / "runs").iterdir())
     assert len(runs) == 8 and "merlin_seed1" in runs
+    # fixed targets: an Expert_i trains on its own environment's, the joint models on all
+    saved = {name: json.loads((out / "runs" / name / "config.json").read_text())["targets"] for name in runs}
+    assert saved["expert_1_seed0"] == [[1]] and saved["expert_2_seed1"] == [[2, 3]]
+    assert saved["merlin_seed0"] == saved["joint_expert_seed1"] == [[1], [2, 3]]
     # made again with the same options, the finished runs are reused, not trained again
     before = (out / "runs" / "merlin_seed0" / "checkpoint.pt").stat().st_mtime_ns
     result = CliRunner().invoke(main, args)

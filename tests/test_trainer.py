@@ -146,3 +146,25 @@ def test_targets_option_and_mismatched_evaluation(tmp_path, corridor):
     assert result.exit_code == 2 and "expected state numbers" in result.output
     result = CliRunner().invoke(main, ["evaluate", str(run), "--data", str(corridor), str(corridor)])
     assert result.exit_code == 1 and "trained on 1 environments but 2 files" in result.output
+
+
+def test_batched_evaluation_matches_one_episode_at_a_time(tmp_path, corridor):
+    run = tmp_path / "run"
+    train(small([corridor], steps=600, model="zhu2017"), run, progress=False, echo=lambda *_: None)
+    # greedy actions on one view per state: nothing random but the episodes' seeded starts,
+    # so stepping 16 episodes together must give exactly the one-at-a-time figures; the
+    # policy's logits are spread so that float rounding of a batch cannot break a near-tie
+    checkpoint = load_checkpoint(run)
+    for key in ("policy_head.0.weight", "policy_head.0.bias"):
+        checkpoint["model"][key] *= 1000
+    torch.save(checkpoint, run / "checkpoint.pt")
+    one = evaluate(run, episodes=40, greedy=True, seed=3, batch=1)
+    many = evaluate(run, episodes=40, greedy=True, seed=3, batch=16)
+    for key in ("episode_length", "success_pct", "collisions", "spl", "episodes"):
+        assert one["overall"][key] == pytest.approx(many["overall"][key]), key
+    assert many["batch"] == 16
+    assert many["environments"][0]["episodes"] == 40
+    with pytest.raises(GridnavError, match="cannot cover"):
+        evaluate(run, [corridor, corridor], episodes=1)
+    report = evaluate(run, episodes=10, targets=[[13]])
+    assert report["environments"][0]["episodes"] == 10
