@@ -34,6 +34,16 @@ def load_run(run):
     return config, model, int(checkpoint["step"])
 
 
+class UniformPolicy:
+    """The random-walk reference: every action with probability 1/4, whatever the views."""
+
+    def encode_target(self, target):
+        return torch.zeros(len(target), 1)
+
+    def __call__(self, current, env_index=None, target_code=None):
+        return {"policy": torch.full((len(current), 4), 0.25), "value": torch.zeros(len(current))}
+
+
 def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed: int = 0,
              max_steps: int | None = None, targets=None, batch: int = 64) -> dict:
     """Evaluate the checkpoint in ``run`` on ``data`` (default: its training files).
@@ -43,7 +53,7 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     Up to ``batch`` episodes of one environment are stepped together, one forward pass for
     all of them; the result depends on ``seed`` and ``batch``, not on the machine's speed.
     """
-    from gridnav.env import GridNavEnv, Rewards
+    from gridnav.env import Rewards
 
     config, model, step = load_run(run)
     data = list(data or config.data)
@@ -53,12 +63,34 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
                            f"pass one file per training environment, in the training order")
     if targets is None and len(data) == len(config.data):
         targets = config.targets
+    report = evaluate_policy(model, data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
+                             rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=targets,
+                             episodes=episodes, greedy=greedy, seed=seed, batch=batch)
+    return {"run": str(run), "model": config.model, "steps": step, **report}
+
+
+def random_walk(data, *, episodes: int = 1000, seed: int = 0, max_steps: int = 200, targets=None,
+                batch: int = 64) -> dict:
+    """The same measures for a uniform random policy: the reference a learnt policy must beat.
+    With the same ``seed``, ``episodes`` and ``targets`` it meets the same starts and targets."""
+    report = evaluate_policy(UniformPolicy(), list(data), image_size=8, max_steps=max_steps,  # views unseen
+                             targets=targets, episodes=episodes, seed=seed, batch=batch)
+    return {"run": None, "model": "random", "steps": 0, **report}
+
+
+def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=None, targets=None,
+                    episodes: int = 1000, greedy: bool = False, seed: int = 0, batch: int = 64) -> dict:
+    """Episodes of ``model`` (anything with MERLIN's ``encode_target`` and call interface)
+    on the grid files ``data``, split equally over them; the per-environment and overall
+    measures (see :func:`evaluate`)."""
+    from gridnav.env import GridNavEnv, Rewards
+
     if targets is not None and len(targets) != len(data):
         raise GridnavError(f"targets lists {len(targets)} environments but {len(data)} files were given")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
-    first = GridNavEnv(data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
-                       rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=targets)
+    first = GridNavEnv(data, image_size=image_size, max_steps=max_steps, rewards=rewards or Rewards(),
+                       targets=targets)
     slots = [first] + [GridNavEnv(environments=first.environments, max_steps=first.max_steps, rewards=first.rewards)
                        for _ in range(max(1, batch) - 1)]
     n_envs = len(data)
@@ -112,8 +144,7 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     rc = [r["rc_accuracy_pct"] for r in results if r["rc_accuracy_pct"] is not None]
     overall.update(env="overall", file="", episodes=int(sum(per_env)),
                    rc_accuracy_pct=float(np.mean(rc)) if rc else None)
-    return {"run": str(run), "model": config.model, "steps": step, "greedy": greedy, "seed": seed,
-            "max_steps": max_steps or config.max_steps, "batch": len(slots), "environments": results,
+    return {"greedy": greedy, "seed": seed, "max_steps": max_steps, "batch": len(slots), "environments": results,
             "overall": overall}
 
 
@@ -127,6 +158,9 @@ def markdown_table(report: dict) -> str:
         rows.append(f"| {name} | {r['episodes']} | {r['episode_length']:.2f} | {r['success_pct']:.1f} | "
                     f"{r['collisions']:.2f} | {r['spl']:.3f} | {rc} |")
     policy = "greedy" if report["greedy"] else "sampled"
+    if report["model"] == "random":
+        return (f"random walk (uniform actions), seed {report['seed']}, t_lm {report['max_steps']}\n\n"
+                + "\n".join(rows) + "\n")
     return (f"{report['model']} after {report['steps']} steps, {policy} actions, seed {report['seed']}, "
             f"t_lm {report['max_steps']}\n\n" + "\n".join(rows) + "\n")
 

@@ -2,7 +2,8 @@
 
 Models, each trained with the same budget (``steps`` env steps) and the same seeds:
 Expert_i (zhu2017 on environment i alone), the Joint Expert (zhu2017 on all environments)
-and MERLIN (on all). Each is evaluated on every environment. The table gives, per model,
+and MERLIN (on all). Each is evaluated on every environment, and so is a uniform random
+policy ("Random walk", the reference a learnt policy must beat). The table gives, per model,
 the average episode length on each environment and overall, the average reach-goal %
 over the environments, the room classifier's accuracy (MERLIN) and the convergence step;
 with several seeds, mean ± std over seeds. Written as ``table.md``, ``table.csv`` and
@@ -23,6 +24,8 @@ import numpy as np
 
 from .config import TrainConfig
 
+RANDOM = "Random walk"
+
 
 def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
     """(label, model, indices of its training files) of every model in the table."""
@@ -34,7 +37,7 @@ def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
 
 def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, echo=print) -> dict:
     """Train, evaluate and tabulate every model (see the module docstring)."""
-    from .evaluate import evaluate
+    from .evaluate import evaluate, random_walk
     from .trainer import train
 
     out = Path(out)
@@ -57,6 +60,9 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
             summary = json.loads((run / "summary.json").read_text())
             report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
+    for seed in range(base.seed, base.seed + seeds):  # the reference: the same starts and targets, uniform actions
+        report = random_walk(files, episodes=episodes, seed=seed, max_steps=base.max_steps, targets=base.targets)
+        results.append({"label": RANDOM, "seed": seed, "run": None, "summary": None, "evaluation": report})
     table = _tabulate(files, results)
     _write(out, table, results)
     _curves(out / "curves.png", results)
@@ -86,7 +92,8 @@ def _tabulate(files, results) -> dict:
             return {"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)}
 
         envs = [stat([r["evaluation"]["environments"][i]["episode_length"] for r in mine]) for i in range(len(files))]
-        converged = [r["summary"]["converged"]["step"] if r["summary"]["converged"] else None for r in mine]
+        converged = [r["summary"]["converged"]["step"] if r["summary"] and r["summary"]["converged"] else None
+                     for r in mine]
         rows.append({
             "model": label,
             "episode_length": dict(zip(names, envs)),
@@ -122,7 +129,7 @@ def _write(out: Path, table: dict, results):
         converge_text = _text(converge, 0) + ("" if row["converged_runs"] == row["seeds"] else
                                               f" ({row['converged_runs']}/{row['seeds']} runs)")
         if converge is None:
-            converge_text = "not converged"
+            converge_text = "–" if row["model"] == RANDOM else "not converged"
         cells = ([row["model"]] + [_text(row["episode_length"][n]) for n in names]
                  + [_text(row["overall_episode_length"]), _text(row["success_pct"], 1), _text(row["spl"], 3),
                     _text(row["rc_accuracy_pct"], 1), converge_text])
@@ -133,7 +140,8 @@ def _write(out: Path, table: dict, results):
     note = (f"Each model trained for {steps} env steps per run, {seeds} seed(s); evaluated on every environment "
             f"({results[0]['evaluation']['overall']['episodes'] if results else 0} episodes per model and seed, "
             f"sampled actions). Converge step: the first step at which every training environment's rolling "
-            f"success over 100 episodes reached 99%.")
+            f"success over 100 episodes reached 99%. {RANDOM}: uniform random actions on the same starts and "
+            f"targets, untrained, for reference.")
     with atomic_output(out / "table.md") as tmp:
         tmp.write_text(note + "\n\n" + "\n".join(lines) + "\n")
     with atomic_output(out / "table.csv") as tmp:
@@ -155,7 +163,7 @@ def _curves(path: Path, results):
     from gridnav.dataset import atomic_output
 
     figure, axes = plt.subplots(figsize=(7, 4.2))
-    for label in dict.fromkeys(r["label"] for r in results):
+    for label in dict.fromkeys(r["label"] for r in results if r["run"]):
         for k, r in enumerate(x for x in results if x["label"] == label):
             steps, success = _curve(Path(r["run"]) / "metrics.csv")
             axes.plot(steps, success, label=label if k == 0 else None,

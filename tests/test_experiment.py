@@ -23,15 +23,19 @@ def test_experiment_table(tmp_path):
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "table.json").read_text())
-    assert [row["model"] for row in table["rows"]] == ["Expert_1", "Expert_2", "Joint Expert", "MERLIN"]
+    assert [row["model"] for row in table["rows"]] == ["Expert_1", "Expert_2", "Joint Expert", "MERLIN",
+                                                       "Random walk"]
     assert table["environments"] == ["left", "right"]
-    merlin = table["rows"][-1]
+    merlin, walk = table["rows"][-2:]
     assert merlin["seeds"] == 2 and merlin["rc_accuracy_pct"] is not None and merlin["success_pct"]["n"] == 2
     assert table["rows"][0]["rc_accuracy_pct"] is None  # zhu2017 has no room classifier
     markdown = (out / "table.md").read_text()
     assert "| MERLIN |" in markdown and "±" in markdown and "left ep. length" in markdown
     rows = list(csv.DictReader(open(out / "table.csv")))
-    assert len(rows) == 4 and rows[-1]["model"] == "MERLIN"
+    assert len(rows) == 5 and rows[-2]["model"] == "MERLIN"
+    # the random-walk reference: evaluated on the same episodes, never trained, never "converged"
+    assert walk["seeds"] == 2 and walk["rc_accuracy_pct"] is None and rows[-1]["converge step"] == "–"
+    assert 0 <= walk["success_pct"]["mean"] <= 100
     assert cv2.imread(str(out / "curves.png")) is not None
     runs = sorted(p.name for p in (out / "runs").iterdir())
     assert len(runs) == 8 and "merlin_seed1" in runs

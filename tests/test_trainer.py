@@ -168,3 +168,29 @@ def test_batched_evaluation_matches_one_episode_at_a_time(tmp_path, corridor):
         evaluate(run, [corridor, corridor], episodes=1)
     report = evaluate(run, episodes=10, targets=[[13]])
     assert report["environments"][0]["episodes"] == 10
+
+
+def test_random_walk_reference_matches_the_markov_chain(corridor):
+    from gridnav.dataset import load_grid
+    from merlin.evaluate import random_walk
+
+    grid, target, horizon = load_grid(corridor, depth=False), 13, 30
+    # exact: the uniform policy is a Markov chain (a blocked move stays), the target absorbing
+    n = grid.num_states
+    chain = np.zeros((n, n))
+    for s in range(n):
+        for nxt in grid.next_state[s]:
+            chain[s, s if nxt < 0 else nxt] += 0.25
+    chain[target] = 0
+    chain[target, target] = 1
+    starts = np.flatnonzero(grid.shortest_path[:, target] > 0)
+    occupancy = np.full(len(starts), 1.0 / len(starts)) @ np.eye(n)[starts]
+    not_yet = []  # P(target not reached after k steps), k = 0 .. horizon
+    for _ in range(horizon + 1):
+        not_yet.append(1 - occupancy[target])
+        occupancy = occupancy @ chain
+    success, length = 100 * (1 - not_yet[horizon]), sum(not_yet[:horizon])
+    report = random_walk([corridor], episodes=3000, seed=0, max_steps=horizon, targets=[[target]])
+    assert report["model"] == "random" and report["overall"]["episodes"] == 3000
+    assert abs(report["overall"]["success_pct"] - success) < 3.0, (report["overall"], success)
+    assert abs(report["overall"]["episode_length"] - length) < 0.8, (report["overall"], length)
