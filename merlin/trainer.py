@@ -156,8 +156,9 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
     observations, infos = list(observations), list(infos)
     stats = _fresh_stats(len(environments))
     m = len(slots)
+    parent = os.getppid()  # when the main process is killed outright, the worker is re-parented: stop then
     try:
-        while not stop.is_set() and counter.value < config.steps:
+        while not stop.is_set() and counter.value < config.steps and os.getppid() == parent:
             t_max = config.t_max
             currents = np.empty((t_max, m) + observations[0]["current"].shape, dtype=np.uint8)
             targets = np.empty_like(currents)

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -194,3 +195,44 @@ def test_random_walk_reference_matches_the_markov_chain(corridor):
     assert report["model"] == "random" and report["overall"]["episodes"] == 3000
     assert abs(report["overall"]["success_pct"] - success) < 3.0, (report["overall"], success)
     assert abs(report["overall"]["episode_length"] - length) < 0.8, (report["overall"], length)
+
+
+def _exited(pid: int) -> bool:
+    """Gone, or a zombie waiting for a parent that will not reap it."""
+    try:
+        with open(f"/proc/{pid}/stat") as stream:
+            return stream.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_workers_stop_when_the_main_process_is_killed(tmp_path, corridor):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    run = tmp_path / "run"
+    main_process = subprocess.Popen([sys.executable, "-m", "gridnav.cli", "train", "--data", str(corridor), "--out",
+                                     str(run), "--steps", "100000000", "--workers", "2", "--envs-per-worker", "2",
+                                     "--image-size", "40", "--log-every", "200", "--no-progress"],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "metrics.csv").exists() or len((run / "metrics.csv").read_text().splitlines()) < 2:
+            assert main_process.poll() is None and time.monotonic() < deadline, "training did not start"
+            time.sleep(0.5)
+        children = [int(pid) for pid in Path(f"/proc/{main_process.pid}/task/{main_process.pid}/children")
+                    .read_text().split()]
+        workers = [pid for pid in children if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text()]
+        assert len(workers) == 2, children
+        main_process.send_signal(signal.SIGKILL)  # no clean-up code runs in the main process
+        main_process.wait()
+        deadline = time.monotonic() + 30
+        while not all(_exited(pid) for pid in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert all(_exited(pid) for pid in workers), "workers outlived the killed main process"
+    finally:
+        main_process.kill()
+        main_process.wait()
