@@ -5,8 +5,8 @@ Expert_i (zhu2017 on environment i alone), the Joint Expert (zhu2017 on all envi
 and MERLIN (on all). Each is evaluated on every environment, and so is a uniform random
 policy ("Random walk", the reference a learnt policy must beat). The table gives, per model,
 the average episode length on each environment and overall, the average reach-goal %
-over the environments, the room classifier's accuracy (MERLIN) and the convergence step;
-with several seeds, mean ± std over seeds. Written as ``table.md``, ``table.csv`` and
+over the environments, SPL, collisions per episode, the room classifier's accuracy (MERLIN)
+and the convergence step; with several seeds, mean ± std over seeds. Written as ``table.md``, ``table.csv`` and
 ``table.json``, with the learning curves (rolling success, averaged over the environments a
 model trains on, against env steps) in ``curves.png``. Finished runs are kept under
 ``runs/`` and reused when the table is made again with the same options.
@@ -100,6 +100,7 @@ def _tabulate(files, results) -> dict:
             "overall_episode_length": stat([r["evaluation"]["overall"]["episode_length"] for r in mine]),
             "success_pct": stat([r["evaluation"]["overall"]["success_pct"] for r in mine]),
             "spl": stat([r["evaluation"]["overall"]["spl"] for r in mine]),
+            "collisions": stat([r["evaluation"]["overall"]["collisions"] for r in mine]),
             "rc_accuracy_pct": stat([r["evaluation"]["overall"]["rc_accuracy_pct"] for r in mine]),
             "converge_step": stat(converged),
             "converged_runs": sum(c is not None for c in converged),
@@ -121,7 +122,8 @@ def _write(out: Path, table: dict, results):
 
     names = table["environments"]
     header = ["model"] + [f"{n} ep. length" for n in names] + ["avg. ep. length", "reach goal %", "SPL",
-                                                               "RC accuracy %", "converge step"]
+                                                               "collisions / episode", "RC accuracy %",
+                                                               "converge step"]
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     csv_rows = []
     for row in table["rows"]:
@@ -132,7 +134,7 @@ def _write(out: Path, table: dict, results):
             converge_text = "–" if row["model"] == RANDOM else "not converged"
         cells = ([row["model"]] + [_text(row["episode_length"][n]) for n in names]
                  + [_text(row["overall_episode_length"]), _text(row["success_pct"], 1), _text(row["spl"], 3),
-                    _text(row["rc_accuracy_pct"], 1), converge_text])
+                    _text(row["collisions"]), _text(row["rc_accuracy_pct"], 1), converge_text])
         lines.append("| " + " | ".join(cells) + " |")
         csv_rows.append(dict(zip(header, cells)))
     steps = results[0]["summary"]["steps"] if results else 0

@@ -35,7 +35,7 @@ def test_experiment_table(tmp_path):
     assert len(rows) == 5 and rows[-2]["model"] == "MERLIN"
     # the random-walk reference: evaluated on the same episodes, never trained, never "converged"
     assert walk["seeds"] == 2 and walk["rc_accuracy_pct"] is None and rows[-1]["converge step"] == "–"
-    assert 0 <= walk["success_pct"]["mean"] <= 100
+    assert 0 <= walk["success_pct"]["mean"] <= 100 and "collisions / episode" in rows[-1]
     assert cv2.imread(str(out / "curves.png")) is not None
     runs = sorted(p.name for p in (out / "runs").iterdir())
     assert len(runs) == 8 and "merlin_seed1" in runs
