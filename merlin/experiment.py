@@ -6,10 +6,11 @@ and MERLIN (on all). Each is evaluated on every environment, and so is a uniform
 policy ("Random walk", the reference a learnt policy must beat). The table gives, per model,
 the average episode length on each environment and overall, the average reach-goal %
 over the environments, SPL, collisions per episode, the room classifier's accuracy (MERLIN)
-and the convergence step; with several seeds, mean ± std over seeds. Written as ``table.md``, ``table.csv`` and
-``table.json``, with the learning curves (rolling success, averaged over the environments a
-model trains on, against env steps) in ``curves.png``. Finished runs are kept under
-``runs/`` and reused when the table is made again with the same options.
+and the convergence step; with several seeds, mean ± std over seeds. Written as
+``table.md``, ``table.csv`` and ``table.json`` (which also holds every run's summary and
+full per-environment evaluation), with the learning curves (rolling success, averaged over
+the environments a model trains on, against env steps) in ``curves.png``. Finished runs
+are kept under ``runs/`` and reused when the table is made again with the same options.
 
 With fixed ``targets`` (per environment), every model is evaluated on those targets, and an
 Expert_i trains on its own environment's targets, as in Zhu et al.'s per-scene targets.
@@ -152,7 +153,9 @@ def _write(out: Path, table: dict, results):
             writer.writeheader()
             writer.writerows(csv_rows)
     with atomic_output(out / "table.json") as tmp:
-        tmp.write_text(json.dumps(table, indent=2))
+        runs = [{"model": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
+                 "evaluation": r["evaluation"]} for r in results]  # per environment: success, SPL, collisions
+        tmp.write_text(json.dumps(table | {"runs": runs}, indent=2))
 
 
 def _curves(path: Path, results):

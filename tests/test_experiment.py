@@ -26,6 +26,8 @@ def test_experiment_table(tmp_path):
     assert [row["model"] for row in table["rows"]] == ["Expert_1", "Expert_2", "Joint Expert", "MERLIN",
                                                        "Random walk"]
     assert table["environments"] == ["left", "right"]
+    assert len(table["runs"]) == 10 and [e["env"] for e in table["runs"][0]["evaluation"]["environments"]] == \
+        ["left", "right"]
     merlin, walk = table["rows"][-2:]
     assert merlin["seeds"] == 2 and merlin["rc_accuracy_pct"] is not None and merlin["success_pct"]["n"] == 2
     assert table["rows"][0]["rc_accuracy_pct"] is None  # zhu2017 has no room classifier
