@@ -4,12 +4,16 @@
    rendered at their defaults into ``data/`` (64x64, 5 views per state; skipped when the
    files are up to date, see :mod:`gridnav.bundled`).
 2. MERLIN is trained on the four with multi-process A3C into ``OUT/merlin`` (replaced
-   when the demo runs again).
+   when the demo runs again), on 48x48 inputs, toward one fixed target per room as in the
+   paper's experiments: the room's most central state (:func:`gridnav.grid.central_state`).
+   ``targets="random"`` draws a target among all states for every episode instead, a much
+   harder task that these budgets do not learn.
 3. The run is evaluated on the four rooms and the result table printed and saved as
    ``OUT/merlin/evaluation.md`` and ``.json``; a preview of the kitchen is drawn.
 
-The default budget (1,500,000 env steps, 1,000 evaluation episodes) takes about 25 minutes
-on 2 CPU cores; ``--quick`` (150,000 steps, 3 views per state, 200 episodes) a few minutes.
+The default budget (1,000,000 env steps, 1,000 evaluation episodes) takes about a quarter
+of an hour on 2 CPU cores; ``--quick`` (150,000 steps, 3 views per state, 200 episodes) a
+few minutes, too few steps to learn the rooms.
 """
 
 import shutil
@@ -28,10 +32,11 @@ class DemoConfig:
     scenes: list = field(default_factory=lambda: list(PAPER_SCENES))
     size: int = 64
     samples: int = 5
-    steps: int = 1_500_000
+    steps: int = 1_000_000
     workers: int = 2
     episodes: int = 1000
-    image_size: int = 64
+    image_size: int = 48
+    targets: str = "central"       # central: one fixed target per room | random: any state, every episode
     seed: int = 0
 
     @classmethod
@@ -46,6 +51,9 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
     from merlin.trainer import train
 
     from .bundled import render_bundled
+    from .dataset import load_grid
+    from .errors import GridnavError
+    from .grid import central_state
     from .preview import write_preview
 
     files = render_bundled(config.data, config.scenes, size=config.size, samples=config.samples,
@@ -56,9 +64,15 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
     run = out / "merlin"
     if run.exists():
         shutil.rmtree(run)  # the demo's own run folder: a fresh run each time
+    targets = None
+    if config.targets == "central":
+        targets = [[central_state(load_grid(f, depth=False).shortest_path)] for f in files]
+        echo("targets: " + ", ".join(f"{f.stem} {t[0]}" for f, t in zip(files, targets)))
+    elif config.targets != "random":
+        raise GridnavError(f"targets must be central or random, got {config.targets!r}")
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
-                      image_size=config.image_size, seed=config.seed, log_every=max(2000, config.steps // 20)),
-          run, echo=echo)
+                      image_size=config.image_size, seed=config.seed, targets=targets,
+                      log_every=max(2000, config.steps // 20)), run, echo=echo)
     report = evaluate(run, episodes=config.episodes, seed=config.seed)
     write_report(report, run / "evaluation")
     echo(markdown_table(report))

@@ -329,6 +329,13 @@ def _bfs_levels(graph: sp.csr_matrix, sources: np.ndarray, n: int) -> np.ndarray
     return depth.reshape(len(sources), n)
 
 
+def central_state(shortest_path: np.ndarray) -> int:
+    """The state with the smallest mean shortest-path distance from every state (a state that
+    cannot reach it counts as 10**6 actions away): the most central target of a grid."""
+    distance = np.where(np.asarray(shortest_path) < 0, 10**6, shortest_path).astype(np.float64)
+    return int(np.argmin(distance.mean(axis=0)))
+
+
 def nominal_poses(cell: np.ndarray, rotation: np.ndarray, grid_step: float, origin=(0.0, 0.0)) -> np.ndarray:
     """(N, 3) float32 world ``x, y`` (metres) and yaw (radians, in [0, 2π)) of each state."""
     pose = np.empty((len(cell), 3), dtype=np.float64)

@@ -157,12 +157,12 @@ def markdown_table(report: dict) -> str:
         name = f"**{r['env']}**" if r["env"] == "overall" else r["env"]
         rows.append(f"| {name} | {r['episodes']} | {r['episode_length']:.2f} | {r['success_pct']:.1f} | "
                     f"{r['collisions']:.2f} | {r['spl']:.3f} | {rc} |")
-    policy = "greedy" if report["greedy"] else "sampled"
     if report["model"] == "random":
-        return (f"random walk (uniform actions), seed {report['seed']}, t_lm {report['max_steps']}\n\n"
-                + "\n".join(rows) + "\n")
-    return (f"{report['model']} after {report['steps']} steps, {policy} actions, seed {report['seed']}, "
-            f"t_lm {report['max_steps']}\n\n" + "\n".join(rows) + "\n")
+        title = "random walk (uniform actions)"
+    else:
+        policy = "greedy" if report["greedy"] else "sampled"
+        title = f"{report['model']} after {report['steps']} steps, {policy} actions"
+    return f"{title}, seed {report['seed']}, t_lm {report['max_steps']}\n\n" + "\n".join(rows) + "\n"
 
 
 def write_report(report: dict, out: Path):

@@ -17,6 +17,13 @@ def test_demo_renders_trains_and_evaluates(tmp_path):
     for name in ("tiny_bathroom", "bathroom"):
         assert validate(data / f"{name}.h5") == []
     assert (out / "tiny_bathroom_preview.png").stat().st_size > 0
+    # one fixed target per room, its most central state, in training and evaluation
+    from gridnav.dataset import load_grid
+    from gridnav.grid import central_state
+
+    saved = json.loads((out / "merlin" / "config.json").read_text())
+    assert saved["targets"] == [[central_state(load_grid(data / f"{n}.h5").shortest_path)]
+                                for n in ("tiny_bathroom", "bathroom")]
     report = json.loads((out / "merlin" / "evaluation.json").read_text())
     assert [e["env"] for e in report["environments"]] == ["tiny_bathroom", "bathroom"]
     assert report["overall"]["episodes"] == 8 and "| **overall** |" in result.output

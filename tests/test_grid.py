@@ -133,3 +133,13 @@ def test_nominal_poses():
     pose = nominal_poses(np.array([[0, 0], [2, 1]]), np.array([0, 3]), 0.25, origin=(1.0, 2.0))
     np.testing.assert_allclose(pose, [[1.0, 2.0, 0.0], [1.5, 2.25, 1.5 * np.pi]], rtol=1e-6)
 
+
+
+def test_central_state_is_the_closest_on_average():
+    from gridnav.grid import central_state
+
+    # a path 0 - 1 - 2 - 3 - 4: state 2 is closest on average; -1 (unreachable) counts as far
+    line = np.abs(np.subtract.outer(np.arange(5), np.arange(5)))
+    assert central_state(line) == 2
+    line[0, 2] = -1  # state 0 cannot reach 2: 1 and 3 are now as central, the first wins
+    assert central_state(line) == 1
