@@ -493,7 +493,7 @@ def data(out, scenes, size, samples, workers, seed):
               show_default=True, help="Folder for the run (OUT/merlin, replaced each time) and the preview.")
 @click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder of the rendered scenes (reused when up to date).")
-@click.option("--quick", is_flag=True, help="A few minutes: 150,000 steps, 3 views per state, 200 episodes.")
+@click.option("--quick", is_flag=True, help="A smoke test of a minute or two: 150,000 steps, 3 views per state, 200 episodes.")
 @click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
 @click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,000,000; 150,000 with --quick].")
 @click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
