@@ -51,11 +51,13 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
     from merlin.trainer import train
 
     from .bundled import render_bundled
-    from .dataset import load_grid
+    from .dataset import GridFile
     from .errors import GridnavError
     from .grid import central_state
     from .preview import write_preview
 
+    if config.targets not in ("central", "random"):
+        raise GridnavError(f"targets must be central or random, got {config.targets!r}")
     files = render_bundled(config.data, config.scenes, size=config.size, samples=config.samples,
                            workers=config.workers, seed=config.seed, echo=echo)
     out = Path(config.out)
@@ -66,10 +68,11 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
         shutil.rmtree(run)  # the demo's own run folder: a fresh run each time
     targets = None
     if config.targets == "central":
-        targets = [[central_state(load_grid(f, depth=False).shortest_path)] for f in files]
+        targets = []
+        for f in files:
+            with GridFile(f) as grid:
+                targets.append([central_state(grid.shortest_path[()])])
         echo("targets: " + ", ".join(f"{f.stem} {t[0]}" for f, t in zip(files, targets)))
-    elif config.targets != "random":
-        raise GridnavError(f"targets must be central or random, got {config.targets!r}")
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
                       image_size=config.image_size, seed=config.seed, targets=targets,
                       log_every=max(2000, config.steps // 20)), run, echo=echo)

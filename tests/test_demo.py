@@ -43,3 +43,14 @@ def test_data_command_and_unknown_scene(tmp_path):
     assert validate(tmp_path / "tiny_bathroom.h5") == []
     result = CliRunner().invoke(main, ["data", "-o", str(tmp_path), "--scenes", "attic"])
     assert result.exit_code == 1 and "no bundled scene 'attic'" in result.output
+
+
+def test_demo_refuses_unknown_targets_before_any_work(tmp_path):
+    import pytest
+
+    from gridnav.demo import DemoConfig, run_demo
+    from gridnav.errors import GridnavError
+
+    with pytest.raises(GridnavError, match="central or random"):
+        run_demo(DemoConfig(out=tmp_path / "demo", data=tmp_path / "data", targets="corner"))
+    assert not (tmp_path / "data").exists() and not (tmp_path / "demo").exists()
