@@ -1,11 +1,18 @@
 """The ``gridnav`` command line. Each command parses its options and calls one library function.
 
 Heavy modules (numpy, h5py, OpenCV, MuJoCo, torch) are imported inside the commands, so
-``gridnav --help`` starts at once. Expected errors (:class:`gridnav.errors.GridnavError`)
-become a one-line message and exit status 1, without a traceback.
+``gridnav --help`` starts at once.
+
+The error boundary (:class:`GridnavGroup`): expected errors
+(:class:`gridnav.errors.GridnavError`) become one ``Error:`` line and exit status 1; bad
+options exit 2 (click); any other exception, from a library gridnav could not foresee
+(h5py, OpenCV, torch, csv, codecs, the operating system), becomes one line too, with the
+traceback only under ``--debug`` or ``GRIDNAV_DEBUG=1``. SIGINT and SIGTERM unwind the
+command (temporaries are removed) and exit 130 and 143.
 """
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -15,14 +22,39 @@ from . import __version__
 from .errors import GridnavError
 
 
+def _debug(ctx) -> bool:
+    root = ctx.find_root()
+    return bool(root.params.get("debug")) or os.environ.get("GRIDNAV_DEBUG", "") not in ("", "0")
+
+
 class GridnavGroup(click.Group):
-    """A click group that reports gridnav's expected errors as usage-style messages."""
+    """A click group that is gridnav's one error boundary (see the module docstring)."""
 
     def invoke(self, ctx):
-        try:
-            return super().invoke(ctx)
-        except GridnavError as error:
-            raise click.ClickException(str(error)) from None
+        from .outputs import Interrupted, handle_signals
+
+        with handle_signals():
+            try:
+                return super().invoke(ctx)
+            except GridnavError as error:
+                raise click.ClickException(str(error)) from None
+            except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+                raise
+            except Interrupted as error:
+                click.echo(f"Error: {error}; temporaries removed, no output was left half-written", err=True)
+                ctx.exit(128 + error.signum)
+            except KeyboardInterrupt:
+                click.echo("Error: interrupted; temporaries removed, no output was left half-written", err=True)
+                ctx.exit(130)
+            except Exception as error:
+                if _debug(ctx):
+                    raise
+                from .errors import describe
+
+                message = describe(error)
+                if message.startswith("unexpected"):
+                    message += " (run with --debug for the traceback)"
+                raise click.ClickException(message) from None
 
 
 def _or_unknown(value, unit: str) -> str:
@@ -53,11 +85,37 @@ existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 @click.group(cls=GridnavGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="gridnav")
-def main():
+@click.option("--debug", is_flag=True, help="Show the traceback of an unexpected error (also GRIDNAV_DEBUG=1).")
+def main(debug):
     """Offline grid environments for multi-environment visual navigation (MERLIN).
 
     Grid files follow the HDF5 schema v1 documented in data/README.md.
     """
+
+
+def console():
+    """The ``gridnav`` script: :func:`main`, then an exit that skips HDF5's own clean-up when a
+    failed write (a full disk) left the library with a file it cannot close, which would
+    otherwise crash the interpreter on the way out."""
+    from . import outputs
+
+    if not _debug_env():
+        sys.unraisablehook = outputs.quiet_unraisable
+        sys.excepthook = outputs.quiet_excepthook
+    code = 0
+    try:
+        main()
+    except SystemExit as exit:
+        code = exit.code if isinstance(exit.code, int) else (0 if exit.code is None else 1)
+    if outputs.hdf5_unclosed():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
+def _debug_env() -> bool:
+    return os.environ.get("GRIDNAV_DEBUG", "") not in ("", "0") or "--debug" in sys.argv[1:2]
 
 
 @main.command()
@@ -367,9 +425,13 @@ def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
     """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
     from merlin.evaluate import evaluate as measure, markdown_table, write_report
 
+    from .outputs import refuse_inputs
+
+    out = out or run / "evaluation"
+    for suffix in (".json", ".md"):
+        refuse_inputs(Path(out).with_suffix(suffix), [*data, *more_data, run / "checkpoint.pt"], "--out")
     report = measure(run, [str(p) for p in (*data, *more_data)] or None, episodes=episodes, greedy=greedy,
                      seed=seed, max_steps=max_steps)
-    out = out or run / "evaluation"
     write_report(report, out)
     click.echo(markdown_table(report))
     click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
@@ -464,9 +526,13 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
     """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
     from merlin.plot_policy import policy_map, write_outputs
 
+    from .outputs import refuse_inputs
+
+    output = output or run / f"policy_{target}.png"
+    refuse_inputs(output, [data, run / "checkpoint.pt"])
+    refuse_inputs(video, [data, run / "checkpoint.pt", output], "--video")
     image, states, frames, reached = policy_map(run, data, target, start=start, greedy=greedy, seed=seed,
                                                 env_index=env_index)
-    output = output or run / f"policy_{target}.png"
     write_outputs(image, frames, output, video)
     click.echo(f"wrote {output}" + (f" and {video}" if video else "") + f": episode of {len(states) - 1} actions, "
                + ("reached the target" if reached else "did not reach the target"))
@@ -517,4 +583,4 @@ def demo(out, data_dir, quick, scenes, **options):
 
 
 if __name__ == "__main__":
-    main()
+    console()

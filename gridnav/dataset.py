@@ -11,6 +11,7 @@ and :mod:`gridnav.validate` its checks. A minimal round trip::
 
 import hashlib
 import json
+import math
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -22,6 +23,8 @@ import numpy as np
 from . import __version__
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
+from .outputs import (atomic_output, check_free_space, deferred_signals, discard, mark_hdf5_unclosed,  # noqa: F401
+                      partial_path, publish)
 from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES, distance_dtype
 
 #: Filters of the image datasets by name. The default, none, was chosen with
@@ -34,6 +37,9 @@ IMAGE_COMPRESSION = {
 }
 #: Distances compress by an order of magnitude: byte shuffle, then gzip.
 DISTANCE_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+#: Every chunked dataset gridnav writes carries HDF5's Fletcher-32 checksum per chunk, so that
+#: a reader (``gridnav validate`` reads every chunk) detects bytes changed after writing.
+CHECKSUM = {"fletcher32": True}
 #: Target size of a chunk of ``graph/shortest_path`` rows.
 DISTANCE_CHUNK_BYTES = 1 << 20
 
@@ -148,15 +154,21 @@ class GridWriter:
         n = len(cell)
         noise = noise or Noise()
         _check_metadata(self.path, source, grid_step_m, camera, noise, n, num_views)
+        _check_graph(self.path, cell, rotation, next_state, pose)
         if compression not in IMAGE_COMPRESSION:
             raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, got {compression!r}")
         self._image_filters = IMAGE_COMPRESSION[compression]
         self.num_states, self.num_views = n, int(num_views)
         self.image_shape = (int(camera.height), int(camera.width))
         self._written = np.zeros(n, dtype=bool)
+        h, w = self.image_shape
+        pixels = n * self.num_views * h * w
+        images = pixels * (3 + (4 if depth else 0)) * (1 if compression == "none" else 0.5)
+        check_free_space(self.path, int(images + n * n // 5 + 64 * n * self.num_views), "the grid file")
+        self._file = None
         self._tmp = partial_path(self.path)
-        self._file = h5py.File(self._tmp, "w")
         try:
+            self._file = h5py.File(self._tmp, "w")
             self._write_header(env_name, source, grid_step_m, cell, rotation, pose, next_state, camera,
                                noise, provenance or {}, shortest_path, depth, occupancy)
         except BaseException:
@@ -186,15 +198,16 @@ class GridWriter:
         f.create_dataset("graph/next_state", data=next_state)
         self._write_distances(cell, rotation, next_state, shortest_path)
         f.create_dataset("observations/rgb", shape=(n, k, h, w, 3), dtype=np.uint8,
-                         chunks=(1, k, h, w, 3), **self._image_filters)
+                         chunks=(1, k, h, w, 3), **self._image_filters, **CHECKSUM)
         small = (min(n, 4096), k)
         f.create_dataset("observations/pose", shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
-                         compression="gzip")
-        f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip")
+                         compression="gzip", **CHECKSUM)
+        f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip",
+                         **CHECKSUM)
         self._depth = None
         if depth:
             self._depth = f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
-                                           chunks=(1, k, h, w), **self._image_filters)
+                                           chunks=(1, k, h, w), **self._image_filters, **CHECKSUM)
         # poses and validity are small: kept here and written once, at commit
         self._rgb = f["observations/rgb"]
         self._view_pose = np.zeros((n, k, 3), dtype=np.float32)
@@ -211,7 +224,7 @@ class GridWriter:
         })
         if occupancy is not None:
             occ = f.create_dataset("map/occupancy", data=np.asarray(occupancy.raster, dtype=np.uint8),
-                                   compression="gzip")
+                                   compression="gzip", **CHECKSUM)
             occ.attrs["origin"] = np.asarray(occupancy.origin, dtype=np.float64)
             occ.attrs["resolution"] = float(occupancy.resolution)
 
@@ -225,7 +238,8 @@ class GridWriter:
             dtype, blocks = np.int16, iter_shortest_paths(cell, rotation, next_state)
         rows = int(np.clip(DISTANCE_CHUNK_BYTES // max(1, 2 * n), 1, max(1, n)))
         dset = self._file.create_dataset("graph/shortest_path", shape=(n, n), dtype=dtype,
-                                         chunks=(rows, max(1, n)) if n else None, **DISTANCE_COMPRESSION)
+                                         chunks=(rows, max(1, n)) if n else None, **DISTANCE_COMPRESSION,
+                                         **CHECKSUM)
         for states, block in blocks:
             if block.max(initial=0) > np.iinfo(dset.dtype).max:
                 raise GridnavError(f"{self.path}: a shortest path is longer than {np.iinfo(dset.dtype).max} actions")
@@ -258,29 +272,40 @@ class GridWriter:
         self._written[start:start + b] = True
 
     def commit(self):
-        """Flush, fsync and rename the finished file onto the target path."""
+        """Flush, fsync and rename the finished file onto the target path; on any failure
+        (a full disk, a signal) the temporary is removed and the target left as it was."""
         if self._file is None:
             return
-        missing = np.flatnonzero(~self._written)
-        if len(missing):
+        try:
+            missing = np.flatnonzero(~self._written)
+            if len(missing):
+                raise GridnavError(f"{self.path}: views of {len(missing)} states were never written "
+                                   f"(first: state {missing[0]}); nothing was written")
+            bad = np.flatnonzero(~np.isfinite(self._view_pose).all(axis=2)[self._valid])
+            if len(bad):
+                raise GridnavError(f"{self.path}: {len(bad)} valid views have a pose that is not finite "
+                                   f"(NaN or infinite); nothing was written")
+            with deferred_signals():
+                self._file["observations/pose"][...] = self._view_pose
+                self._file["observations/valid"][...] = self._valid
+                self._file.flush()
+                self._file.close()
+                self._file = None
+                publish(self._tmp, self.path)
+        except BaseException:
             self.discard()
-            raise GridnavError(f"{self.path}: views of {len(missing)} states were never written "
-                               f"(first: state {missing[0]}); nothing was written")
-        self._file["observations/pose"][...] = self._view_pose
-        self._file["observations/valid"][...] = self._valid
-        self._file.flush()
-        self._file.close()
-        self._file = None
-        publish(self._tmp, self.path)
+            raise
 
     def discard(self):
         """Drop the temporary file; the target path is left as it was. Idempotent."""
+        discard(self._tmp)  # first: frees the space even if closing fails on a full disk
         if self._file is not None:
             try:
                 self._file.close()
+            except Exception:  # a failed close of a file already removed (a full disk): nothing to keep
+                mark_hdf5_unclosed()
             finally:
                 self._file = None
-        self._tmp.unlink(missing_ok=True)
 
     def __enter__(self):
         return self
@@ -292,52 +317,30 @@ class GridWriter:
             self.discard()
 
 
-def partial_path(path: Path) -> Path:
-    """The temporary name a file is written under before it is renamed onto ``path``."""
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise GridnavError(f"{path}: the folder {path.parent} does not exist (create it first)")
-    return path.with_name(f".{path.name}.partial-{os.getpid()}")
-
-
-def publish(tmp: Path, path: Path):
-    """fsync a finished temporary file, rename it onto ``path``, and fsync the folder."""
-    fd = os.open(tmp, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)
-    dir_fd = os.open(Path(path).parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-@contextmanager
-def atomic_output(path):
-    """Yield a temporary path to write; on success it replaces ``path``, on error it is removed."""
-    path = Path(path)
-    tmp = partial_path(path)
-    try:
-        yield tmp
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    publish(tmp, path)
-
-
 def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
     if source not in SOURCES:
         raise GridnavError(f"{path}: source must be one of {SOURCES}, got {source!r}")
-    if not grid_step_m > 0:
-        raise GridnavError(f"{path}: grid_step_m must be > 0, got {grid_step_m}")
+    if not (math.isfinite(grid_step_m) and grid_step_m > 0):
+        raise GridnavError(f"{path}: grid_step_m must be a finite number > 0, got {grid_step_m}")
     if noise.model not in NOISE_MODELS:
         raise GridnavError(f"{path}: noise model must be one of {NOISE_MODELS}, got {noise.model!r}")
+    for name, value in (("ratio", noise.ratio), ("yaw_deg", noise.yaw_deg)):
+        if not (math.isfinite(value) and value >= 0):
+            raise GridnavError(f"{path}: noise {name} must be a finite number >= 0, got {value}")
     if n < 1 or num_views < 1 or camera.width < 1 or camera.height < 1:
         raise GridnavError(f"{path}: need at least one state, one view and a non-empty image, got N={n}, "
                            f"K={num_views}, {camera.width}x{camera.height}")
+
+
+def _check_graph(path, cell, rotation, next_state, pose):
+    """The values every reader indexes with, and finite nominal poses: refused before writing."""
+    from .validate import index_problems
+
+    problems = index_problems(np.asarray(cell), np.asarray(rotation), np.asarray(next_state))
+    if problems:
+        raise GridnavError(f"{path}: {problems[0]}; nothing was written")
+    if not np.isfinite(np.asarray(pose, dtype=np.float64)).all():
+        raise GridnavError(f"{path}: states/pose must be finite; nothing was written")
 
 
 def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):

@@ -13,6 +13,7 @@ import numpy as np
 
 from .dataset import GridFile, atomic_output
 from .errors import GridnavError
+from .outputs import refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS
 
 FREE = (235, 235, 235)
@@ -41,6 +42,7 @@ def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: 
 
 def write_preview(path, out, **options):
     """Render the preview of ``path`` and write it as a PNG at ``out`` (atomically)."""
+    refuse_inputs(out, [path])
     image = render_preview(path, **options)
     ok, data = cv2.imencode(".png", image)
     if not ok:

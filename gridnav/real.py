@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GridnavError
+from .outputs import refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
@@ -432,6 +433,10 @@ def import_real(config: ImportConfig, echo=print) -> dict:
         raise GridnavError("pass --grid-step: the grid step α in metres at which the photos were taken")
     report = Report()
     shots, layout = collect_shots(config, report)
+    inputs = [shot.path for shot in shots] + [config.poses, config.calibration, config.blocked, config.occupancy,
+                                             Path(config.folder) / "info.txt"]
+    refuse_inputs(output, inputs)
+    refuse_inputs(_report_path(output), inputs, "the coverage report beside -o")
     calibration = load_calibration(config.calibration) if config.calibration else None
     if calibration:
         report.warnings += [f"{Path(config.calibration).name}: {w}" for w in calibration.warnings]

@@ -231,7 +231,10 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     from .dataset import Camera, Noise
     from .render import select_gl
 
+    from .outputs import refuse_inputs
+
     config.check()
+    refuse_inputs(config.output, [config.scene])
     backend = select_gl(config.gl)
     started = time.perf_counter()
     plan = plan_scene(config, backend)
@@ -279,11 +282,19 @@ class _PartWriter:
                  depth: bool):
         import h5py
 
-        from .dataset import partial_path
+        from .outputs import check_free_space, partial_path
 
         self.path = Path(path)
+        check_free_space(self.path, (stop - start) * k * h * w * (3 + (4 if depth else 0)), "the part file")
         self._tmp = partial_path(self.path)
         self._file = h5py.File(self._tmp, "w")
+        try:
+            self._write_header(header, arrays, start, stop, k, h, w, depth)
+        except BaseException:
+            self.__exit__(BaseException)
+            raise
+
+    def _write_header(self, header, arrays, start, stop, k, h, w, depth):
         f = self._file
         f.attrs["schema"] = PART_SCHEMA
         f.attrs["header"] = json.dumps(header, sort_keys=True)
@@ -291,10 +302,10 @@ class _PartWriter:
         for name, value in arrays.items():
             f.create_dataset(f"header/{name}", data=value)
         m = stop - start
-        f.create_dataset("rgb", shape=(m, k, h, w, 3), dtype=np.uint8, chunks=(1, k, h, w, 3))
+        f.create_dataset("rgb", shape=(m, k, h, w, 3), dtype=np.uint8, chunks=(1, k, h, w, 3), fletcher32=True)
         f.create_dataset("pose", shape=(m, k, 3), dtype=np.float32)
         if depth:
-            f.create_dataset("depth", shape=(m, k, h, w), dtype=np.float32, chunks=(1, k, h, w))
+            f.create_dataset("depth", shape=(m, k, h, w), dtype=np.float32, chunks=(1, k, h, w), fletcher32=True)
 
     def write_views(self, offset, rgb, pose, valid, depth):
         self._file["rgb"][offset:offset + len(rgb)] = rgb
@@ -306,13 +317,22 @@ class _PartWriter:
         return self
 
     def __exit__(self, exc_type, *exc):
-        from .dataset import publish
+        from .outputs import deferred_signals, discard, mark_hdf5_unclosed, publish
 
-        self._file.close()
-        if exc_type is None:
-            publish(self._tmp, self.path)
-        else:
-            self._tmp.unlink(missing_ok=True)
+        if exc_type is not None:
+            discard(self._tmp)  # first: frees the space even if closing fails on a full disk
+            try:
+                self._file.close()
+            except Exception:
+                mark_hdf5_unclosed()
+            return
+        try:
+            with deferred_signals():
+                self._file.close()
+                publish(self._tmp, self.path)
+        except BaseException:
+            discard(self._tmp)
+            raise
 
 
 def _open_part(config, plan, camera, noise, start, stop):
@@ -331,8 +351,10 @@ def merge_parts(parts, output, echo=print) -> dict:
     import h5py
 
     from .dataset import Camera, GridWriter, Noise
+    from .outputs import refuse_inputs
     from .validate import open_problems
 
+    refuse_inputs(output, parts)
     opened = []
     try:
         for path in parts:

@@ -13,6 +13,7 @@ import numpy as np
 
 from .dataset import Camera, GridFile, GridWriter, atomic_output, file_sha256, read_rows
 from .errors import GridnavError
+from .outputs import refuse_inputs
 from .grid import iter_shortest_paths
 from .schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
 from .validate import open_problems, storage_problems
@@ -30,6 +31,7 @@ def export_zhu(source, out):
     observation is view 0 of each state; location the nominal x, y (metres); rotation the
     gridnav rotation index × 90 (degrees counter-clockwise from +x).
     """
+    refuse_inputs(out, [source])
     with GridFile(source) as grid, atomic_output(out) as tmp, h5py.File(tmp, "w") as dump:
         n = grid.num_states
         h, w = grid.image_size
@@ -63,6 +65,7 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
     ``shortest_path_distance``, when present, is compared. Returns a summary dict.
     """
     source = Path(source)
+    refuse_inputs(out, [source])
     problem = open_problems(source)
     if problem:
         raise GridnavError(f"{source}: {problem}")

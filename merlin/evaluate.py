@@ -167,10 +167,9 @@ def markdown_table(report: dict) -> str:
 
 def write_report(report: dict, out: Path):
     """``out``.json and ``out``.md, each written atomically."""
-    from gridnav.dataset import atomic_output
+    from gridnav.outputs import atomic_outputs
 
     out = Path(out)
-    with atomic_output(out.with_suffix(".json")) as tmp:
-        tmp.write_text(json.dumps(report, indent=2))
-    with atomic_output(out.with_suffix(".md")) as tmp:
-        tmp.write_text(markdown_table(report))
+    with atomic_outputs([out.with_suffix(".json"), out.with_suffix(".md")]) as (json_tmp, md_tmp):
+        json_tmp.write_text(json.dumps(report, indent=2))
+        md_tmp.write_text(markdown_table(report))

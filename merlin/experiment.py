@@ -119,7 +119,7 @@ def _text(value, digits=2) -> str:
 
 
 def _write(out: Path, table: dict, results):
-    from gridnav.dataset import atomic_output
+    from gridnav.outputs import atomic_outputs
 
     names = table["environments"]
     header = ["model"] + [f"{n} ep. length" for n in names] + ["avg. ep. length", "reach goal %", "SPL",
@@ -145,17 +145,15 @@ def _write(out: Path, table: dict, results):
             f"sampled actions). Converge step: the first step at which every training environment's rolling "
             f"success over 100 episodes reached 99%. {RANDOM}: uniform random actions on the same starts and "
             f"targets, untrained, for reference.")
-    with atomic_output(out / "table.md") as tmp:
-        tmp.write_text(note + "\n\n" + "\n".join(lines) + "\n")
-    with atomic_output(out / "table.csv") as tmp:
-        with open(tmp, "w", newline="") as stream:
+    with atomic_outputs([out / "table.md", out / "table.csv", out / "table.json"]) as (md, csv_tmp, json_tmp):
+        md.write_text(note + "\n\n" + "\n".join(lines) + "\n")
+        with open(csv_tmp, "w", newline="") as stream:
             writer = csv.DictWriter(stream, fieldnames=header)
             writer.writeheader()
             writer.writerows(csv_rows)
-    with atomic_output(out / "table.json") as tmp:
         runs = [{"model": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
                  "evaluation": r["evaluation"]} for r in results]  # per environment: success, SPL, collisions
-        tmp.write_text(json.dumps(table | {"runs": runs}, indent=2))
+        json_tmp.write_text(json.dumps(table | {"runs": runs}, indent=2))
 
 
 def _curves(path: Path, results):

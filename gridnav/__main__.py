@@ -1,0 +1,5 @@
+"""``python -m gridnav``: the command line."""
+
+from .cli import console
+
+console()
