@@ -21,6 +21,7 @@ def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5,
     from .dataset import file_sha256
     from .errors import GridnavError
     from .render_scene import RenderConfig, render_scene
+    from .validate import validate
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -33,10 +34,17 @@ def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5,
         path = out / f"{name}.h5"
         config = RenderConfig(scene=str(scene), output=str(path), width=size, height=size, samples=samples,
                               workers=workers, seed=seed)
+        if path.exists() and not path.is_file():
+            raise GridnavError(f"{path}: is not a file, so the rendering of {name!r} cannot go there; "
+                               f"move it away or pass another -o")
         if _up_to_date(path, config, file_sha256(scene)):
-            echo(f"{path}: up to date")
-        else:
-            render_scene(config, echo=echo)
+            problems = validate(path)
+            if not problems:
+                echo(f"{path}: up to date")
+                paths.append(path)
+                continue
+            echo(f"{path}: does not validate ({problems[0]}); rendering it again")
+        render_scene(config, echo=echo)
         paths.append(path)
     return paths
 
@@ -49,7 +57,7 @@ def _up_to_date(path: Path, config, scene_sha256: str) -> bool:
     try:
         with h5py.File(path, "r") as f:
             provenance = json.loads(f.attrs["provenance"])
-    except (OSError, KeyError, ValueError):
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError):
         return False
     wanted = asdict(config)
     for key in ("output", "shard", "workers"):

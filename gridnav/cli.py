@@ -81,6 +81,8 @@ def _output_path(ctx, param, value):
 
 
 existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
+#: Seeds: what numpy, torch and the file format all take.
+SEED = click.IntRange(0, 2**31 - 1)
 
 
 @click.group(cls=GridnavGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -156,9 +158,14 @@ def validate(files):
     """Check grid files against schema v1; exit 1 if any problem is found."""
     from .validate import validate as check
 
+    from .errors import describe
+
     failed = 0
     for path in files:
-        problems = check(path)
+        try:
+            problems = check(path)
+        except Exception as error:  # anything else: reported for this file, and the next files still checked
+            problems = [describe(error)]
         if problems:
             failed += 1
             for problem in problems:
@@ -267,7 +274,7 @@ def _shard(ctx, param, value):
               help="Robot radius in metres (free space and clear moves).")
 @click.option("--robot-height", default=0.40, show_default=True, type=click.FloatRange(min=0.05),
               help="Robot height in metres: obstacles above it do not block.")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--gl", type=click.Choice(["auto", "egl", "osmesa"]), default="auto", show_default=True,
               help="Headless GL backend; auto tries EGL, then OSMesa (MUJOCO_GL, when set, wins).")
 @click.option("--shadows/--no-shadows", default=False, show_default=True,
@@ -370,9 +377,9 @@ def _targets(value):
 @click.option("--config", "config_file", type=existing_file, help="Options from a TOML, YAML or JSON file.")
 @click.option("--model", type=click.Choice(["merlin", "zhu2017"]), help="[default: merlin]")
 @click.option("--steps", type=click.IntRange(1), help="Environment steps, all workers together [default: 100000].")
-@click.option("--workers", type=click.IntRange(1, 256), help="A3C worker processes [default: 2].")
+@click.option("--workers", type=click.IntRange(1, 64), help="A3C worker processes [default: 2].")
 @click.option("--envs-per-worker", type=click.IntRange(1, 256), help="Episodes a worker steps in lockstep; 1 is classic A3C [default: 16].")
-@click.option("--seed", type=int, help="[default: 0]")
+@click.option("--seed", type=SEED, help="[default: 0]")
 @click.option("--image-size", type=click.IntRange(36, 512), help="Input size of the views [default: 64].")
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit t_lm [default: 200].")
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
@@ -417,7 +424,7 @@ def train(more_data, data, out, resume, config_file, progress, **options):
               help="Grid files in the training order [default: the run's training files].")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
 @click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit [default: the run's].")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
               help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
@@ -451,8 +458,8 @@ def experiment():
 @click.option("--config", "config_file", type=existing_file, help="Training options from a TOML, YAML or JSON file.")
 @click.option("--steps", type=click.IntRange(1), help="Env steps per model and seed [default: the trainer's, 100000].")
 @click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
-@click.option("--seed", type=int, help="First seed [default: 0].")
-@click.option("--workers", type=click.IntRange(1, 256), help="A3C workers per run [default: 2].")
+@click.option("--seed", type=SEED, help="First seed [default: 0].")
+@click.option("--workers", type=click.IntRange(1, 64), help="A3C workers per run [default: 2].")
 @click.option("--envs-per-worker", type=click.IntRange(1, 256))
 @click.option("--image-size", type=click.IntRange(36, 512))
 @click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
@@ -493,7 +500,7 @@ def experiment_table(more_data, data, out, config_file, seeds, episodes, **optio
 @click.option("--max-steps", type=click.IntRange(1), help="A tighter time limit [default: the runs'].")
 @click.option("--size", default=64, show_default=True, type=click.IntRange(8, 1024), help="Render size (square).")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Rendering processes.")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=SEED)
 def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episodes, max_steps, size, workers, seed):
     """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4)."""
     from merlin.experiment import run_noise
@@ -521,7 +528,7 @@ def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episod
 @click.option("--video", type=click.Path(path_type=Path), callback=_output_path,
               help="Also write the episode as an MP4: current view | target view | map.")
 @click.option("--env-index", type=click.IntRange(0), help="Room label of the file [default: its training position].")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=SEED)
 def plot_policy(run, data, target, output, start, greedy, video, env_index, seed):
     """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
     from merlin.plot_policy import policy_map, write_outputs
@@ -545,7 +552,7 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
 @click.option("--size", type=click.IntRange(8, 1024), default=64, show_default=True, help="View size in pixels.")
 @click.option("--samples", type=click.IntRange(1, 1000), default=5, show_default=True, help="Views per state.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Rendering processes.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 def data(out, scenes, size, samples, workers, seed):
     """Render the bundled scenes at their defaults (skipped when up to date)."""
     from .bundled import PAPER_SCENES, render_bundled
@@ -569,7 +576,7 @@ def data(out, scenes, size, samples, workers, seed):
               help="One fixed target per room, its most central state, or any state [default: central].")
 @click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000; 200 with --quick].")
 @click.option("--workers", type=click.IntRange(1, 64), help="Processes [default: 2].")
-@click.option("--seed", type=int, help="[default: 0]")
+@click.option("--seed", type=SEED, help="[default: 0]")
 def demo(out, data_dir, quick, scenes, **options):
     """The main job on bundled defaults: render the paper's four rooms, train MERLIN, evaluate."""
     from .demo import DemoConfig, run_demo

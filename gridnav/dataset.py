@@ -374,17 +374,32 @@ class GridFile:
             raise GridFileError(self.path, problem)
         self._file = h5py.File(self.path, "r")
         try:
-            problems = layout_problems(self._file)
-            if problems:
-                more = f" (and {len(problems) - 1} more; run `gridnav validate {self.path}`)" if len(problems) > 1 else ""
-                raise GridFileError(self.path, problems[0] + more)
-            self._read_metadata()
+            with self.reading():
+                problems = layout_problems(self._file)
+                if problems:
+                    more = (f" (and {len(problems) - 1} more; run `gridnav validate {self.path}`)"
+                            if len(problems) > 1 else "")
+                    raise GridFileError(self.path, problems[0] + more)
+                self._read_metadata()
             problems = index_problems(self.cell, self.rotation, self.next_state)
             if problems:
                 raise GridFileError(self.path, problems[0], f"run `gridnav validate {self.path}`")
         except BaseException:
             self.close()
             raise
+
+    @contextmanager
+    def reading(self):
+        """Turn h5py's errors for damaged bytes (a chunk failing its checksum, a broken B-tree)
+        into a :class:`GridFileError` naming this file."""
+        from .validate import READ_ERRORS, unreadable
+
+        try:
+            yield
+        except GridnavError:
+            raise
+        except READ_ERRORS as error:
+            raise GridFileError(self.path, unreadable(error)) from None
 
     def _read_metadata(self):
         f = self._file
@@ -429,13 +444,21 @@ class GridFile:
 
     def views(self, state: int) -> np.ndarray:
         """(K, H, W, 3) uint8: every view of one state (one chunk read)."""
-        return self.rgb[int(state)]
+        with self.reading():
+            return self.rgb[int(state)]
 
     def view_poses(self) -> np.ndarray:
-        return self._file["observations/pose"][()]
+        with self.reading():
+            return self._file["observations/pose"][()]
 
     def valid(self) -> np.ndarray:
-        return self._file["observations/valid"][()]
+        with self.reading():
+            return self._file["observations/valid"][()]
+
+    def distances(self) -> np.ndarray:
+        """(N, N) ``graph/shortest_path``, read whole."""
+        with self.reading():
+            return self.shortest_path[()]
 
     def load(self, *, depth: bool = True) -> Grid:
         """Read the whole file into memory, after checking that it fits."""
@@ -446,15 +469,15 @@ class GridFile:
             raise GridFileError(self.path, f"loading it needs {need / 2**30:.1f} GiB of memory but only "
                                 f"{available / 2**30:.1f} GiB is available",
                                 "open it lazily with gridnav.dataset.GridFile instead")
-        f = self._file
-        return Grid(
-            env_name=self.env_name, source=self.source, grid_step_m=self.grid_step_m, cell=self.cell,
-            rotation=self.rotation, pose=self.pose, next_state=self.next_state,
-            shortest_path=self.shortest_path[()], rgb=self.rgb[()], view_pose=self.view_poses(),
-            valid=self.valid(), camera=self.camera, noise=self.noise, provenance=self.provenance,
-            depth=self.depth[()] if depth and self.depth is not None else None, occupancy=self.occupancy,
-            created_with=self.created_with, schema_version=self.schema_version,
-        )
+        with self.reading():
+            return Grid(
+                env_name=self.env_name, source=self.source, grid_step_m=self.grid_step_m, cell=self.cell,
+                rotation=self.rotation, pose=self.pose, next_state=self.next_state,
+                shortest_path=self.shortest_path[()], rgb=self.rgb[()], view_pose=self.view_poses(),
+                valid=self.valid(), camera=self.camera, noise=self.noise, provenance=self.provenance,
+                depth=self.depth[()] if depth and self.depth is not None else None, occupancy=self.occupancy,
+                created_with=self.created_with, schema_version=self.schema_version,
+            )
 
     def close(self):
         """Close the file. Idempotent."""

@@ -71,7 +71,7 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
         targets = []
         for f in files:
             with GridFile(f) as grid:
-                targets.append([central_state(grid.shortest_path[()])])
+                targets.append([central_state(grid.distances())])
         echo("targets: " + ", ".join(f"{f.stem} {t[0]}" for f, t in zip(files, targets)))
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
                       image_size=config.image_size, seed=config.seed, targets=targets,

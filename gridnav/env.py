@@ -72,12 +72,35 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[_Enviro
         views = np.empty((n, k, image_size, image_size, 3), dtype=np.uint8)
         for s, v in np.ndindex(n, k):
             views[s, v] = cv2.resize(grid.rgb[s, v], (image_size, image_size), interpolation=cv2.INTER_AREA)
-        chosen = np.arange(n) if targets is None or targets[index] is None else np.asarray(targets[index])
+        fixed = targets is not None and targets[index] is not None
+        chosen = np.asarray(targets[index], dtype=np.int64) if fixed else np.arange(n)
         if len(chosen) == 0 or chosen.min() < 0 or chosen.max() >= n:
             raise GridnavError(f"{path}: targets must be states in 0..{n - 1}, got {list(chosen)}")
+        chosen = _reachable_targets(path, grid, chosen, fixed)
         environments.append(_Environment(grid.env_name, views, grid.valid.copy(), grid.next_state.astype(np.int64),
                                          grid.shortest_path.astype(np.int32), chosen))
     return environments
+
+
+def _reachable_targets(path, grid, chosen, fixed: bool) -> np.ndarray:
+    """The content an episode needs, checked once with the file named: every state has a
+    valid view, and the targets are those that some other state can reach."""
+    from .errors import GridFileError
+
+    viewless = np.flatnonzero(~grid.valid.any(axis=1))
+    if len(viewless):
+        raise GridFileError(path, f"{len(viewless)} states have no valid view (observations/valid is false for all "
+                                  f"their views, e.g. state {viewless[0]})", f"run `gridnav validate {path}`")
+    diagonal = np.diagonal(grid.shortest_path)
+    if (diagonal != 0).any():
+        raise GridFileError(path, "graph/shortest_path is not 0 on its diagonal", f"run `gridnav validate {path}`")
+    reachable = (grid.shortest_path[:, chosen] > 0).any(axis=0)
+    if not reachable.any():
+        raise GridFileError(path, "no state can reach any target (graph/shortest_path holds no path of one action "
+                                  "or more)", f"run `gridnav validate {path}`")
+    if fixed and not reachable.all():
+        raise GridnavError(f"{path}: no state can reach the target(s) {chosen[~reachable].tolist()}; choose others")
+    return chosen[reachable]
 
 
 class GridNavEnv(gymnasium.Env):

@@ -16,6 +16,9 @@ from .errors import GridnavError
 from .outputs import refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS
 
+#: Largest side of a drawn map, in pixels: a valid but sparse file (two cells far apart)
+#: would otherwise ask for terabytes.
+MAX_MAP_SIDE_PX = 8192
 FREE = (235, 235, 235)
 MOVE = (90, 140, 40)
 WALL = (40, 40, 210)
@@ -27,7 +30,7 @@ def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: 
     with GridFile(path) as grid:
         if cell_px is None:
             span = int((grid.cell.max(axis=0) - grid.cell.min(axis=0)).max()) + 3
-            cell_px = int(np.clip(420 // span, 8, 48))
+            cell_px = max(4, min(int(np.clip(420 // span, 8, 48)), MAX_MAP_SIDE_PX // span))
         top = _map(grid, cell_px)
         sheet = _contact_sheet(grid, rows, columns, tile)
         title = (f"{grid.env_name} ({grid.source}): {grid.num_states} states, {grid.num_views} views of "
@@ -56,6 +59,13 @@ def _map(grid: GridFile, px: int) -> np.ndarray:
     cell = grid.cell.astype(np.int64)
     lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
     nx, ny = hi - lo + 1
+    if max(nx, ny) * px > MAX_MAP_SIDE_PX:
+        fit = MAX_MAP_SIDE_PX // max(nx, ny)
+        hint = (f"pass --cell-px {fit} or less" if fit >= 4 else
+                "the cells are too far apart to draw; check states/cell with `gridnav validate` and `gridnav info`")
+        raise GridnavError(f"{grid.path}: the cells span {nx - 2} x {ny - 2} grid cells, a map of "
+                           f"{nx * px} x {ny * px} pixels at {px} pixels a cell (limit {MAX_MAP_SIDE_PX} a side); "
+                           f"{hint}")
     image = np.full((ny * px, nx * px, 3), 255, dtype=np.uint8)
 
     def centre(c):  # cell index -> pixel (column, row), y up

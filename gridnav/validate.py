@@ -8,6 +8,7 @@ range, turn and move consistency, nominal poses, view 0 valid, shortest paths eq
 breadth-first search over ``next_state``). Optional keys are checked only when present.
 """
 
+import errno
 import json
 import math
 from pathlib import Path
@@ -27,6 +28,11 @@ YAW_TOLERANCE_RAD = 1e-3
 EXAMPLES = 3
 
 
+#: What h5py raises for a file whose bytes are damaged: a chunk that fails its checksum or
+#: cannot be decompressed, a B-tree or heap with the wrong signature, a missing external file.
+READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
+
+
 def validate(path) -> list[str]:
     """Every problem found in the grid file at ``path``; an empty list when it is valid."""
     problem = open_problems(path)
@@ -37,9 +43,54 @@ def validate(path) -> list[str]:
             problems = layout_problems(f)
             if problems:
                 return problems
-            return content_problems(f)
-    except OSError as error:  # a chunk that cannot be read or decompressed
-        return [f"part of the file cannot be read ({error}); it is probably truncated or corrupt: write it again"]
+            return content_problems(f) or integrity_problems(f)
+    except READ_ERRORS as error:
+        return [unreadable(error)]
+
+
+def unreadable(error) -> str:
+    """The problem of a file part of which h5py cannot read."""
+    text = " ".join(str(error).split())[:200]
+    return f"part of the file cannot be read ({text}); it is probably truncated or corrupt: write it again"
+
+
+def integrity_problems(f: h5py.File) -> list[str]:
+    """Read every chunk of the image datasets, so that HDF5 checks each one's Fletcher-32
+    checksum (or decompresses it); names the first damaged state of each dataset. A valid
+    view whose bytes are all zero is reported too: it is what an unwritten or zeroed chunk
+    reads as (whose Fletcher-32, zeroed with it, still matches), never a real rendering or photo."""
+    problems = []
+    valid = f["observations/valid"][()]
+    for name in ("observations/rgb", "observations/depth"):
+        item = f.get(name)
+        if not isinstance(item, h5py.Dataset):
+            continue
+        block = max(1, (64 << 20) // max(1, item.dtype.itemsize * math.prod(item.shape[1:])))
+        for start in range(0, item.shape[0], block):
+            try:
+                data = item[start:start + block]
+            except READ_ERRORS:
+                bad = next(s for s in range(start, min(start + block, item.shape[0])) if _fails(item, s))
+                problems.append(f"{name} of state {bad} cannot be read: its chunk fails its checksum or "
+                                f"cannot be decompressed (the file was damaged after writing): write it again")
+                break
+            if name == "observations/rgb":
+                blank = ~data.reshape(data.shape[0], data.shape[1], -1).any(axis=2) & valid[start:start + len(data)]
+                if blank.any():
+                    state, view = np.argwhere(blank)[0]
+                    problems.append(f"{name}: {int(blank.sum())} valid views are all zero bytes (e.g. state "
+                                    f"{start + state}, view {view}), as an unwritten or zeroed chunk reads: "
+                                    f"write the file again")
+                    break
+    return problems
+
+
+def _fails(item, state) -> bool:
+    try:
+        item[state]
+    except READ_ERRORS:
+        return True
+    return False
 
 
 def open_problems(path) -> str | None:
@@ -55,7 +106,13 @@ def open_problems(path) -> str | None:
         with h5py.File(path, "r"):
             pass
     except OSError as error:
-        return f"cannot be opened as HDF5 ({error}); the file is probably truncated or corrupt: write it again"
+        text = " ".join(str(error).split())[:200]
+        if "unable to lock file" in text:
+            return ("is locked by another process (HDF5 file locking): wait for the writer to finish, or set "
+                    "HDF5_USE_FILE_LOCKING=FALSE on a file system that cannot lock")
+        if error.errno in (errno.EACCES, errno.EPERM):
+            return "cannot be read: permission denied"
+        return f"cannot be opened as HDF5 ({text}); the file is probably truncated or corrupt: write it again"
     return None
 
 
@@ -110,8 +167,8 @@ def _root_attr_problems(attrs) -> list[str]:
         problems.append("env_name must be a non-empty string")
     if "source" in attrs and _text(attrs["source"]) not in SOURCES:
         problems.append(f"source is {_text(attrs['source'])!r}, expected one of {list(SOURCES)}")
-    if "grid_step_m" in attrs and not (_number(attrs["grid_step_m"]) or 0) > 0:
-        problems.append(f"grid_step_m is {attrs['grid_step_m']!r}, expected a number > 0 (metres)")
+    if "grid_step_m" in attrs and not (0 < (_number(attrs["grid_step_m"]) or 0) < math.inf):
+        problems.append(f"grid_step_m is {attrs['grid_step_m']!r}, expected a finite number > 0 (metres)")
     if "num_rotations" in attrs and _number(attrs["num_rotations"]) != NUM_ROTATIONS:
         problems.append(f"num_rotations is {attrs['num_rotations']!r}, expected {NUM_ROTATIONS}")
     if "action_names" in attrs:
@@ -190,8 +247,8 @@ def _noise_problems(attrs) -> list[str]:
         problems.append(f"noise model is {_text(attrs['model'])!r}, expected one of {list(NOISE_MODELS)}")
     for name in ("ratio", "yaw_deg"):
         value = _number(attrs[name])
-        if value is None or not value >= 0:
-            problems.append(f"noise {name} is {attrs[name]!r}, expected a number >= 0")
+        if value is None or not 0 <= value < math.inf:
+            problems.append(f"noise {name} is {attrs[name]!r}, expected a finite number >= 0")
     if not isinstance(attrs["seed"], (int, np.integer)):
         problems.append(f"noise seed is {attrs['seed']!r}, expected an integer")
     return problems
@@ -206,8 +263,10 @@ def _occupancy_problems(f) -> list[str]:
         problems.append(f"map/occupancy is {occ.shape} {occ.dtype}, expected (rows, cols) uint8")
     if np.shape(occ.attrs.get("origin")) != (2,):
         problems.append("map/occupancy attribute 'origin' must be (x, y) in metres")
-    if not (_number(occ.attrs.get("resolution")) or 0) > 0:
-        problems.append("map/occupancy attribute 'resolution' must be a number > 0 (metres per pixel)")
+    if not 0 < (_number(occ.attrs.get("resolution")) or 0) < math.inf:
+        problems.append("map/occupancy attribute 'resolution' must be a finite number > 0 (metres per pixel)")
+    elif np.shape(occ.attrs.get("origin")) == (2,) and not np.isfinite(occ.attrs["origin"]).all():
+        problems.append("map/occupancy attribute 'origin' must be finite")
     return problems or storage_problems("map/occupancy", occ)
 
 

@@ -38,7 +38,9 @@ def export_zhu(source, out):
         observation = dump.create_dataset("observation", shape=(n, h, w, 3), dtype=np.uint8,
                                           chunks=(1, h, w, 3), compression="gzip", compression_opts=1)
         for start in range(0, n, BLOCK):
-            observation[start:start + BLOCK] = grid.rgb[start:start + BLOCK, 0]
+            with grid.reading():
+                block = grid.rgb[start:start + BLOCK, 0]
+            observation[start:start + BLOCK] = block
         dump["location"] = grid.pose[:, :2].astype(np.float32)
         dump["rotation"] = grid.rotation.astype(np.int32) * 90
         dump["graph"] = grid.next_state[:, list(ZHU_COLUMNS)].astype(np.int32)
@@ -46,7 +48,9 @@ def export_zhu(source, out):
                                        chunks=grid.shortest_path.chunks, compression="gzip", shuffle=True)
         rows = grid.shortest_path.chunks[0] if grid.shortest_path.chunks else n
         for start in range(0, n, rows):
-            distance[start:start + rows] = grid.shortest_path[start:start + rows]
+            with grid.reading():
+                block = grid.shortest_path[start:start + rows]
+            distance[start:start + rows] = block
         dump.attrs["exported_by"] = "gridnav"
         dump.attrs["env_name"] = grid.env_name
         dump.attrs["grid_step_m"] = grid.grid_step_m

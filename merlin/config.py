@@ -1,15 +1,34 @@
 """The one typed configuration of ``gridnav train``: defaults here, a TOML or YAML file, CLI overrides.
 
-Every run saves its resolved configuration as ``RUN/config.json``; unknown keys are refused.
+Every run saves its resolved configuration as ``RUN/config.json``; unknown keys are refused,
+and every value is checked for its type and range when a :class:`TrainConfig` is made
+(:data:`LIMITS`), whatever it came from: a file, the command line or a checkpoint.
 """
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from gridnav.errors import GridnavError
 
 MODELS = ("merlin", "zhu2017")
+CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
+           "zhu_heads": ("shared", "per-env")}
+#: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
+#: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
+#: exhausting memory with processes (workers).
+LIMITS = {
+    "steps": (int, 1, 10**12, False), "workers": (int, 1, 64, False), "envs_per_worker": (int, 1, 256, False),
+    "seed": (int, 0, 2**31 - 1, False), "image_size": (int, 36, 512, False), "max_steps": (int, 1, 10**6, False),
+    "t_max": (int, 1, 10**4, False), "gamma": (float, 0.0, 1.0, True), "entropy": (float, 0.0, 1e3, False),
+    "value_weight": (float, 0.0, 1e3, False), "grad_clip": (float, 0.0, 1e9, True), "lr": (float, 0.0, 1.0, True),
+    "rmsprop_alpha": (float, 0.0, 1.0, True), "rmsprop_eps": (float, 0.0, 1e3, True),
+    "feature_dim": (int, 1, 8192, False), "hidden": (int, 1, 8192, False), "experts": (int, 0, 64, False),
+    "room_weight": (float, 0.0, 1e3, False), "p_stp": (float, 0.0, 1e6, False), "p_cr": (float, 0.0, 1e6, False),
+    "r_ter": (float, 0.0, 1e6, False), "p_ter": (float, 0.0, 1e6, False), "window": (int, 1, 10**6, False),
+    "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
+}
 
 
 @dataclass
@@ -49,6 +68,25 @@ class TrainConfig:
     stop_at_convergence: bool = False
     log_every: int = 2000              # steps between metrics rows and checkpoints
 
+    def __post_init__(self):
+        for name, (kind, low, high, open_low) in LIMITS.items():
+            setattr(self, name, _number(name, getattr(self, name), kind, low, high, open_low))
+        for name, choices in CHOICES.items():
+            if getattr(self, name) not in choices:
+                raise GridnavError(f"{name} must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
+        if not isinstance(self.stop_at_convergence, bool):
+            raise GridnavError(f"stop_at_convergence must be true or false, got {self.stop_at_convergence!r}")
+        if not isinstance(self.data, (list, tuple)) or not all(isinstance(p, str) for p in self.data):
+            raise GridnavError(f"data must be a list of grid file paths, got {self.data!r}")
+        self.data = list(self.data)
+        if self.targets is not None:
+            if not isinstance(self.targets, (list, tuple)) or not all(
+                    t is None or (isinstance(t, (list, tuple)) and t and all(
+                        isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in t)) for t in self.targets):
+                raise GridnavError(f"targets must be a list with, per environment, a list of state numbers or "
+                                   f"null, got {self.targets!r}")
+            self.targets = [None if t is None else list(t) for t in self.targets]
+
     def check(self):
         if self.model not in MODELS:
             raise GridnavError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
@@ -73,26 +111,55 @@ class TrainConfig:
         return asdict(self)
 
 
+def _number(name, value, kind, low, high, open_low):
+    """``value`` as a ``kind`` in range, or a GridnavError saying what was expected and found."""
+    low_text = f"> {low:g}" if open_low else f">= {low:g}"
+    wanted = f"{'a whole number' if kind is int else 'a number'} {low_text} and <= {high:g}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise GridnavError(f"{name} must be {wanted}, got {value!r}")
+    if not math.isfinite(value):
+        raise GridnavError(f"{name} must be {wanted}, got {value!r}")
+    if kind is int:
+        if value != int(value):
+            raise GridnavError(f"{name} must be {wanted}, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+    if value < low or (open_low and value == low) or value > high:
+        raise GridnavError(f"{name} must be {wanted}, got {value!r}")
+    return value
+
+
 def config_from_dict(values: dict, source: str) -> TrainConfig:
-    """A TrainConfig from a mapping, refusing unknown keys (named with their source)."""
+    """A TrainConfig from a mapping, refusing unknown keys and bad values (named with their source)."""
+    if not isinstance(values, dict):
+        raise GridnavError(f"{source}: expected a mapping of option names to values, got {type(values).__name__}")
     known = {f.name for f in fields(TrainConfig)}
-    unknown = sorted(set(values) - known)
+    unknown = sorted(set(map(str, values)) - known)
     if unknown:
         raise GridnavError(f"{source}: unknown option(s) {', '.join(unknown)} (known: {', '.join(sorted(known))})")
-    return TrainConfig(**values)
+    try:
+        return TrainConfig(**values)
+    except GridnavError as error:
+        raise GridnavError(f"{source}: {error}") from None
 
 
 def read_config_file(path) -> dict:
     """The mapping in a TOML (.toml) or YAML (.yaml, .yml) or JSON (.json) file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise GridnavError(f"{path}: cannot read the config ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise GridnavError(f"{path}: the config is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+    if path.suffix == ".toml":
+        try:
+            import tomllib
+        except ImportError:  # Python 3.10
+            raise GridnavError(f"{path}: TOML configs need Python 3.11 or newer; use a .yaml or .json config") from None
     try:
         if path.suffix == ".toml":
-            import tomllib
-
             values = tomllib.loads(text)
         elif path.suffix in (".yaml", ".yml"):
             import yaml

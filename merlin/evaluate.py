@@ -19,7 +19,7 @@ import torch
 
 from gridnav.errors import GridnavError
 
-from .trainer import build_model, images, load_checkpoint
+from .trainer import build_model, images, load_checkpoint, restore_model
 
 
 def load_run(run):
@@ -29,7 +29,7 @@ def load_run(run):
     checkpoint = load_checkpoint(run)
     config = config_from_dict(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
     model = build_model(config, len(config.data))
-    model.load_state_dict(checkpoint["model"])
+    restore_model(Path(run) / "checkpoint.pt", model, checkpoint["model"])
     model.eval()
     return config, model, int(checkpoint["step"])
 

@@ -31,7 +31,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
     from gridnav.dataset import GridFile
     from gridnav.env import GridNavEnv, Rewards
-    from gridnav.preview import _map
+    from gridnav.preview import MAX_MAP_SIDE_PX, _map
 
     config, model, _ = load_run(run)
     data = Path(data)
@@ -47,7 +47,8 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     room = torch.tensor([env_index])
     with GridFile(data) as f:
         cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
-        px = cell_px or int(np.clip(480 // (int((cell.max(0) - cell.min(0)).max()) + 3), 12, 64))
+        span = int((cell.max(0) - cell.min(0)).max()) + 3
+        px = cell_px or max(4, min(int(np.clip(480 // span, 12, 64)), MAX_MAP_SIDE_PX // span))
         image = _map(f, px)
     lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
 

@@ -107,9 +107,17 @@ def build_optimizer(config: TrainConfig, model):
     return optimizer
 
 
-def restore_optimizer(optimizer, state: dict):
+def restore_optimizer(optimizer, state: dict, path=CHECKPOINT):
     """Load saved optimiser statistics and put them back in shared memory."""
-    optimizer.load_state_dict(state)
+    params = sum(len(group["params"]) for group in optimizer.param_groups)
+    if len(state.get("state", {})) != params:
+        raise GridnavError(f"{path}: the saved optimiser state holds statistics for {len(state.get('state', {}))} "
+                           f"of the model's {params} parameters; the checkpoint is damaged")
+    try:
+        optimizer.load_state_dict(state)
+    except (RuntimeError, KeyError, ValueError, TypeError) as error:
+        raise GridnavError(f"{path}: the saved optimiser state does not fit the model "
+                           f"({' '.join(str(error).split())[:200]})") from None
     optimizer.share_memory()
 
 
@@ -242,6 +250,8 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
                 queue.put(("episode", int(room_id), dict(result, step=step)))
     except KeyboardInterrupt:
         pass
+    except Exception as error:  # reported by the main process as one line, not a worker traceback
+        queue.put(("error", rank, f"{type(error).__name__}: {' '.join(str(error).split())[:300]}"))
     finally:
         queue.put(("done", rank, None))
 
@@ -309,34 +319,165 @@ class _Tracker:
 
 
 def _save_checkpoint(run: Path, model, optimizer, config, step, tracker):
-    tmp = run / f".{CHECKPOINT}.partial-{os.getpid()}"
-    torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "config": config.to_dict(),
-                "step": int(step), "history": tracker.history()}, tmp)
-    os.replace(tmp, run / CHECKPOINT)
+    """The checkpoint, written atomically (the metrics rows after its step are dropped on resume)."""
+    from gridnav.outputs import atomic_output, check_free_space
+
+    path = run / CHECKPOINT
+    tensors = sum(t.numel() * t.element_size() for t in model.state_dict().values())
+    check_free_space(path, 4 * tensors, "the checkpoint")  # the weights and the optimiser's statistics
+    with atomic_output(path) as tmp:
+        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "config": config.to_dict(),
+                    "step": int(step), "history": tracker.history()}, tmp)
 
 
 def load_checkpoint(run) -> dict:
+    """The checkpoint of a run folder, its structure checked: one line naming the file otherwise."""
+    import pickle
+
     path = Path(run) / CHECKPOINT
     if not path.is_file():
         raise GridnavError(f"{path}: no checkpoint (is {run} a gridnav train run folder?)")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:  # the restricted unpickler met a Python object: never run it
+        raise GridnavError(f"{path}: not a gridnav checkpoint: it holds Python objects, not only tensors and plain "
+                           f"data, and gridnav does not load those (a file from elsewhere, or tampered with)") from None
     except Exception as error:  # a truncated or foreign file
-        raise GridnavError(f"{path}: cannot load the checkpoint ({' '.join(str(error).split())[:200]})") from None
+        raise GridnavError(f"{path}: cannot load the checkpoint ({' '.join(str(error).split())[:200]}); it is "
+                           f"probably truncated or not a gridnav checkpoint") from None
+    problem = _checkpoint_problem(checkpoint)
+    if problem:
+        raise GridnavError(f"{path}: not a gridnav checkpoint: {problem}")
+    try:
+        config_from_dict(checkpoint["config"], str(path))
+    except GridnavError as error:
+        raise GridnavError(f"{error} (in the checkpoint's saved configuration)") from None
+    return checkpoint
+
+
+def _checkpoint_problem(checkpoint) -> str | None:
+    """What is wrong with the structure of a loaded checkpoint, or None."""
+    if not isinstance(checkpoint, dict):
+        return f"expected a mapping, found a {type(checkpoint).__name__}"
+    missing = [k for k in ("model", "optimizer", "config", "step", "history") if k not in checkpoint]
+    if missing:
+        return f"it lacks {', '.join(missing)}"
+    model = checkpoint["model"]
+    if not isinstance(model, dict) or not model or not all(torch.is_tensor(v) for v in model.values()):
+        return "'model' is not a mapping of parameter names to tensors"
+    optimizer = checkpoint["optimizer"]
+    if not (isinstance(optimizer, dict) and isinstance(optimizer.get("state"), dict)
+            and isinstance(optimizer.get("param_groups"), list) and optimizer["param_groups"]):
+        return "'optimizer' is not an optimiser state (state and param_groups)"
+    if not isinstance(checkpoint["config"], dict):
+        return "'config' is not a mapping of options"
+    step = checkpoint["step"]
+    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
+        return f"'step' is {step!r}, expected a whole number >= 0"
+    history = checkpoint["history"]
+    if not (isinstance(history, dict) and isinstance(history.get("episodes"), list)
+            and isinstance(history.get("recent"), list) and len(history["episodes"]) == len(history["recent"])):
+        return "'history' lacks the per-environment episode counts and recent results"
+    return None
+
+
+def restore_model(path, model, state: dict):
+    """Load saved weights into ``model``, or say that they do not fit its configuration."""
+    try:
+        model.load_state_dict(state)
+    except (RuntimeError, KeyError, ValueError) as error:
+        text = " ".join(str(error).split())[:240]
+        raise GridnavError(f"{path}: the saved weights do not fit the model its configuration describes "
+                           f"({text})") from None
 
 
 def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | None = None, echo=print) -> dict:
     """Train into the run folder ``run``; returns the run summary (also in ``RUN/summary.json``)."""
-    from tqdm import tqdm
-
-    from gridnav.env import load_environments
+    from gridnav.outputs import check_writable, os_problem
 
     config.check()
     run = Path(run)
-    run.mkdir(parents=True, exist_ok=True)
+    if run.exists() and not run.is_dir():
+        raise GridnavError(f"{run}: is a file, not a run folder; pass another --out")
+    try:
+        run.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise GridnavError(f"{run}: cannot create the run folder ({os_problem(error)}); pass another --out") from None
+    check_writable(run)
+    with RunLock(run):
+        return _train(config, run, resume, progress, echo)
+
+
+class RunLock:
+    """An exclusive lock on a run folder for as long as a training writes it (``RUN/.lock``,
+    which names the process). The kernel releases it when the process ends, however it ends."""
+
+    def __init__(self, run: Path):
+        self.path = Path(run) / ".lock"
+        self._fd = None
+
+    def __enter__(self):
+        import fcntl
+
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(self._fd, 200, 0).decode("utf-8", "replace").strip() or "another process"
+            os.close(self._fd)
+            raise GridnavError(f"{self.path.parent}: a training is already writing this run folder ({holder}); "
+                               f"wait for it to end, or pass another --out") from None
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, f"process {os.getpid()} on {os.uname().nodename}".encode(), 0)
+        return self
+
+    def __exit__(self, *exc):
+        os.close(self._fd)
+
+
+def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
+    """A resumed run keeps what its weights were shaped by and its environments."""
+    saved = config_from_dict(checkpoint["config"], str(run / CHECKPOINT))
+    if len(config.data) != len(saved.data):
+        raise GridnavError(f"{run}: the run was trained on {len(saved.data)} environments but {len(config.data)} "
+                           f"--data files were given; resume with the same files, in the same order")
+    changed = [name for name in ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads")
+               if getattr(config, name) != getattr(saved, name)]
+    if changed:
+        raise GridnavError(f"{run}: --resume cannot change {', '.join(changed)} (the saved weights have their "
+                           f"shape); start a new run with --out instead")
+
+
+def _metrics_up_to(path: Path, step: int):
+    """Drop the metrics rows after ``step``: a run killed while saving its checkpoint wrote rows
+    the checkpoint does not hold, and the resumed run writes them again (the step column stays
+    monotonic). Rewritten atomically."""
+    from gridnav.outputs import atomic_output
+
+    if not path.is_file():
+        return
+    with open(path, newline="") as stream:
+        rows = list(csv.DictReader(stream))
+    kept = [row for row in rows if row.get("step", "").isdigit() and int(row["step"]) <= step]
+    if len(kept) == len(rows):
+        return
+    with atomic_output(path) as tmp, open(tmp, "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=METRICS_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(kept)
+
+
+def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict:
+    from tqdm import tqdm
+
+    from gridnav.env import load_environments
+    from gridnav.outputs import atomic_output
+
     checkpoint = load_checkpoint(run) if resume else None
     if not resume and (run / CHECKPOINT).exists():
         raise GridnavError(f"{run}: already holds a run; pass --resume {run} to continue it, or another --out")
+    if checkpoint:
+        _check_resume(run, config, checkpoint)
     torch.manual_seed(config.seed)
     environments = load_environments(config.data, config.image_size, config.targets)
     names = [e.name for e in environments]
@@ -346,16 +487,19 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
     start_step = 0
     tracker = _Tracker(names, config.window, config.converged_at, checkpoint and checkpoint["history"])
     if checkpoint:
-        model.load_state_dict(checkpoint["model"])
+        restore_model(run / CHECKPOINT, model, checkpoint["model"])
         start_step = int(checkpoint["step"])
     model.share_memory()
     optimizer = build_optimizer(config, model)
     if checkpoint:
-        restore_optimizer(optimizer, checkpoint["optimizer"])
-    (run / "config.json").write_text(json.dumps(config.to_dict(), indent=2))
+        restore_optimizer(optimizer, checkpoint["optimizer"], run / CHECKPOINT)
     if start_step >= config.steps:
         raise GridnavError(f"{run}: the run already has {start_step} of its {config.steps} steps; pass a larger "
                            f"--steps to continue it")
+    with atomic_output(run / "config.json") as tmp:
+        tmp.write_text(json.dumps(config.to_dict(), indent=2))
+    if resume:
+        _metrics_up_to(run / "metrics.csv", start_step)
 
     context = mp.get_context("spawn")
     counter = context.Value("q", start_step)
@@ -387,6 +531,8 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
                 continue
             if first_seen is None:
                 first_seen = (time.perf_counter(), counter.value)
+            if kind == "error":
+                raise GridnavError(f"training worker {env} failed: {data}")
             if kind == "done":
                 alive -= 1
             elif kind == "episode":
@@ -426,7 +572,8 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
                "steps_per_s_after_startup": round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1)
                if first_seen else None,
                "workers": config.workers, "resumed_from_step": start_step if resume else None}
-    (run / "summary.json").write_text(json.dumps(summary, indent=2))
+    with atomic_output(run / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
     if board:
         board.close()
     converged = (f"converged at step {tracker.converged['step']} ({tracker.converged['episodes']} episodes)"
