@@ -60,6 +60,6 @@ def _up_to_date(path: Path, config, scene_sha256: str) -> bool:
     except (OSError, RuntimeError, KeyError, ValueError, TypeError):
         return False
     wanted = asdict(config)
-    for key in ("output", "shard", "workers"):
+    for key in ("output", "shard", "workers", "max_states"):
         wanted.pop(key)
     return provenance.get("scene_sha256") == scene_sha256 and provenance.get("options") == wanted

@@ -45,9 +45,11 @@ def load_calibration(path) -> Calibration:
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as error:
         raise GridnavError(f"{path}: cannot read the calibration ({error.strerror})") from None
+    except UnicodeDecodeError as error:
+        raise GridnavError(f"{path}: the calibration is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
     except yaml.YAMLError as error:
         raise GridnavError(f"{path}: not valid YAML ({' '.join(str(error).split())[:200]})") from None
     if not isinstance(data, dict):
@@ -77,13 +79,20 @@ def load_calibration(path) -> Calibration:
             raise GridnavError(f"{path}: {name} must hold numbers, got {value!r}") from None
         if shape is not None and array.size != int(np.prod(shape)):
             raise GridnavError(f"{path}: {name} has {array.size} numbers, expected {int(np.prod(shape))}")
+        if not np.isfinite(array).all():
+            raise GridnavError(f"{path}: {name} holds a value that is not finite (NaN or infinite): {value!r}")
         return array.reshape(shape) if shape is not None else array.reshape(-1)
 
     try:
         width, height = int(data["image_width"]), int(data["image_height"])
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, OverflowError):
         raise GridnavError(f"{path}: image_width and image_height must be integers") from None
+    if not (1 <= width <= 100_000 and 1 <= height <= 100_000):
+        raise GridnavError(f"{path}: image_width and image_height must be 1..100000 pixels, got {width}x{height}")
     camera_matrix = matrix("camera_matrix", (3, 3))
+    if not (camera_matrix[0, 0] > 0 and camera_matrix[1, 1] > 0):
+        raise GridnavError(f"{path}: camera_matrix must have positive focal lengths fx, fy, got "
+                           f"{camera_matrix[0, 0]:g}, {camera_matrix[1, 1]:g}")
     model = data.get("distortion_model")
     if not model:
         model = "plumb_bob"
@@ -94,6 +103,10 @@ def load_calibration(path) -> Calibration:
     if distortion is None:
         distortion = np.zeros(4 if model == "equidistant" else 5)
         warnings.append("no distortion_coefficients: assuming no distortion")
+    counts = (4,) if model == "equidistant" else (4, 5, 8, 12, 14)
+    if distortion.size not in counts:
+        raise GridnavError(f"{path}: {model} takes {' or '.join(map(str, counts))} distortion coefficients, got "
+                           f"{distortion.size}")
     rectification = matrix("rectification_matrix", (3, 3), required=False, default=np.eye(3))
     projection = matrix("projection_matrix", (3, 4), required=False)
     if projection is None:

@@ -12,6 +12,7 @@ command (temporaries are removed) and exit 130 and 143.
 """
 
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -78,6 +79,16 @@ def _output_path(ctx, param, value):
     if not path.parent.is_dir():
         raise click.BadParameter(f"the folder {path.parent} does not exist; create it first")
     return path
+
+
+class FiniteRange(click.FloatRange):
+    """A float option in a range that also refuses NaN and infinities (which pass range checks)."""
+
+    def convert(self, value, param, ctx):
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return number
 
 
 existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
@@ -212,7 +223,7 @@ def export(file, fmt, output):
 @click.argument("file", type=existing_file)
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
 @click.option("--env-name", help="Environment name (default: the file's stem).")
-@click.option("--grid-step", type=click.FloatRange(min=0, min_open=True),
+@click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
               help="Grid step in metres (default: the smallest spacing of the locations).")
 @click.option("--source", "source_kind", type=click.Choice(["sim", "real"]), default="sim", show_default=True)
 @click.option("--fovy", type=float, default=float("nan"), help="Vertical field of view in degrees (default unknown).")
@@ -256,23 +267,23 @@ def _shard(ctx, param, value):
 @click.argument("scene", type=existing_file)
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
               help="The grid file to write (a part file with --shard).")
-@click.option("--grid-step", type=click.FloatRange(min=0, min_open=True),
+@click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
               help="Grid step α in metres [default: the scene's gridnav_grid_step, else 0.5].")
 @click.option("--size", default="128x128", show_default=True, callback=_size, help="Image size WIDTHxHEIGHT.")
 @click.option("--samples", default=5, show_default=True, type=click.IntRange(1, 1000),
               help="Views per state K: view 0 nominal, the others noisy.")
 @click.option("--noise", type=click.Choice(["none", "gaussian", "uniform"]), default="gaussian", show_default=True,
               help="gaussian: offsets from N(0, (αρ)²); uniform: from U(-αρ, αρ).")
-@click.option("--noise-ratio", default=0.1, show_default=True, type=click.FloatRange(min=0), help="ρ.")
-@click.option("--yaw-noise", default=0.0, show_default=True, type=click.FloatRange(min=0),
+@click.option("--noise-ratio", default=0.1, show_default=True, type=FiniteRange(min=0), help="ρ.")
+@click.option("--yaw-noise", default=0.0, show_default=True, type=FiniteRange(min=0),
               help="Yaw noise in degrees (standard deviation or half-width).")
-@click.option("--camera-height", type=click.FloatRange(min=0, min_open=True),
+@click.option("--camera-height", type=FiniteRange(min=0, min_open=True),
               help="Camera height in metres [default: the scene's gridnav_camera_height, else 0.3].")
-@click.option("--fovy", default=60.0, show_default=True, type=click.FloatRange(1, 179),
+@click.option("--fovy", default=60.0, show_default=True, type=FiniteRange(1, 179),
               help="Vertical field of view in degrees.")
-@click.option("--robot-radius", default=0.18, show_default=True, type=click.FloatRange(min=0, min_open=True),
+@click.option("--robot-radius", default=0.18, show_default=True, type=FiniteRange(min=0, min_open=True),
               help="Robot radius in metres (free space and clear moves).")
-@click.option("--robot-height", default=0.40, show_default=True, type=click.FloatRange(min=0.05),
+@click.option("--robot-height", default=0.40, show_default=True, type=FiniteRange(min=0.05),
               help="Robot height in metres: obstacles above it do not block.")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--gl", type=click.Choice(["auto", "egl", "osmesa"]), default="auto", show_default=True,
@@ -285,6 +296,8 @@ def _shard(ctx, param, value):
 @click.option("--shard", callback=_shard, help="Render only part I of N (1-based) into a part file for `merge`.")
 @click.option("--floor-geom", help="Name of the floor geom [default: the one plane, or the geom named 'floor'].")
 @click.option("--env-name", help="Environment name [default: the scene file's stem].")
+@click.option("--max-states", default=40_000, show_default=True, type=click.IntRange(1),
+              help="Refuse, before planning, a floor whose grid could hold more states (4 per cell).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 def render_scene(scene, output, size, progress, **options):
     """Render a MuJoCo scene into a grid environment file of noisy grid viewpoints."""
@@ -311,6 +324,8 @@ def _pair(ctx, param, value):
         x, y = (float(v) for v in value.replace(",", " ").split())
     except ValueError:
         raise click.BadParameter(f"expected two numbers 'X Y' or 'X,Y', got {value!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise click.BadParameter(f"expected two finite numbers, got {value!r}")
     return x, y
 
 
@@ -318,7 +333,7 @@ def _pair(ctx, param, value):
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
               help="The grid file to write; the coverage report goes beside it as NAME.coverage.json.")
-@click.option("--grid-step", required=True, type=click.FloatRange(min=0, min_open=True),
+@click.option("--grid-step", required=True, type=FiniteRange(min=0, min_open=True),
               help="Grid step α in metres at which the photos were taken.")
 @click.option("--pattern", help='Filename template such as "{x}_{y}_{yaw}.jpg" (also {k}, a shot index).')
 @click.option("--poses", type=existing_file, help="Pose manifest CSV with columns image, x, y, yaw (m, deg).")
@@ -328,21 +343,25 @@ def _pair(ctx, param, value):
               help="Pattern yaw: degrees or a rotation index 0..3.")
 @click.option("--origin", default="0 0", show_default=True, callback=_pair,
               help="World x, y in metres of cell (0, 0).")
-@click.option("--pos-tolerance", type=click.FloatRange(min=0), help="Metres from the cell centre [default: α/4].")
-@click.option("--yaw-tolerance", default=20.0, show_default=True, type=click.FloatRange(0, 45),
+@click.option("--pos-tolerance", type=FiniteRange(min=0), help="Metres from the cell centre [default: α/4].")
+@click.option("--yaw-tolerance", default=20.0, show_default=True, type=FiniteRange(0, 45),
               help="Degrees from the rotation.")
 @click.option("--calibration", type=existing_file, help="ROS camera_info YAML: undistort the photos.")
 @click.option("--size", default="128x128", show_default=True, callback=_size,
               help="Stored image size WIDTHxHEIGHT (centre crop to its aspect, then resize).")
 @click.option("--blocked", type=existing_file, help="Blocked moves, one 'i0 j0 i1 j1' per line.")
 @click.option("--occupancy", type=existing_file, help="Occupancy map: a ROS map_server YAML, or an image.")
-@click.option("--occupancy-resolution", type=click.FloatRange(min=0, min_open=True),
+@click.option("--occupancy-resolution", type=FiniteRange(min=0, min_open=True),
               help="Metres per pixel of an occupancy image.")
 @click.option("--occupancy-origin", callback=_pair, help="World x, y of an occupancy image's bottom-left corner.")
 @click.option("--require-all-rotations", is_flag=True, help="Fail when a photographed cell lacks a rotation.")
 @click.option("--strict", is_flag=True, help="Fail when any file is rejected.")
 @click.option("--env-name", help="Environment name [default: the folder's name].")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Decoding threads.")
+@click.option("--max-photo-megapixels", default=64.0, show_default=True, type=FiniteRange(min=0, min_open=True),
+              help="Reject photos whose header declares more pixels, before decoding them.")
+@click.option("--max-cells", default=1_000_000, show_default=True, type=click.IntRange(1),
+              help="Refuse photographed cells spread over a larger grid (a pose typo would ask for gigabytes).")
 def import_real(folder, output, size, poses, calibration, blocked, occupancy, **options):
     """Import a folder of robot photos taken at grid positions into a grid file."""
     from .real import ImportConfig, import_real as run
@@ -383,7 +402,7 @@ def _targets(value):
 @click.option("--image-size", type=click.IntRange(36, 512), help="Input size of the views [default: 64].")
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit t_lm [default: 200].")
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), help="Learning rate, decayed linearly [default: 7e-4].")
+@click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate, decayed linearly [default: 7e-4].")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
 @click.option("--experts", type=click.IntRange(0), help="MERLIN experts, 0 for one per environment [default: 0].")
 @click.option("--room-loss", type=click.Choice(["paper", "cross_entropy"]), help="[default: paper]")
@@ -464,7 +483,7 @@ def experiment():
 @click.option("--image-size", type=click.IntRange(36, 512))
 @click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
+@click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
 @click.option("--targets", callback=lambda ctx, param, value: _targets(value),
               help='Fixed target states per environment, in training and evaluation, e.g. "0,5;3;*".')

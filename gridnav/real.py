@@ -69,6 +69,8 @@ class ImportConfig:
     strict: bool = False
     env_name: str | None = None
     workers: int = 2
+    max_photo_megapixels: float = 64.0  # photos declaring more are rejected before decoding
+    max_cells: int = 1_000_000          # cells the photographed area may span (a typo in a pose asks for more)
 
 
 @dataclass
@@ -98,6 +100,49 @@ class Report:
 
     def note(self, name, text):
         self.notes.append({"file": str(name), "note": text})
+
+
+# ---------------------------------------------------------------- side files
+
+#: Longest field of a pose manifest (csv's own limit is 128 KiB; no pose needs more).
+CSV_FIELD_LIMIT = 1 << 16
+
+
+def read_text(path, what: str) -> str:
+    """The UTF-8 text of a side file, or one error naming it."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise GridnavError(f"{path}: the {what} is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+    except OSError as error:
+        raise GridnavError(f"{path}: cannot read the {what} ({error.strerror})") from None
+
+
+class text_file:
+    """A side file open as UTF-8 text whose decoding and csv errors name the file."""
+
+    def __init__(self, path, what: str):
+        self.path, self.what = Path(path), what
+
+    def __enter__(self):
+        try:
+            self._stream = open(self.path, newline="", encoding="utf-8")
+        except OSError as error:
+            raise GridnavError(f"{self.path}: cannot read the {self.what} ({error.strerror})") from None
+        return self._stream
+
+    def __exit__(self, kind, error, tb):
+        self._stream.close()
+        if isinstance(error, UnicodeDecodeError):
+            raise GridnavError(f"{self.path}: the {self.what} is not UTF-8 text (byte {error.start}); "
+                               f"save it as UTF-8") from None
+        if isinstance(error, csv.Error):
+            raise GridnavError(f"{self.path}: the {self.what} is not valid CSV ({error}); check the quoting "
+                               f"(fields are at most {CSV_FIELD_LIMIT} characters)") from None
+        return False
+
+
+csv.field_size_limit(CSV_FIELD_LIMIT)
 
 
 # ---------------------------------------------------------------- layouts
@@ -187,7 +232,12 @@ def _pattern_shots(folder, config, report) -> list[Shot]:
             report.reject(name, f"non-numeric field {', '.join(bad)}")
             continue
         x, y, yaw = float(fields["x"]), float(fields["y"]), float(fields["yaw"])
-        k = int(float(fields.get("k") or 0))
+        k = float(fields.get("k") or 0)
+        if not all(math.isfinite(v) and abs(v) < 1e9 for v in (x, y, yaw, k)):
+            report.reject(name, f"a field is out of range: x={fields['x']}, y={fields['y']}, yaw={fields['yaw']} "
+                                f"(expected finite numbers below 1e9)")
+            continue
+        k = int(k)
         yaw_deg = yaw * 90.0 if config.yaw_units == "index" else yaw
         if config.units == "m":
             snapped = _accept_snapped(config, report, name, x, y, yaw_deg)
@@ -216,7 +266,7 @@ def _pattern_shots(folder, config, report) -> list[Shot]:
 def _manifest_shots(folder, manifest: Path, config, report) -> list[Shot]:
     if not manifest.is_file():
         raise GridnavError(f"{manifest}: no such pose manifest")
-    with open(manifest, newline="") as stream:
+    with text_file(manifest, "pose manifest") as stream:
         reader = csv.DictReader(stream)
         columns = [c.strip() for c in (reader.fieldnames or [])]
         missing = [c for c in ("image", "x", "y", "yaw") if c not in columns]
@@ -225,7 +275,8 @@ def _manifest_shots(folder, manifest: Path, config, report) -> list[Shot]:
                                f"(expected a header line: image,x,y,yaw)")
         report.warnings += [f"{manifest.name}: extra column {c!r} ignored" for c in columns
                             if c not in ("image", "x", "y", "yaw")]
-        rows = [{k.strip(): (v or "").strip() for k, v in row.items() if k} for row in reader]
+        rows = [{k.strip(): (v if isinstance(v, str) else "").strip() for k, v in row.items() if isinstance(k, str)}
+                for row in reader]
     shots = []
     for line, row in enumerate(rows, start=2):
         name = row["image"]
@@ -239,6 +290,10 @@ def _manifest_shots(folder, manifest: Path, config, report) -> list[Shot]:
             report.reject(name, f"listed in {manifest.name} line {line} but not found in {folder}")
             continue
         x, y, yaw_deg = float(row["x"]), float(row["y"]), float(row["yaw"])
+        if not all(math.isfinite(v) and abs(v) < 1e9 for v in (x, y, yaw_deg)):
+            report.reject(name, f"a pose is out of range ({manifest.name} line {line}: x={row['x']}, y={row['y']}, "
+                                f"yaw={row['yaw']}; expected finite numbers below 1e9)")
+            continue
         snapped = _accept_snapped(config, report, name, x, y, yaw_deg)
         if snapped is None:
             continue
@@ -253,7 +308,7 @@ def _info_shots(folder, config, report) -> list[Shot]:
         if re.fullmatch(r"\d+", path.stem):
             images.setdefault(int(path.stem), path)
     shots = []
-    for number, text in enumerate((folder / "info.txt").read_text().splitlines(), start=1):
+    for number, text in enumerate(read_text(folder / "info.txt", "info.txt").splitlines(), start=1):
         fields = text.replace(",", " ").split()
         if not fields or fields[0].startswith("#") or fields[0] == "index":
             continue
@@ -266,6 +321,9 @@ def _info_shots(folder, config, report) -> list[Shot]:
             report.reject(where, f"non-numeric field {', '.join(bad)}")
             continue
         value = dict(zip(INFO_COLUMNS, (float(v) for v in fields)))
+        if not all(math.isfinite(v) and abs(v) < 1e9 for v in value.values()):
+            report.reject(where, "a field is out of range (expected finite numbers below 1e9)")
+            continue
         index = int(value["index"])
         path = images.get(index)
         if path is None:
@@ -331,22 +389,101 @@ def _exif_orientation(data: bytes) -> int | None:
     return None
 
 
-def decode(path: Path):
-    """(image RGB uint8, sha256, notes, problem) of one photo; image None when it is rejected."""
-    import cv2
+#: Bytes read from the start of a photo to find its declared size.
+HEADER_BYTES = 1 << 18
 
+
+def declared_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) that a PNG or JPEG declares in its header, without decoding it; None
+    for other formats or a header that cannot be read."""
+    import simplejpeg
+
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        return struct.unpack(">II", data[16:24])
+    if data[:2] == b"\xff\xd8":
+        try:
+            height, width, _, _ = simplejpeg.decode_jpeg_header(data)
+        except ValueError:
+            return None
+        return width, height
+    return None
+
+
+def photo_size(path: Path, max_pixels: int) -> tuple[tuple[int, int] | None, str | None]:
+    """(declared size, problem) of a photo from its header: refuses one larger than ``max_pixels``
+    before anything decodes it."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(HEADER_BYTES)
+    except OSError as error:
+        return None, f"unreadable ({error.strerror})"
+    if not head:
+        return None, "empty file (0 bytes)"
+    size = declared_size(head)
+    if size is not None and size[0] * size[1] > max_pixels:
+        return size, (f"declares {size[0]}x{size[1]} pixels, more than the limit of {max_pixels / 1e6:g} megapixels "
+                      f"(raise it with --max-photo-megapixels if the photo is genuine)")
+    return size, None
+
+
+def upright_size(path: Path, max_pixels: int) -> tuple[int, int] | None:
+    """The (width, height) a photo will have once decoded and turned upright, from its header;
+    None when the header does not say or the photo will be rejected."""
+    size, problem = photo_size(path, max_pixels)
+    if size is None or problem:
+        return None
+    with open(path, "rb") as stream:
+        head = stream.read(HEADER_BYTES)
+    return size[::-1] if head[:2] == b"\xff\xd8" and _exif_orientation(head) in (5, 6, 7, 8) else size
+
+
+def decode(path: Path, max_pixels: int = 64_000_000):
+    """(image RGB uint8, sha256, notes, problem) of one photo; image None when it is rejected.
+
+    JPEGs are decoded by libjpeg-turbo (simplejpeg) in strict mode, so that data libjpeg
+    calls corrupt (a truncated file re-terminated, a zeroed stretch) is rejected rather than
+    stored with grey or smeared blocks; their EXIF orientation is applied here."""
+    import cv2
+    import simplejpeg
+
+    size, problem = photo_size(path, max_pixels)
+    if problem:
+        return None, None, [], problem
     try:
         data = path.read_bytes()
     except OSError as error:
         return None, None, [], f"unreadable ({error.strerror})"
     digest = hashlib.sha256(data).hexdigest()
-    _, notes, problem = image_facts(data)
+    kind, notes, problem = image_facts(data)
     if problem:
         return None, digest, notes, problem
-    image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)  # applies EXIF orientation
+    if kind == "jpeg":
+        try:
+            image = simplejpeg.decode_jpeg(data, colorspace="RGB", strict=True)
+        except ValueError as error:
+            return None, digest, notes, f"corrupt JPEG ({' '.join(str(error).split())[:120]})"
+        return _upright(image, _exif_orientation(data)), digest, notes, None
+    try:
+        image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
+    except cv2.error as error:  # OpenCV's own limits, such as its pixel-count cap
+        return None, digest, notes, f"unreadable (OpenCV: {' '.join(str(error).split())[-120:]})"
     if image is None:
         return None, digest, notes, "unreadable (not an image OpenCV can decode, or corrupt)"
+    if image.shape[0] * image.shape[1] > max_pixels:
+        return None, digest, notes, (f"{image.shape[1]}x{image.shape[0]} pixels, more than the limit of "
+                                     f"{max_pixels / 1e6:g} megapixels (raise it with --max-photo-megapixels)")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB), digest, notes, None
+
+
+def _upright(image: np.ndarray, orientation: int | None) -> np.ndarray:
+    """Apply an EXIF orientation (1..8) to an (H, W, 3) image."""
+    transforms = {
+        2: lambda a: a[:, ::-1], 3: lambda a: a[::-1, ::-1], 4: lambda a: a[::-1],
+        5: lambda a: a.transpose(1, 0, 2), 6: lambda a: np.rot90(a, -1),
+        7: lambda a: np.rot90(a, 2).transpose(1, 0, 2), 8: lambda a: np.rot90(a, 1),
+    }
+    transform = transforms.get(orientation)
+    return image if transform is None else np.ascontiguousarray(transform(image))
 
 
 # ---------------------------------------------------------------- walls
@@ -354,7 +491,7 @@ def decode(path: Path):
 def read_blocked(path) -> np.ndarray:
     """(M, 4) walls ``i0 j0 i1 j1`` from a text file, one per line ('#' comments)."""
     walls = []
-    for number, text in enumerate(Path(path).read_text().splitlines(), start=1):
+    for number, text in enumerate(read_text(path, "blocked-moves file").splitlines(), start=1):
         text = text.split("#")[0].replace(",", " ").strip()
         if not text:
             continue
@@ -379,17 +516,25 @@ def read_occupancy(config: ImportConfig):
     image_path = path
     if path.suffix.lower() in (".yaml", ".yml"):
         try:
-            meta = yaml.safe_load(path.read_text())
+            meta = yaml.safe_load(read_text(path, "occupancy map YAML"))
             image_path = path.parent / meta["image"]
             resolution = float(meta["resolution"])
+            if len(meta["origin"]) < 2:
+                raise ValueError(f"origin {meta['origin']!r} has fewer than two numbers")
             origin = tuple(float(v) for v in meta["origin"][:2])
             negate = int(meta.get("negate", 0))
             free_thresh = float(meta.get("free_thresh", free_thresh))
-        except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError) as error:
-            raise GridnavError(f"{path}: not a ROS map_server YAML (image, resolution, origin): {error}") from None
+        except (KeyError, TypeError, ValueError, OverflowError, yaml.YAMLError) as error:
+            text = " ".join(str(error).split())[:200]
+            raise GridnavError(f"{path}: not a ROS map_server YAML (image, resolution, origin): {text}") from None
     elif resolution is None or origin is None:
         raise GridnavError(f"{path}: an occupancy image needs --occupancy-resolution and --occupancy-origin "
                            f"(or pass a map_server YAML)")
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise GridnavError(f"{path}: the occupancy resolution must be a finite number of metres per pixel > 0, "
+                           f"got {resolution}")
+    if not all(math.isfinite(v) for v in origin):
+        raise GridnavError(f"{path}: the occupancy origin must be two finite numbers (metres), got {origin}")
     gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
     if gray is None:
         raise GridnavError(f"{image_path}: cannot read the occupancy image")
@@ -402,13 +547,15 @@ def read_occupancy(config: ImportConfig):
 def occupancy_walls(free: np.ndarray, origin_xy, step, raster, raster_origin, resolution) -> np.ndarray:
     """Walls between neighbouring cells whose straight segment crosses an occupied pixel."""
     rows, cols = raster.shape
+    # two samples per pixel along a move, never more than the raster has pixels along a line
+    samples = int(max(3, min(math.ceil(step / resolution) * 2 + 1, 2 * max(rows, cols) + 3)))
     walls = []
     for i, j in np.argwhere(free):
         for di, dj in ((1, 0), (0, 1)):
             a, b = (i, j), (i + di, j + dj)
             if b[0] >= free.shape[0] or b[1] >= free.shape[1] or not free[b]:
                 continue
-            t = np.linspace(0, 1, max(3, int(math.ceil(step / resolution)) * 2 + 1))
+            t = np.linspace(0, 1, samples)
             x = origin_xy[0] + (a[0] + t * di) * step
             y = origin_xy[1] + (a[1] + t * dj) * step
             c = np.floor((x - raster_origin[0]) / resolution).astype(int)
@@ -429,21 +576,34 @@ def import_real(config: ImportConfig, echo=print) -> dict:
 
     started = time.perf_counter()
     output = Path(config.output)
-    if not config.grid_step or config.grid_step <= 0:
-        raise GridnavError("pass --grid-step: the grid step α in metres at which the photos were taken")
+    if not config.grid_step or not (math.isfinite(config.grid_step) and config.grid_step > 0):
+        raise GridnavError("pass --grid-step: the grid step α in metres at which the photos were taken "
+                           f"(a finite number > 0, got {config.grid_step})")
     report = Report()
     shots, layout = collect_shots(config, report)
     inputs = [shot.path for shot in shots] + [config.poses, config.calibration, config.blocked, config.occupancy,
                                              Path(config.folder) / "info.txt"]
     refuse_inputs(output, inputs)
     refuse_inputs(_report_path(output), inputs, "the coverage report beside -o")
+    _check_span(config, shots)
     calibration = load_calibration(config.calibration) if config.calibration else None
     if calibration:
         report.warnings += [f"{Path(config.calibration).name}: {w}" for w in calibration.warnings]
 
-    # decode, undistort and resize every shot, both cores at once (OpenCV releases the GIL)
-    first = next(((shot, image) for shot in shots if (image := decode(shot.path)[0]) is not None), None)
-    first_size = None if first is None else (first[1].shape[1], first[1].shape[0])
+    # the photos' size: the most common one their headers declare (a single odd photo, however
+    # large, never becomes the reference), else the first photo's
+    max_pixels = int(config.max_photo_megapixels * 1e6)
+    with ThreadPoolExecutor(max(1, config.workers)) as pool:
+        sizes = list(pool.map(lambda shot: upright_size(shot.path, max_pixels), shots))
+    declared = Counter(size for size in sizes if size is not None)
+    first = None
+    if declared:
+        common = declared.most_common(1)[0][0]
+        first = (shots[sizes.index(common)], common)
+    else:
+        first = next(((shot, image.shape[1::-1]) for shot in shots
+                      if (image := decode(shot.path, max_pixels)[0]) is not None), None)
+    first_size = None if first is None else tuple(int(v) for v in first[1])
     if calibration and first_size and first_size != (calibration.width, calibration.height):
         raise GridnavError(f"{config.calibration}: the calibration is for {calibration.width}x{calibration.height} "
                            f"images but {first[0].name} is {first_size[0]}x{first_size[1]}; use the "
@@ -451,10 +611,11 @@ def import_real(config: ImportConfig, echo=print) -> dict:
     source_size = (calibration.width, calibration.height) if calibration else first_size
     transform = ImageTransform(source_size, (config.width, config.height), calibration) if source_size else None
 
+    # decode, undistort and resize every shot, both cores at once (OpenCV and libjpeg release the GIL)
     def process(shot):
-        image, digest, notes, problem = decode(shot.path)
+        image, digest, notes, problem = decode(shot.path, max_pixels)
         if image is not None and (image.shape[1], image.shape[0]) != source_size:
-            what = "the calibration's" if calibration else "the first photo's"
+            what = "the calibration's" if calibration else "the most common photo size"
             problem = (f"wrong size: {image.shape[1]}x{image.shape[0]}, expected {what} "
                        f"{source_size[0]}x{source_size[1]}")
             image = None
@@ -565,6 +726,20 @@ def import_real(config: ImportConfig, echo=print) -> dict:
     for warning in report.warnings:
         echo(f"  warning: {warning}")
     return result
+
+
+def _check_span(config: ImportConfig, shots):
+    """Refuse, before decoding anything, cells spread over more of the grid than ``max_cells``."""
+    if not shots:
+        return
+    cells = np.array([shot.cell for shot in shots], dtype=np.int64)
+    low = cells.min(axis=0)
+    span = cells.max(axis=0) - low + 1
+    if int(span[0]) * int(span[1]) > config.max_cells:
+        far = shots[int(np.argmax(np.abs(cells - np.median(cells, axis=0)).sum(axis=1)))]
+        raise GridnavError(f"{config.folder}: the photographed cells span {span[0]} x {span[1]} grid cells, more "
+                           f"than the limit of {config.max_cells} ({far.name} at cell {far.cell} lies far from the "
+                           f"others: check its pose, --units and --grid-step; or raise --max-cells)")
 
 
 def _report_path(output: Path) -> Path:

@@ -18,6 +18,7 @@ cover every state exactly once, and writes the grid file.
 """
 
 import json
+import math
 import sys
 import time
 from collections import deque
@@ -60,6 +61,7 @@ class RenderConfig:
     shard: tuple[int, int] | None = None  # (index, count), index from 0
     floor_geom: str | None = None
     env_name: str | None = None         # default: the scene file's stem
+    max_states: int = 40_000            # refuse larger grids before planning (gridnav.scene.DEFAULT_MAX_STATES)
 
     def check(self):
         if self.noise not in ("none", "gaussian", "uniform"):
@@ -68,8 +70,13 @@ class RenderConfig:
             raise GridnavError(f"unknown GL backend {self.gl!r}: choose one of {', '.join(GL_CHOICES)}")
         if self.samples < 1 or self.width < 1 or self.height < 1 or self.workers < 1:
             raise GridnavError("--samples, --size and --workers must be positive")
-        if self.noise_ratio < 0 or self.yaw_noise < 0:
-            raise GridnavError("--noise-ratio and --yaw-noise must be >= 0")
+        if not (0 <= self.noise_ratio < math.inf and 0 <= self.yaw_noise < math.inf):
+            raise GridnavError(f"--noise-ratio and --yaw-noise must be finite numbers >= 0, got {self.noise_ratio}, "
+                               f"{self.yaw_noise}")
+        for name in ("grid_step", "camera_height", "fovy", "robot_radius", "robot_height"):
+            value = getattr(self, name)
+            if value is not None and not (0 < value < math.inf):
+                raise GridnavError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
         if self.shard is not None and not 0 <= self.shard[0] < self.shard[1]:
             raise GridnavError(f"--shard must be I/N with 1 <= I <= N, got {self.shard[0] + 1}/{self.shard[1]}")
 
@@ -105,7 +112,8 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     scene = Path(config.scene)
     model = load_model(scene)
     found = scene_grid(scene, grid_step=config.grid_step, robot_radius=config.robot_radius,
-                       robot_height=config.robot_height, floor_geom=config.floor_geom)
+                       robot_height=config.robot_height, floor_geom=config.floor_geom,
+                       max_states=config.max_states)
     graph = build_grid(found.free, blocked=found.blocked)
     step = found.grid_step_m
     height = config.camera_height or _scalar(scene_numeric(model, "gridnav_camera_height")) or DEFAULT_CAMERA_HEIGHT_M
@@ -116,6 +124,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     options.pop("output")
     options.pop("shard")
     options.pop("workers")  # neither changes the file's content
+    options.pop("max_states")
     provenance = {
         "command": "gridnav render-scene", "options": options, "gridnav": __version__,
         "scene_file": str(scene), "scene_sha256": file_sha256(scene), "mujoco": mujoco.__version__,
@@ -176,16 +185,30 @@ class _StateRenderer:
 _worker: _StateRenderer | None = None
 
 
-def _start_worker(backend, *args):
+def _start_worker(backend, parent, *args):
     import os
+    import signal
+    import threading
 
     from .render import select_gl
 
+    # the parent handles Ctrl-C for the pool; a worker whose parent died stops by itself
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
     # one software-GL thread per worker process: the workers already fill the cores
     os.environ.setdefault("LP_NUM_THREADS", "1")
     select_gl(backend)
     global _worker
     _worker = _StateRenderer(*args)
+
+
+def _exit_with_parent(parent: int, period: float = 0.5):
+    """End this worker process once its parent is gone (re-parented: the parent was killed)."""
+    import os
+
+    while os.getppid() == parent:
+        time.sleep(period)
+    os._exit(1)
 
 
 def _render_task(start, view_pose):
@@ -208,10 +231,13 @@ def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int,
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    import os
+
     # spawned workers: each creates its own GL context; a bounded window keeps memory flat
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(config.workers, mp_context=context, initializer=_start_worker,
-                             initargs=(backend,) + args) as pool:
+    pool = ProcessPoolExecutor(config.workers, mp_context=context, initializer=_start_worker,
+                               initargs=(backend, os.getpid()) + args)
+    try:
         pending = deque()
         for first in range(start, stop, TASK_STATES):
             last = min(first + TASK_STATES, stop)
@@ -222,6 +248,10 @@ def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int,
         while pending:
             first_done, (rgb, depth) = pending.popleft().result()
             yield first_done, rgb, depth
+    except BaseException:  # an error or a signal: drop the queued work, let the running tasks end (a second)
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=print) -> dict:
@@ -246,11 +276,15 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
               else _open_grid(config, plan, camera, noise))
     bar = tqdm(total=(stop - start) * k, unit="view", desc=plan.env_name, file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)  # None: only on a terminal
+    blocks = _rendered_blocks(config, plan, backend, start, stop)
     with writer:
-        for first, rgb, depth in _rendered_blocks(config, plan, backend, start, stop):
-            offset = first - start if config.shard is not None else first  # a part file starts at 0
-            writer.write_views(offset, rgb, plan.view_pose[first:first + len(rgb)], None, depth)
-            bar.update(rgb.shape[0] * k)
+        try:
+            for first, rgb, depth in blocks:
+                offset = first - start if config.shard is not None else first  # a part file starts at 0
+                writer.write_views(offset, rgb, plan.view_pose[first:first + len(rgb)], None, depth)
+                bar.update(rgb.shape[0] * k)
+        finally:
+            blocks.close()  # stops the workers at once on an error
     bar.close()
     seconds = time.perf_counter() - started
     views = (stop - start) * k

@@ -27,6 +27,9 @@ DEFAULT_GRID_STEP_M = 0.5
 DEFAULT_ROBOT_RADIUS_M = 0.18   # a TurtleBot 2's base radius is about 0.18 m
 DEFAULT_ROBOT_HEIGHT_M = 0.40
 PROBE_BODY = "gridnav_probe"
+#: Most states a scene's grid may have before planning starts (4 per cell of the floor, the
+#: upper bound): the int16 distance matrix of 40,000 states takes 3.2 GB.
+DEFAULT_MAX_STATES = 40_000
 
 
 @dataclass
@@ -133,8 +136,10 @@ def obstacle_geoms(model, floor: int) -> np.ndarray:
 
 
 def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DEFAULT_ROBOT_RADIUS_M,
-               robot_height: float = DEFAULT_ROBOT_HEIGHT_M, floor_geom: str | None = None) -> SceneGrid:
-    """Free cells and blocked moves of the scene at ``path`` (see the module docstring)."""
+               robot_height: float = DEFAULT_ROBOT_HEIGHT_M, floor_geom: str | None = None,
+               max_states: int = DEFAULT_MAX_STATES) -> SceneGrid:
+    """Free cells and blocked moves of the scene at ``path`` (see the module docstring); refuses
+    a floor whose grid could hold more than ``max_states`` states."""
     import mujoco
 
     path = Path(path)
@@ -142,6 +147,9 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
         raise GridnavError(f"robot radius must be > 0 and height > {CLEARANCE_M} m, got {robot_radius}, {robot_height}")
     base = load_model(path)
     step = float(grid_step or _scalar(scene_numeric(base, "gridnav_grid_step")) or DEFAULT_GRID_STEP_M)
+    if not (np.isfinite(step) and step > 0):
+        raise GridnavError(f"{path}: the grid step must be a finite number of metres > 0, got {step} "
+                           f"(gridnav_grid_step in the scene, or --grid-step)")
     spec = load_spec(path)
     half_height = (robot_height - CLEARANCE_M) / 2
     body = spec.worldbody.add_body(name=PROBE_BODY, mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
@@ -161,8 +169,20 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     obstacles = obstacle_geoms(model, floor)
     lo, hi = floor_extent(model, data, floor, path)
     origin = scene_numeric(base, "gridnav_origin")
-    origin = np.asarray(origin[:2], dtype=np.float64) if origin is not None and len(origin) >= 2 else lo + step / 2
-    counts = np.floor((hi - origin) / step + 0.5 + 1e-9).astype(int)
+    if origin is not None and (len(origin) < 2 or not np.isfinite(origin[:2]).all()):
+        raise GridnavError(f"{path}: gridnav_origin must be two finite numbers (x y of cell (0, 0) in metres), "
+                           f"got {list(origin)}")
+    origin = np.asarray(origin[:2], dtype=np.float64) if origin is not None else lo + step / 2
+    if not np.isfinite([*lo, *hi]).all():
+        raise GridnavError(f"{path}: the floor's extent is not finite; give the floor a finite size")
+    cells = np.floor((hi - origin) / step + 0.5 + 1e-9)
+    if 4 * float(np.prod(np.maximum(cells, 0))) > max_states:
+        states = 4 * float(np.prod(cells))
+        raise GridnavError(f"{path}: the floor ({hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} m) at a grid step of "
+                           f"{step:g} m holds up to {cells[0]:.0f} x {cells[1]:.0f} cells, {states:.0f} states, whose "
+                           f"distance matrix would take {2 * states * states / 1e9:.1f} GB; pass a larger --grid-step, "
+                           f"or raise the limit of {max_states} with --max-states")
+    counts = cells.astype(int)
     if (counts < 1).any():
         raise GridnavError(f"{path}: the floor ({hi[0] - lo[0]:.2f} x {hi[1] - lo[1]:.2f} m) is smaller "
                            f"than one grid step of {step} m")

@@ -89,7 +89,7 @@ def test_bad_files_are_reported_and_the_rest_imported(tmp_path):
     assert reasons["0_0_abc.png"].startswith("non-numeric field yaw='abc'")
     assert reasons["holiday.png"].startswith("name not matching the pattern")
     assert reasons["second/1_0_0.png"].startswith("duplicate of 1_0_0.png")
-    assert reasons["second/0_0_270.png"] == "wrong size: 320x240, expected the first photo's 640x480"
+    assert reasons["second/0_0_270.png"] == "wrong size: 320x240, expected the most common photo size 640x480"
     notes = {item["file"]: item["note"] for item in report["notes"]}
     assert notes["second/0_0_90.png"] == "grayscale PNG converted to RGB"
     assert notes["second/0_0_180.png"] == "16-bit PNG scaled to 8 bits"
