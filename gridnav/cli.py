@@ -418,7 +418,7 @@ def train(more_data, data, out, resume, config_file, progress, **options):
     from merlin.trainer import resolve_resume, train as run
 
     overrides = {k: v for k, v in options.items() if v is not None}
-    files = [str(p) for p in (*data, *more_data)]
+    files = [str(p.absolute()) for p in (*data, *more_data)]  # absolute: the run is evaluated from anywhere
     if files:
         overrides["data"] = files
     if resume:

@@ -59,7 +59,8 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[_Enviro
     """Read grid files into memory, resizing every view once to ``image_size``."""
     import cv2
 
-    from .dataset import load_grid
+    from .dataset import _available_memory, load_grid
+    from .errors import GridFileError
 
     if not paths:
         raise GridnavError("no grid file given: pass at least one file written by render-scene or import-real")
@@ -69,6 +70,10 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[_Enviro
         if grid.num_states < 2:
             raise GridnavError(f"{path}: only {grid.num_states} state; navigation needs at least two")
         n, k = grid.valid.shape
+        need = n * k * image_size * image_size * 3
+        if need > 0.8 * _available_memory():
+            raise GridFileError(path, f"its views at {image_size}x{image_size} need {need / 2**30:.1f} GiB of memory, "
+                                      f"more than is available", "pass a smaller --image-size")
         views = np.empty((n, k, image_size, image_size, 3), dtype=np.uint8)
         for s, v in np.ndindex(n, k):
             views[s, v] = cv2.resize(grid.rgb[s, v], (image_size, image_size), interpolation=cv2.INTER_AREA)

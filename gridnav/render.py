@@ -40,6 +40,9 @@ def select_gl(backend: str = "auto") -> str:
     if backend not in GL_CHOICES:
         raise GridnavError(f"unknown GL backend {backend!r}: choose one of {', '.join(GL_CHOICES)}")
     current = os.environ.get("MUJOCO_GL")
+    if current is not None and current.lower() not in GL_BACKENDS + ("glfw",):
+        raise GridnavError(f"the environment variable MUJOCO_GL is {current!r}; MuJoCo takes egl or osmesa headless "
+                           f"(or glfw with a display): set one of those, or unset it to let gridnav choose")
     if "mujoco" in sys.modules:
         if backend != "auto" and current != backend:
             raise GridnavError(f"mujoco was already imported with MUJOCO_GL={current}; cannot switch to "

@@ -386,7 +386,7 @@ def merge_parts(parts, output, echo=print) -> dict:
 
     from .dataset import Camera, GridWriter, Noise
     from .outputs import refuse_inputs
-    from .validate import open_problems
+    from .validate import READ_ERRORS, open_problems, unreadable
 
     refuse_inputs(output, parts)
     opened = []
@@ -400,16 +400,20 @@ def merge_parts(parts, output, echo=print) -> dict:
             if f.attrs.get("schema") != PART_SCHEMA:
                 raise GridnavError(f"{path}: not a render-scene part file (expected schema {PART_SCHEMA!r}; "
                                    f"make parts with gridnav render-scene --shard I/N)")
-        first_path, first = opened[0]
-        header = json.loads(first.attrs["header"])
-        arrays = {name: first[f"header/{name}"][()] for name in first["header"]}
-        for path, f in opened[1:]:
-            if json.loads(f.attrs["header"]) != header or any(
-                    not np.array_equal(f[f"header/{name}"][()], value) for name, value in arrays.items()):
+        parsed = {path: _part_contents(path, f) for path, f in opened}
+        first_path, _ = opened[0]
+        header, arrays, _, _ = parsed[first_path]
+        for path, _ in opened[1:]:
+            other_header, other_arrays, _, _ = parsed[path]
+            if other_header != header or set(other_arrays) != set(arrays) or any(
+                    not np.array_equal(other_arrays[name], value) for name, value in arrays.items()):
                 raise GridnavError(f"{path}: made from another scene or other options than {first_path}; "
                                    f"render every shard with the same command")
+        missing = [key for key in ("cell", "rotation", "pose", "next_state") if key not in arrays]
+        if missing:
+            raise GridnavError(f"{first_path}: the part file lacks header/{', header/'.join(missing)}; render it again")
         n = len(arrays["cell"])
-        ranges = sorted((int(f.attrs["start"]), int(f.attrs["stop"]), path) for path, f in opened)
+        ranges = sorted((parsed[path][2], parsed[path][3], path) for path, _ in opened)
         covered = 0
         for start, stop, path in ranges:
             if start != covered:
@@ -419,22 +423,59 @@ def merge_parts(parts, output, echo=print) -> dict:
         if covered != n:
             raise GridnavError(f"{output}: the parts do not cover every state once: states {covered}..{n - 1} "
                                f"are missing (expected {header['shard_count']} parts)")
-        cam = header["camera"]
-        camera = Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"])
-        provenance = dict(header["provenance"], merged_from=[str(p) for _, _, p in ranges])
+        try:
+            cam = header["camera"]
+            camera = Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"])
+            provenance = dict(header["provenance"], merged_from=[str(p) for _, _, p in ranges])
+            noise = Noise(**header["noise"])
+            samples, depth, env_name, step = header["samples"], header["depth"], header["env_name"], header["grid_step_m"]
+        except (KeyError, TypeError, ValueError) as error:
+            raise GridnavError(f"{first_path}: the part file's header is incomplete ({error!r}); render it again") from None
         by_path = {path: f for path, f in opened}
-        with GridWriter(output, env_name=header["env_name"], source="sim", grid_step_m=header["grid_step_m"],
+        with GridWriter(output, env_name=env_name, source="sim", grid_step_m=step,
                         cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],
-                        next_state=arrays["next_state"], camera=camera, num_views=header["samples"],
-                        noise=Noise(**header["noise"]), provenance=provenance, depth=header["depth"]) as writer:
+                        next_state=arrays["next_state"], camera=camera, num_views=samples,
+                        noise=noise, provenance=provenance, depth=depth) as writer:
             for start, stop, path in ranges:
                 f = by_path[path]
                 for offset in range(0, stop - start, 64):
                     end = min(offset + 64, stop - start)
-                    writer.write_views(start + offset, f["rgb"][offset:end], f["pose"][offset:end], None,
-                                       f["depth"][offset:end] if "depth" in f else None)
+                    try:
+                        rgb, pose = f["rgb"][offset:end], f["pose"][offset:end]
+                        views_depth = f["depth"][offset:end] if "depth" in f else None
+                    except READ_ERRORS as error:
+                        raise GridnavError(f"{path}: {unreadable(error)}") from None
+                    writer.write_views(start + offset, rgb, pose, None, views_depth)
     finally:
         for _, f in opened:
             f.close()
     echo(f"{output}: merged {len(opened)} parts, {n} states")
     return {"states": n, "parts": len(opened)}
+
+
+def _part_contents(path, f):
+    """(header, header arrays, start, stop) of an open part file, each problem naming it."""
+    import h5py
+
+    from .validate import READ_ERRORS, storage_problems, unreadable
+
+    try:
+        header = json.loads(f.attrs["header"])
+        if not isinstance(header, dict):
+            raise ValueError("the header is not a JSON object")
+        arrays = {name: f[f"header/{name}"][()] for name in f["header"]}
+        start, stop = int(f.attrs["start"]), int(f.attrs["stop"])
+        for name in ("rgb", "pose"):
+            if not isinstance(f.get(name), h5py.Dataset) or len(f[name]) != stop - start:
+                raise KeyError(f"dataset {name!r} of {stop - start} states")
+            unwritten = storage_problems(name, f[name])
+            if unwritten:
+                raise GridnavError(f"{path}: {unwritten[0]} (the shard did not finish); render it again")
+    except GridnavError:
+        raise
+    except (KeyError, ValueError, TypeError) as error:
+        raise GridnavError(f"{path}: the part file is damaged or incomplete (missing or bad {error}); render the "
+                           f"shard again") from None
+    except READ_ERRORS as error:
+        raise GridnavError(f"{path}: {unreadable(error)}") from None
+    return header, arrays, start, stop

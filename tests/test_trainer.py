@@ -65,7 +65,8 @@ def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
                     echo=lambda *_: None)
     assert summary["converged"] is not None, summary
     assert summary["converged"]["step"] <= summary["steps"] < 60000 and summary["episodes"][0] >= 100
-    report = evaluate(run, episodes=50, seed=1)
+    # greedy: a run stopped at the first step of convergence still samples a wrong action now and then
+    report = evaluate(run, episodes=50, seed=1, greedy=True)
     assert report["overall"]["success_pct"] >= 90.0, report
     assert report["environments"][0]["rc_accuracy_pct"] == 100.0
     rows = (run / "metrics.csv").read_text().splitlines()
