@@ -32,11 +32,14 @@ class GridnavGroup(click.Group):
     """A click group that is gridnav's one error boundary (see the module docstring)."""
 
     def invoke(self, ctx):
-        from .outputs import Interrupted, handle_signals
+        from .outputs import Interrupted, handle_signals, interrupted
 
         with handle_signals():
             try:
-                return super().invoke(ctx)
+                result = super().invoke(ctx)
+                if interrupted() is not None:  # a signal whose exception a library callback swallowed
+                    raise Interrupted(interrupted())
+                return result
             except GridnavError as error:
                 raise click.ClickException(str(error)) from None
             except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):

@@ -23,8 +23,8 @@ import numpy as np
 from . import __version__
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
-from .outputs import (atomic_output, check_free_space, deferred_signals, discard, mark_hdf5_unclosed,  # noqa: F401
-                      partial_path, publish)
+from .outputs import (atomic_output, check_free_space, check_output, deferred_signals,  # noqa: F401
+                      discard, mark_hdf5_unclosed, partial_path, publish)
 from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES, distance_dtype
 
 #: Filters of the image datasets by name. The default, none, was chosen with
@@ -163,6 +163,7 @@ class GridWriter:
         self._written = np.zeros(n, dtype=bool)
         h, w = self.image_shape
         pixels = n * self.num_views * h * w
+        check_output(self.path)
         images = pixels * (3 + (4 if depth else 0)) * (1 if compression == "none" else 0.5)
         check_free_space(self.path, int(images + n * n // 5 + 64 * n * self.num_views), "the grid file")
         self._file = None

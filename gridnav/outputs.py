@@ -65,6 +65,7 @@ def handle_signals():
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+        _state.update(received=None, pending=None)  # a signal counts only within the block it came in
 
 
 def interrupted() -> int | None:
@@ -122,9 +123,9 @@ def glob_escape(name: str) -> str:
     return re.sub(r"([*?\[])", r"[\1]", name)
 
 
-def partial_path(path) -> Path:
-    """The temporary name ``path`` is written under; checks that its folder exists and is writable,
-    and removes stale temporaries of dead processes."""
+def check_output(path) -> Path:
+    """Refuse, before any work, an output path that cannot be written: a missing or read-only
+    folder, or a folder at the path itself."""
     path = Path(path)
     folder = path.parent
     if not folder.is_dir():
@@ -132,6 +133,13 @@ def partial_path(path) -> Path:
     if path.is_dir():
         raise GridnavError(f"{path}: is a folder; give a file name such as {path / 'out.h5'}")
     check_writable(folder, path)
+    return path
+
+
+def partial_path(path) -> Path:
+    """The temporary name ``path`` is written under (:func:`check_output` first); removes
+    stale temporaries of ``path`` left by dead processes."""
+    path = check_output(path)
     remove_stale_partials(path)
     return path.with_name(f".{path.name}.partial-{os.getpid()}")
 
@@ -252,7 +260,16 @@ def mark_hdf5_unclosed():
 
 
 def hdf5_unclosed() -> bool:
-    return _hdf5["unclosed"]
+    """Whether HDF5 failed to close a file, or still holds one open (after a failed command)."""
+    if _hdf5["unclosed"]:
+        return True
+    h5py = sys.modules.get("h5py")
+    if h5py is None:
+        return False
+    try:
+        return bool(h5py.h5f.get_obj_ids(types=h5py.h5f.OBJ_FILE))
+    except Exception:
+        return True
 
 
 def quiet_unraisable(unraisable):

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GridnavError
-from .outputs import refuse_inputs
+from .outputs import check_output, refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
@@ -585,6 +585,7 @@ def import_real(config: ImportConfig, echo=print) -> dict:
                                              Path(config.folder) / "info.txt"]
     refuse_inputs(output, inputs)
     refuse_inputs(_report_path(output), inputs, "the coverage report beside -o")
+    check_output(output)
     _check_span(config, shots)
     calibration = load_calibration(config.calibration) if config.calibration else None
     if calibration:

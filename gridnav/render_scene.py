@@ -261,10 +261,11 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     from .dataset import Camera, Noise
     from .render import select_gl
 
-    from .outputs import refuse_inputs
+    from .outputs import check_output, refuse_inputs
 
     config.check()
     refuse_inputs(config.output, [config.scene])
+    check_output(config.output)
     backend = select_gl(config.gl)
     started = time.perf_counter()
     plan = plan_scene(config, backend)
@@ -316,9 +317,9 @@ class _PartWriter:
                  depth: bool):
         import h5py
 
-        from .outputs import check_free_space, partial_path
+        from .outputs import check_free_space, check_output, partial_path
 
-        self.path = Path(path)
+        self.path = check_output(path)
         check_free_space(self.path, (stop - start) * k * h * w * (3 + (4 if depth else 0)), "the part file")
         self._tmp = partial_path(self.path)
         self._file = h5py.File(self._tmp, "w")

@@ -16,6 +16,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from collections import deque
@@ -323,11 +324,19 @@ def _save_checkpoint(run: Path, model, optimizer, config, step, tracker):
     from gridnav.outputs import atomic_output, check_free_space
 
     path = run / CHECKPOINT
-    tensors = sum(t.numel() * t.element_size() for t in model.state_dict().values())
-    check_free_space(path, 4 * tensors, "the checkpoint")  # the weights and the optimiser's statistics
+    check_free_space(path, checkpoint_bytes(model), "the checkpoint")
     with atomic_output(path) as tmp:
-        torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "config": config.to_dict(),
-                    "step": int(step), "history": tracker.history()}, tmp)
+        try:
+            torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                        "config": config.to_dict(), "step": int(step), "history": tracker.history()}, tmp)
+        except RuntimeError as error:  # torch's writer reports a full disk this way
+            raise GridnavError(f"{path}: cannot write the checkpoint ({' '.join(str(error).split())[-160:]}); "
+                               f"check the free space of {run}") from None
+
+
+def checkpoint_bytes(model) -> int:
+    """About the size of a checkpoint: the weights and the optimiser's statistics (up to two per weight)."""
+    return 3 * sum(t.numel() * t.element_size() for t in model.state_dict().values()) + (1 << 20)
 
 
 def load_checkpoint(run) -> dict:
@@ -399,13 +408,25 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
     run = Path(run)
     if run.exists() and not run.is_dir():
         raise GridnavError(f"{run}: is a file, not a run folder; pass another --out")
+    created = not run.exists()
     try:
         run.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise GridnavError(f"{run}: cannot create the run folder ({os_problem(error)}); pass another --out") from None
-    check_writable(run)
-    with RunLock(run):
-        return _train(config, run, resume, progress, echo)
+    try:
+        check_writable(run)
+        with RunLock(run):
+            return _train(config, run, resume, progress, echo)
+    except BaseException:
+        if created and not (run / CHECKPOINT).exists():  # refused before any step: leave nothing behind
+            for name in (".lock", "config.json", "metrics.csv"):
+                (run / name).unlink(missing_ok=True)
+            shutil.rmtree(run / "tensorboard", ignore_errors=True)
+            try:
+                run.rmdir()
+            except OSError:
+                pass
+        raise
 
 
 class RunLock:
@@ -471,7 +492,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     from tqdm import tqdm
 
     from gridnav.env import load_environments
-    from gridnav.outputs import atomic_output
+    from gridnav.outputs import atomic_output, check_free_space
 
     checkpoint = load_checkpoint(run) if resume else None
     if not resume and (run / CHECKPOINT).exists():
@@ -493,6 +514,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     optimizer = build_optimizer(config, model)
     if checkpoint:
         restore_optimizer(optimizer, checkpoint["optimizer"], run / CHECKPOINT)
+    check_free_space(run / CHECKPOINT, checkpoint_bytes(model), "the checkpoint")  # before any work is done
     if start_step >= config.steps:
         raise GridnavError(f"{run}: the run already has {start_step} of its {config.steps} steps; pass a larger "
                            f"--steps to continue it")
