@@ -259,10 +259,12 @@ def mark_hdf5_unclosed():
     _hdf5["unclosed"] = True
 
 
-def hdf5_unclosed() -> bool:
-    """Whether HDF5 failed to close a file, or still holds one open (after a failed command)."""
+def hdf5_unclosed(failed: bool = True) -> bool:
+    """Whether HDF5 failed to close a file, or (after a ``failed`` command) still holds one open."""
     if _hdf5["unclosed"]:
         return True
+    if not failed:
+        return False
     h5py = sys.modules.get("h5py")
     if h5py is None:
         return False
@@ -273,8 +275,12 @@ def hdf5_unclosed() -> bool:
 
 
 def quiet_unraisable(unraisable):
-    """Drop the errors h5py reports while deallocating a file whose close failed (the command
-    already reports the failure in one line); print any other as Python does."""
+    """Drop what the command already reports in its one line: a signal whose exception arrived
+    inside a callback Python cannot raise from (weakref and ``__del__`` callbacks; the signal
+    is remembered, see :func:`interrupted`), and the errors h5py reports while deallocating a
+    file whose close failed. Print any other as Python does."""
+    if isinstance(unraisable.exc_value, Interrupted):
+        return
     if "h5py" in repr(getattr(unraisable, "object", "")) and isinstance(unraisable.exc_value, (OSError, RuntimeError)):
         mark_hdf5_unclosed()
         return

@@ -107,9 +107,10 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     from . import __version__
     from .dataset import file_sha256
     from .grid import build_grid, nominal_poses
-    from .scene import _scalar, load_model, scene_grid, scene_numeric
+    from .scene import MUJOCO_WARNINGS, _scalar, load_model, scene_grid, scene_numeric
 
     scene = Path(config.scene)
+    MUJOCO_WARNINGS.clear()  # this scene's own
     model = load_model(scene)
     found = scene_grid(scene, grid_step=config.grid_step, robot_radius=config.robot_radius,
                        robot_height=config.robot_height, floor_geom=config.floor_geom,
@@ -132,6 +133,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
         "floor_geom": found.floor_geom, "free_cells": int(found.free.sum()),
         "blocked_moves": int(len(found.blocked)), "cells_not_connected": graph.dropped_cells,
         "camera_height_m": height, "shadow_size": SHADOW_SIZE if config.shadows else 0,
+        "mujoco_warnings": sorted(set(MUJOCO_WARNINGS)),
     }
     return Plan(env_name=config.env_name or scene.stem, grid_step_m=step, cell=graph.cell,
                 rotation=graph.rotation, pose=pose, next_state=graph.next_state, view_pose=view_pose,
@@ -292,6 +294,8 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     what = f"states {start}..{stop - 1} of {n}" if config.shard else f"{n} states"
     echo(f"{config.output}: {plan.env_name}, {what}, {views} views of {config.width}x{config.height} "
          f"in {seconds:.1f} s ({views / seconds:.0f} views/s, GL {backend})")
+    for warning in plan.provenance["mujoco_warnings"]:
+        echo(f"  warning: MuJoCo: {warning}")
     return {"states": n, "views": views, "seconds": seconds, "views_per_s": views / seconds, "gl": backend,
             "free_cells": plan.provenance["free_cells"]}
 

@@ -13,6 +13,7 @@ A scene may set its defaults in MJCF ``<custom>`` numerics (all optional):
 ``gridnav_camera_height`` (m).
 """
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +48,23 @@ class SceneGrid:
     floor_geom: str
 
 
+#: What MuJoCo warned about while gridnav loaded scenes in this process (recorded in a
+#: rendered file's provenance and printed with its summary, instead of on stderr).
+MUJOCO_WARNINGS: list[str] = []
+
+
+@contextmanager
+def _collect_mujoco_warnings():
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda text: MUJOCO_WARNINGS.append(" ".join(str(text).split())))
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
 def load_model(path):
     """Compile the MJCF at ``path`` (includes, meshes and textures relative to it)."""
     import mujoco
@@ -55,7 +73,8 @@ def load_model(path):
     if not path.is_file():
         raise GridnavError(f"{path}: no such scene file")
     try:
-        return mujoco.MjModel.from_xml_path(str(path))
+        with _collect_mujoco_warnings():
+            return mujoco.MjModel.from_xml_path(str(path))
     except ValueError as error:  # MuJoCo reports XML, missing-file and compile errors this way
         raise GridnavError(f"{path}: MuJoCo cannot load the scene: {_first_line(error)}") from None
 
@@ -64,7 +83,8 @@ def load_spec(path):
     import mujoco
 
     try:
-        return mujoco.MjSpec.from_file(str(path))
+        with _collect_mujoco_warnings():
+            return mujoco.MjSpec.from_file(str(path))
     except ValueError as error:
         raise GridnavError(f"{path}: MuJoCo cannot load the scene: {_first_line(error)}") from None
 
@@ -159,7 +179,8 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
                                 size=[step / 2, robot_radius, half_height], contype=0, conaffinity=0)
     try:
-        model = spec.compile()
+        with _collect_mujoco_warnings():
+            model = spec.compile()
     except ValueError as error:
         raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
     data = mujoco.MjData(model)
@@ -171,7 +192,7 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     origin = scene_numeric(base, "gridnav_origin")
     if origin is not None and (len(origin) < 2 or not np.isfinite(origin[:2]).all()):
         raise GridnavError(f"{path}: gridnav_origin must be two finite numbers (x y of cell (0, 0) in metres), "
-                           f"got {list(origin)}")
+                           f"got {' '.join(f'{v:g}' for v in origin)}")
     origin = np.asarray(origin[:2], dtype=np.float64) if origin is not None else lo + step / 2
     if not np.isfinite([*lo, *hi]).all():
         raise GridnavError(f"{path}: the floor's extent is not finite; give the floor a finite size")

@@ -254,7 +254,10 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
     except Exception as error:  # reported by the main process as one line, not a worker traceback
         queue.put(("error", rank, f"{type(error).__name__}: {' '.join(str(error).split())[:300]}"))
     finally:
-        queue.put(("done", rank, None))
+        if os.getppid() != parent:  # nobody reads the queue any more: exit without flushing it (it would block)
+            queue.cancel_join_thread()
+        else:
+            queue.put(("done", rank, None))
 
 
 # ---------------------------------------------------------------- the main process

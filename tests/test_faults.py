@@ -476,7 +476,8 @@ def _room(tmp_path, floor="1 0.75 0.1", numerics=""):
     ("1 0.75 0.1", '<custom><numeric name="gridnav_origin" data="nan 0"/></custom>', "gridnav_origin must be two "
                                                                                      "finite numbers"),
 ])
-def test_scene_grids_are_bounded_before_planning(tmp_path, floor, numerics, message):
+def test_scene_grids_are_bounded_before_planning(tmp_path, monkeypatch, floor, numerics, message):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning about NaN to MUJOCO_LOG.TXT here
     scene = _room(tmp_path, floor, numerics)
     started = time.perf_counter()
     with pytest.raises(GridnavError, match=message):
