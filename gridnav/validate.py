@@ -69,10 +69,12 @@ def integrity_problems(f: h5py.File) -> list[str]:
         for start in range(0, item.shape[0], block):
             try:
                 data = item[start:start + block]
-            except READ_ERRORS:
+            except READ_ERRORS as error:
                 bad = next(s for s in range(start, min(start + block, item.shape[0])) if _fails(item, s))
-                problems.append(f"{name} of state {bad} cannot be read: its chunk fails its checksum or "
-                                f"cannot be decompressed (the file was damaged after writing): write it again")
+                text = " ".join(str(error).split())[:120]
+                problems.append(f"{name} of state {bad} cannot be read ({text}): the file was damaged after "
+                                f"writing (a chunk failing its checksum or decompression) or a file it refers to "
+                                f"is missing; write it again")
                 break
             if name == "observations/rgb":
                 blank = ~data.reshape(data.shape[0], data.shape[1], -1).any(axis=2) & valid[start:start + len(data)]

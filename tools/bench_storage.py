@@ -18,6 +18,7 @@ import numpy as np
 
 LAYOUTS = {
     "per state, no compression": dict(per_view=False),
+    "per state, Fletcher-32": dict(per_view=False, fletcher32=True),  # what gridnav writes
     "per state, lzf": dict(per_view=False, compression="lzf"),
     "per state, gzip 1": dict(per_view=False, compression="gzip", compression_opts=1),
     "per state, gzip 4": dict(per_view=False, compression="gzip", compression_opts=4),
