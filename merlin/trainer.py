@@ -33,7 +33,7 @@ from .config import TrainConfig, config_from_dict
 from .models import Merlin, Zhu2017, room_loss
 
 CHECKPOINT = "checkpoint.pt"
-METRICS_COLUMNS = ("step", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
+METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
                    "policy_loss", "value_loss", "entropy", "rc_loss", "lr", "steps_per_s")
 
 
@@ -62,6 +62,31 @@ def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, g
         running = np.where(terminated[t], rewards[t], running)
         returns[t] = running
     return returns
+
+
+def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, returns):
+    """(loss, per-sample terms) of one rollout batch of B samples, as the workers learn from it.
+
+    current, target : (B, 3, S, S) images; actions, rooms : (B,) int64; returns : (B,) the
+    n-step returns. loss = Σ_b [−log π(a_b)·A_b + value_weight·½A_b² − entropy·H(π_b)]
+    (+ room_weight·Σ_b L_rc,b for MERLIN), with the advantage A = R − V detached in the
+    policy term. Summed over the samples. The RL terms use only the policy and the value, so
+    they never reach the room classifier; L_rc uses only the room logits.
+    """
+    out = model(current, target, env_index=rooms)
+    policy = out["policy"].clamp_min(1e-8)
+    log_prob = policy.log().gather(1, actions.reshape(-1, 1)).squeeze(1)
+    advantage = returns - out["value"]
+    terms = {"policy_loss": -(log_prob * advantage.detach()), "value_loss": 0.5 * advantage.pow(2),
+             "entropy": -(policy * policy.log()).sum(1)}
+    loss = (terms["policy_loss"].sum() + config.value_weight * terms["value_loss"].sum()
+            - config.entropy * terms["entropy"].sum())
+    if "room_logits" in out:
+        rc = room_loss(out["room_logits"], rooms, config.room_loss, reduce=False)
+        loss = loss + config.room_weight * rc.sum()  # summed per sample, like the RL terms
+        terms["rc_loss"] = rc
+        terms["rc_correct"] = (out["room_logits"].argmax(1) == rooms).float()
+    return loss, terms
 
 
 def images(batch) -> torch.Tensor:
@@ -139,7 +164,7 @@ def _fresh_stats(n_envs: int) -> dict:
     return stats
 
 
-def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
+def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop, queue):
     """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
     this process's own, the weights and the optimiser statistics are shared). It steps
     ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once."""
@@ -153,7 +178,6 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
     slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=rewards_config)
              for _ in range(config.envs_per_worker)]
     mine = worker_environments(rank, config.workers, len(environments))
-    merlin = config.model == "merlin"
     rng = np.random.default_rng([config.seed, rank])
     episodes = [0] * len(slots)
 
@@ -212,21 +236,10 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
             returns = torch.from_numpy(n_step_returns(rewards, terminated, truncated, bootstrap.numpy(),
                                                       truncated_value, config.gamma).reshape(-1)).float()
             # 3. losses, on the rollout again, with gradients (the target branch included)
-            env_index = torch.from_numpy(rooms.reshape(-1))
             shape = (-1,) + currents.shape[2:]
-            out = model(images(currents.reshape(shape)), images(targets.reshape(shape)), env_index=env_index)
-            policy = out["policy"].clamp_min(1e-8)
-            log_prob = policy.log().gather(1, torch.from_numpy(actions.reshape(-1, 1))).squeeze(1)
-            advantage = returns - out["value"]
-            terms = {"policy_loss": -(log_prob * advantage.detach()), "value_loss": 0.5 * advantage.pow(2),
-                     "entropy": -(policy * policy.log()).sum(1)}
-            loss = (terms["policy_loss"].sum() + config.value_weight * terms["value_loss"].sum()
-                    - config.entropy * terms["entropy"].sum())
-            if merlin:
-                rc = room_loss(out["room_logits"], env_index, config.room_loss, reduce=False)
-                loss = loss + config.room_weight * rc.sum()  # summed per sample, like the RL terms
-                terms["rc_loss"] = rc
-                terms["rc_correct"] = (out["room_logits"].argmax(1) == env_index).float()
+            loss, terms = a3c_loss(model, config, images(currents.reshape(shape)), images(targets.reshape(shape)),
+                                   torch.from_numpy(actions.reshape(-1)), torch.from_numpy(rooms.reshape(-1)),
+                                   returns)
             # 4. step: clip the gradient norm, update the shared weights with the shared statistics
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
@@ -235,6 +248,8 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, stop, queue):
             for group in optimizer.param_groups:
                 group["lr"] = lr
             optimizer.step()
+            with updates.get_lock():
+                updates.value += 1
             # 5. log, per environment
             rooms_flat = rooms.reshape(-1)
             counts = np.bincount(rooms_flat, minlength=len(environments))
@@ -300,7 +315,7 @@ class _Tracker:
         for key, value in stats.items():
             total[key] = total.get(key, 0) + value if key != "lr" else value
 
-    def rows(self, step, rate):
+    def rows(self, step, rate, updates=0):
         rows = []
         for e, name in enumerate(self.names):
             loss = self.losses[e]
@@ -309,7 +324,7 @@ class _Tracker:
             def mean(key):  # per sample, over the interval; NaN where nothing was learnt on it
                 return loss.get(key, 0.0) / samples if samples else float("nan")
 
-            rows.append({"step": step, "env": e, "env_name": name, "episodes": self.episodes[e],
+            rows.append({"step": step, "updates": updates, "env": e, "env_name": name, "episodes": self.episodes[e],
                          "rolling_success": round(self.success(e), 4), "rolling_length": round(self.length(e), 2),
                          "rc_accuracy": mean("rc_correct"), "policy_loss": mean("policy_loss"),
                          "value_loss": mean("value_loss"), "entropy": mean("entropy"), "rc_loss": mean("rc_loss"),
@@ -322,7 +337,7 @@ class _Tracker:
                 "converged": self.converged}
 
 
-def _save_checkpoint(run: Path, model, optimizer, config, step, tracker):
+def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates=0):
     """The checkpoint, written atomically (the metrics rows after its step are dropped on resume)."""
     from gridnav.outputs import atomic_output, check_free_space
 
@@ -331,7 +346,8 @@ def _save_checkpoint(run: Path, model, optimizer, config, step, tracker):
     with atomic_output(path) as tmp:
         try:
             torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                        "config": config.to_dict(), "step": int(step), "history": tracker.history()}, tmp)
+                        "config": config.to_dict(), "step": int(step), "updates": int(updates),
+                        "history": tracker.history()}, tmp)
         except RuntimeError as error:  # torch's writer reports a full disk this way
             raise GridnavError(f"{path}: cannot write the checkpoint ({' '.join(str(error).split())[-160:]}); "
                                f"check the free space of {run}") from None
@@ -475,15 +491,18 @@ def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
 def _metrics_up_to(path: Path, step: int):
     """Drop the metrics rows after ``step``: a run killed while saving its checkpoint wrote rows
     the checkpoint does not hold, and the resumed run writes them again (the step column stays
-    monotonic). Rewritten atomically."""
+    monotonic). A file of an older gridnav gets today's columns (blank where it had none).
+    Rewritten atomically."""
     from gridnav.outputs import atomic_output
 
     if not path.is_file():
         return
     with open(path, newline="") as stream:
-        rows = list(csv.DictReader(stream))
+        reader = csv.DictReader(stream)
+        rows = list(reader)
+        columns = tuple(reader.fieldnames or ())
     kept = [row for row in rows if row.get("step", "").isdigit() and int(row["step"]) <= step]
-    if len(kept) == len(rows):
+    if len(kept) == len(rows) and columns == METRICS_COLUMNS:
         return
     with atomic_output(path) as tmp, open(tmp, "w", newline="") as stream:
         writer = csv.DictWriter(stream, fieldnames=METRICS_COLUMNS, extrasaction="ignore")
@@ -508,11 +527,12 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     payload = [(e.name, [torch.from_numpy(np.ascontiguousarray(a)).share_memory_() for a in
                          (e.views, e.valid, e.next_state, e.shortest_path, e.targets)]) for e in environments]
     model = build_model(config, len(environments))
-    start_step = 0
+    start_step = start_updates = 0
     tracker = _Tracker(names, config.window, config.converged_at, checkpoint and checkpoint["history"])
     if checkpoint:
         restore_model(run / CHECKPOINT, model, checkpoint["model"])
         start_step = int(checkpoint["step"])
+        start_updates = int(checkpoint.get("updates", 0))  # checkpoints before updates were counted: 0
     model.share_memory()
     optimizer = build_optimizer(config, model)
     if checkpoint:
@@ -528,9 +548,10 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
 
     context = mp.get_context("spawn")
     counter = context.Value("q", start_step)
+    updates = context.Value("q", start_updates)  # optimiser steps, all workers together
     stop = context.Event()
     queue = context.Queue()
-    processes = [context.Process(target=_worker, args=(rank, config.to_dict(), payload, model, optimizer, counter,
+    processes = [context.Process(target=_worker, args=(rank, config.to_dict(), payload, model, optimizer, counter, updates,
                                                        stop, queue), daemon=True)
                  for rank in range(config.workers)]
     metrics_path = run / "metrics.csv"
@@ -566,15 +587,16 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                     stop.set()
             elif kind == "losses":
                 tracker.add_losses(env, data)
+            done = updates.value  # read first: a worker counts its steps before its update
             step = counter.value
             bar.update(step - bar.n)
             bar.set_postfix_str(" ".join(f"{n[:10]} {tracker.success(e):.0%}" for e, n in enumerate(names)),
                                 refresh=False)
             if step - last_log >= config.log_every:
                 rate = (step - last_step) / max(1e-9, time.perf_counter() - started)
-                _log(writer, board, tracker.rows(step, rate), echo if bar.disable else None)
+                _log(writer, board, tracker.rows(step, rate, done), echo if bar.disable else None)
                 metrics.flush()
-                _save_checkpoint(run, model, optimizer, config, step, tracker)
+                _save_checkpoint(run, model, optimizer, config, step, tracker, done)
                 last_log = step
     finally:
         stop.set()
@@ -587,10 +609,11 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     step = counter.value
     rate = (step - start_step) / max(1e-9, seconds)
     if step != last_log:
-        _log(writer, board, tracker.rows(step, rate), None)
+        _log(writer, board, tracker.rows(step, rate, updates.value), None)
     metrics.close()
-    _save_checkpoint(run, model, optimizer, config, step, tracker)
-    summary = {"model": config.model, "environments": names, "steps": int(step), "episodes": tracker.episodes,
+    _save_checkpoint(run, model, optimizer, config, step, tracker, updates.value)
+    summary = {"model": config.model, "environments": names, "steps": int(step), "updates": int(updates.value),
+               "episodes": tracker.episodes,
                "rolling_success": [round(tracker.success(e), 4) for e in range(len(names))],
                "rolling_length": [round(tracker.length(e), 2) for e in range(len(names))],
                "converged": tracker.converged, "seconds": round(seconds, 1), "steps_per_s": round(rate, 1),

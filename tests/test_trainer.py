@@ -71,7 +71,7 @@ def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
     assert report["overall"]["success_pct"] >= 80.0, report
     assert report["environments"][0]["rc_accuracy_pct"] == 100.0
     rows = (run / "metrics.csv").read_text().splitlines()
-    assert rows[0].startswith("step,env,env_name,episodes,rolling_success")
+    assert rows[0].startswith("step,updates,env,env_name,episodes,rolling_success")
     assert json.loads((run / "config.json").read_text())["targets"] == [[13]]
     checkpoint = load_checkpoint(run)
     assert checkpoint["step"] == summary["steps"] and checkpoint["config"]["model"] == "merlin"
@@ -238,3 +238,56 @@ def test_workers_stop_when_the_main_process_is_killed(tmp_path, corridor):
     finally:
         main_process.kill()
         main_process.wait()
+
+
+def _gradients(model, loss):
+    model.zero_grad(set_to_none=False)
+    loss.backward()
+    return {name: p.grad.clone() for name, p in model.named_parameters()}
+
+
+@pytest.mark.parametrize("kind", ["paper", "cross_entropy"])
+def test_the_trainers_own_loss_routes_gradients_as_the_paper_says(kind):
+    """Through a3c_loss, the function the workers learn with: the room classifier's gradient is
+    the RC loss's alone, the experts', attention's and heads' the RL loss's alone, and the
+    extractor gets the sum of the two."""
+    from dataclasses import replace
+
+    from merlin.models import Merlin, room_loss
+    from merlin.trainer import a3c_loss
+
+    torch.manual_seed(0)
+    model = Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=32, hidden=16)
+    g = torch.Generator().manual_seed(1)
+    current, target = torch.rand(6, 3, 40, 40, generator=g), torch.rand(6, 3, 40, 40, generator=g)
+    actions, rooms = torch.tensor([0, 1, 2, 3, 0, 1]), torch.tensor([0, 1, 2, 0, 1, 2])
+    returns = torch.randn(6, generator=g)
+    config = TrainConfig(room_loss=kind, room_weight=0.7)
+    full = _gradients(model, a3c_loss(model, config, current, target, actions, rooms, returns)[0])
+    rl = _gradients(model, a3c_loss(model, replace(config, room_weight=0.0), current, target, actions, rooms,
+                                    returns)[0])
+    out = model(current, target)
+    rc = _gradients(model, 0.7 * room_loss(out["room_logits"], rooms, kind, reduce=False).sum())
+    for name in full:
+        if name.startswith("room_classifier"):
+            torch.testing.assert_close(full[name], rc[name])
+            assert rl[name].abs().sum() == 0, name
+        elif name.startswith(("experts", "expert_policy", "expert_value", "attention")):
+            torch.testing.assert_close(full[name], rl[name])
+            assert rc[name].abs().sum() == 0, name
+        else:  # the shared extractor and the norms: both losses
+            torch.testing.assert_close(full[name], rl[name] + rc[name], rtol=1e-4, atol=1e-6)
+    assert any(rc[n].abs().sum() > 0 for n in rc if n.startswith("extractor"))
+
+
+def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor):
+    run = tmp_path / "run"
+    config = small([corridor], steps=1200, model="zhu2017", workers=2, envs_per_worker=4, t_max=5, log_every=400)
+    summary = train(config, run, progress=False, echo=lambda *_: None)
+    # every update learns from one rollout of envs_per_worker x t_max steps
+    assert summary["updates"] == summary["steps"] // (4 * 5)
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("step,updates,")
+    logged = [(int(r.split(",")[0]), int(r.split(",")[1])) for r in rows[1:]]
+    assert all(u <= s // 20 for s, u in logged) and logged[-1][1] == summary["updates"]
+    assert load_checkpoint(run)["updates"] == summary["updates"]
