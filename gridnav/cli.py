@@ -229,12 +229,15 @@ def export(file, fmt, output):
 @click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
               help="Grid step in metres (default: the smallest spacing of the locations).")
 @click.option("--source", "source_kind", type=click.Choice(["sim", "real"]), default="sim", show_default=True)
-@click.option("--fovy", type=float, default=float("nan"), help="Vertical field of view in degrees (default unknown).")
-@click.option("--camera-height", type=float, default=float("nan"), help="Camera height in metres (default unknown).")
+@click.option("--fovy", type=FiniteRange(1, 179), help="Vertical field of view in degrees [default: unknown].")
+@click.option("--camera-height", type=FiniteRange(min=0, min_open=True),
+              help="Camera height in metres [default: unknown].")
 def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_height):
     """Read a Zhu et al. 2017 scene dump into a schema v1 grid file."""
     from .zhu2017 import import_zhu as convert
 
+    fovy = float("nan") if fovy is None else fovy  # NaN: unknown, as the schema says
+    camera_height = float("nan") if camera_height is None else camera_height
     result = convert(file, output, env_name=env_name, grid_step=grid_step, source_kind=source_kind,
                      fovy_deg=fovy, camera_height_m=camera_height, invocation=_invocation())
     note = ""
