@@ -23,7 +23,7 @@ import numpy as np
 from . import __version__
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
-from .outputs import (atomic_output, check_free_space, check_output, deferred_signals,  # noqa: F401
+from .outputs import (atomic_output, check_free_space, check_output, deferred_signals,  # noqa: F401 (public)
                       discard, mark_hdf5_unclosed, partial_path, publish)
 from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES, distance_dtype
 
@@ -163,11 +163,10 @@ class GridWriter:
         self._written = np.zeros(n, dtype=bool)
         h, w = self.image_shape
         pixels = n * self.num_views * h * w
-        check_output(self.path)
+        self._file = None
+        self._tmp = partial_path(self.path)  # first: a read-only folder is named as such, stale temporaries go
         images = pixels * (3 + (4 if depth else 0)) * (1 if compression == "none" else 0.5)
         check_free_space(self.path, int(images + n * n // 5 + 64 * n * self.num_views), "the grid file")
-        self._file = None
-        self._tmp = partial_path(self.path)
         try:
             self._file = h5py.File(self._tmp, "w")
             self._write_header(env_name, source, grid_step_m, cell, rotation, pose, next_state, camera,

@@ -409,14 +409,9 @@ def declared_size(data: bytes) -> tuple[int, int] | None:
     return None
 
 
-def photo_size(path: Path, max_pixels: int) -> tuple[tuple[int, int] | None, str | None]:
-    """(declared size, problem) of a photo from its header: refuses one larger than ``max_pixels``
-    before anything decodes it."""
-    try:
-        with open(path, "rb") as stream:
-            head = stream.read(HEADER_BYTES)
-    except OSError as error:
-        return None, f"unreadable ({error.strerror})"
+def header_problem(head: bytes, max_pixels: int) -> tuple[tuple[int, int] | None, str | None]:
+    """(declared size, problem) of a photo from the first bytes of its file: refuses an empty
+    one, and one declaring more than ``max_pixels``, before anything decodes it."""
     if not head:
         return None, "empty file (0 bytes)"
     size = declared_size(head)
@@ -427,13 +422,16 @@ def photo_size(path: Path, max_pixels: int) -> tuple[tuple[int, int] | None, str
 
 
 def upright_size(path: Path, max_pixels: int) -> tuple[int, int] | None:
-    """The (width, height) a photo will have once decoded and turned upright, from its header;
-    None when the header does not say or the photo will be rejected."""
-    size, problem = photo_size(path, max_pixels)
+    """The (width, height) a photo will have once decoded and turned upright, from its header
+    (one read of its first bytes); None when the header does not say or the photo will be rejected."""
+    try:
+        with open(path, "rb") as stream:
+            head = stream.read(HEADER_BYTES)
+    except OSError:
+        return None
+    size, problem = header_problem(head, max_pixels)
     if size is None or problem:
         return None
-    with open(path, "rb") as stream:
-        head = stream.read(HEADER_BYTES)
     return size[::-1] if head[:2] == b"\xff\xd8" and _exif_orientation(head) in (5, 6, 7, 8) else size
 
 
@@ -446,13 +444,13 @@ def decode(path: Path, max_pixels: int = 64_000_000):
     import cv2
     import simplejpeg
 
-    size, problem = photo_size(path, max_pixels)
-    if problem:
-        return None, None, [], problem
     try:
         data = path.read_bytes()
     except OSError as error:
         return None, None, [], f"unreadable ({error.strerror})"
+    _, problem = header_problem(data, max_pixels)
+    if problem:
+        return None, None, [], problem
     digest = hashlib.sha256(data).hexdigest()
     kind, notes, problem = image_facts(data)
     if problem:

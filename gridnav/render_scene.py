@@ -321,11 +321,11 @@ class _PartWriter:
                  depth: bool):
         import h5py
 
-        from .outputs import check_free_space, check_output, partial_path
+        from .outputs import check_free_space, partial_path
 
-        self.path = check_output(path)
-        check_free_space(self.path, (stop - start) * k * h * w * (3 + (4 if depth else 0)), "the part file")
+        self.path = Path(path)
         self._tmp = partial_path(self.path)
+        check_free_space(self.path, (stop - start) * k * h * w * (3 + (4 if depth else 0)), "the part file")
         self._file = h5py.File(self._tmp, "w")
         try:
             self._write_header(header, arrays, start, stop, k, h, w, depth)
