@@ -408,7 +408,9 @@ def _targets(value):
 @click.option("--image-size", type=click.IntRange(36, 512), help="Input size of the views [default: 64].")
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit t_lm [default: 200].")
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
-@click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate, decayed linearly [default: 7e-4].")
+@click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
+@click.option("--lr-schedule", type=click.Choice(["linear", "constant"]),
+              help="linear: decayed to 0 over --steps; constant: independent of the budget [default: linear].")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
 @click.option("--experts", type=click.IntRange(0), help="MERLIN experts, 0 for one per environment [default: 0].")
 @click.option("--room-loss", type=click.Choice(["paper", "cross_entropy"]), help="[default: paper]")
@@ -490,6 +492,7 @@ def experiment():
 @click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
 @click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
+@click.option("--lr-schedule", type=click.Choice(["linear", "constant"]), help="[default: linear]")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
 @click.option("--targets", callback=lambda ctx, param, value: _targets(value),
               help='Fixed target states per environment, in training and evaluation, e.g. "0,5;3;*".')

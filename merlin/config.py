@@ -14,7 +14,7 @@ from gridnav.errors import GridnavError
 
 MODELS = ("merlin", "zhu2017")
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
-           "zhu_heads": ("shared", "per-env")}
+           "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -49,7 +49,8 @@ class TrainConfig:
     value_weight: float = 0.5
     grad_clip: float = 40.0            # gradient-norm clip
     optimizer: str = "rmsprop"         # rmsprop | adam
-    lr: float = 7e-4                   # decays linearly to 0 over `steps`
+    lr: float = 7e-4
+    lr_schedule: str = "linear"        # linear: decays to 0 over `steps` | constant: the same for any budget
     rmsprop_alpha: float = 0.99
     rmsprop_eps: float = 0.1
     feature_dim: int = 512

@@ -72,12 +72,18 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
 
 
 def _finished(run: Path, config: TrainConfig) -> bool:
+    from gridnav.errors import GridnavError
+
+    from .config import config_from_dict
+
     try:
-        saved = json.loads((run / "config.json").read_text())
+        saved = config_from_dict(json.loads((run / "config.json").read_text()), str(run / "config.json"))
         summary = json.loads((run / "summary.json").read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, GridnavError):
         return False
-    return saved == config.to_dict() and summary["steps"] >= config.steps
+    # through TrainConfig: an option added since the run was made takes its default, which
+    # reproduces the behaviour of before it was added
+    return saved.to_dict() == config.to_dict() and summary["steps"] >= config.steps
 
 
 def _tabulate(files, results) -> dict:

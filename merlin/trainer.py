@@ -89,6 +89,14 @@ def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, return
     return loss, terms
 
 
+def learning_rate(config: TrainConfig, step: int) -> float:
+    """The learning rate at env step ``step``: ``linear`` decays it to 0 at ``config.steps``
+    (so a convergence step depends on the budget given), ``constant`` keeps ``config.lr``."""
+    if config.lr_schedule == "constant":
+        return config.lr
+    return config.lr * max(0.0, 1.0 - step / config.steps)
+
+
 def images(batch) -> torch.Tensor:
     """(B, S, S, 3) uint8 -> (B, 3, S, S) float in [0, 1]."""
     return torch.from_numpy(np.ascontiguousarray(batch)).permute(0, 3, 1, 2).float().div_(255)
@@ -244,7 +252,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            lr = config.lr * max(0.0, 1.0 - step / config.steps)
+            lr = learning_rate(config, step)
             for group in optimizer.param_groups:
                 group["lr"] = lr
             optimizer.step()

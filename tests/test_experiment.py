@@ -47,9 +47,21 @@ def test_experiment_table(tmp_path):
     assert saved["merlin_seed0"] == saved["joint_expert_seed1"] == [[1], [2, 3]]
     # made again with the same options, the finished runs are reused, not trained again
     before = (out / "runs" / "merlin_seed0" / "checkpoint.pt").stat().st_mtime_ns
+    # ... also a run saved before an option existed (its default keeps the old behaviour)
+    saved_config = out / "runs" / "merlin_seed0" / "config.json"
+    saved_config.write_text(json.dumps({k: v for k, v in json.loads(saved_config.read_text()).items()
+                                        if k != "lr_schedule"}))
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0 and "training Expert" not in result.output and "training MERLIN" not in result.output
     assert (out / "runs" / "merlin_seed0" / "checkpoint.pt").stat().st_mtime_ns == before
+    from dataclasses import replace
+
+    from merlin.config import config_from_dict
+    from merlin.experiment import _finished
+
+    made = config_from_dict(json.loads(saved_config.read_text()), "saved")
+    assert _finished(saved_config.parent, made)
+    assert not _finished(saved_config.parent, replace(made, lr_schedule="constant"))  # another schedule: retrain
 
 
 def test_experiment_table_needs_two_files(tmp_path, grid_file):

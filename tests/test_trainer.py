@@ -293,3 +293,13 @@ def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor):
     assert all(u <= s // 20 for s, u in logged)
     assert summary["updates"] - config.workers <= logged[-1][1] <= summary["updates"]
     assert load_checkpoint(run)["updates"] == summary["updates"]
+
+
+def test_learning_rate_schedules():
+    from merlin.trainer import learning_rate
+
+    linear, constant = TrainConfig(steps=1000, lr=1e-3), TrainConfig(steps=1000, lr=1e-3, lr_schedule="constant")
+    assert [learning_rate(linear, s) for s in (0, 500, 1000, 1200)] == pytest.approx([1e-3, 5e-4, 0.0, 0.0])
+    assert [learning_rate(constant, s) for s in (0, 500, 1200)] == [1e-3] * 3
+    with pytest.raises(GridnavError, match="lr_schedule must be one of linear, constant"):
+        TrainConfig(lr_schedule="cosine")
