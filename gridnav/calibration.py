@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import GridnavError
+from .errors import GridnavError, read_text
 
 MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
 _ALIASES = {"camera_matrix": ("K", "k"), "distortion_coefficients": ("D", "d"),
@@ -45,11 +45,7 @@ def load_calibration(path) -> Calibration:
 
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as error:
-        raise GridnavError(f"{path}: cannot read the calibration ({error.strerror})") from None
-    except UnicodeDecodeError as error:
-        raise GridnavError(f"{path}: the calibration is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+        data = yaml.safe_load(read_text(path, "calibration"))
     except yaml.YAMLError as error:
         raise GridnavError(f"{path}: not valid YAML ({' '.join(str(error).split())[:200]})") from None
     if not isinstance(data, dict):

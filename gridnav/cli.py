@@ -24,8 +24,7 @@ from .errors import GridnavError
 
 
 def _debug(ctx) -> bool:
-    root = ctx.find_root()
-    return bool(root.params.get("debug")) or os.environ.get("GRIDNAV_DEBUG", "") not in ("", "0")
+    return bool(ctx.find_root().params.get("debug")) or _debug_env()
 
 
 class GridnavGroup(click.Group):

@@ -1,8 +1,10 @@
-"""The exceptions gridnav raises for bad input.
+"""The exceptions gridnav raises for bad input, and how it describes the ones it did not foresee.
 
 The CLI turns every :class:`GridnavError` into a one-line message and a non-zero exit, with
 no traceback: these are expected errors, caused by the user's files or options.
 """
+
+import errno
 
 
 class GridnavError(Exception):
@@ -22,10 +24,39 @@ class GridFileError(GridnavError):
         super().__init__(message)
 
 
+_SPACE = "free some space or write elsewhere (nothing was written)"
+_PERMISSIONS = "check the file's and its folder's permissions"
+#: errno -> (short reason, fix or None): what `os_problem` and `describe` say of an OSError.
+OS_PROBLEMS = {
+    errno.ENOSPC: ("no space left on the device", _SPACE), errno.EDQUOT: ("disk quota exceeded", _SPACE),
+    errno.EROFS: ("read-only file system", "write the output somewhere else"),
+    errno.EACCES: ("permission denied", _PERMISSIONS), errno.EPERM: ("permission denied", _PERMISSIONS),
+    errno.ENOENT: ("no such file or folder", None), errno.EISDIR: ("is a folder", None),
+    errno.ENOTDIR: ("not a folder", None),
+}
+
+
+def os_problem(error: OSError) -> str:
+    """A short reason for an OSError, such as 'read-only file system'."""
+    known = OS_PROBLEMS.get(error.errno)
+    return known[0] if known else (error.strerror or str(error).split("\n")[0])
+
+
+def read_text(path, what: str) -> str:
+    """The UTF-8 text of a user's file (a config, a calibration, a side file), or one error naming it."""
+    from pathlib import Path
+
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise GridnavError(f"{path}: the {what} is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+    except OSError as error:
+        raise GridnavError(f"{path}: cannot read the {what} ({os_problem(error)})") from None
+
+
 def describe(error: BaseException) -> str:
     """One line for an exception gridnav did not foresee: the file when known, the problem,
     and the fix for the common ones (a full disk, a read-only folder, a locked file)."""
-    import errno
     import re
 
     text = " ".join(str(error).split())
@@ -39,12 +70,9 @@ def describe(error: BaseException) -> str:
         if code is None:
             found = re.search(r"errno = (\d+)", text)
             code = int(found.group(1)) if found else None
-        if code in (errno.ENOSPC, errno.EDQUOT):
-            return f"{where}no space left on the device; free some space or write elsewhere (nothing was written)"
-        if code == errno.EROFS:
-            return f"{where}read-only file system; write the output somewhere else"
-        if code in (errno.EACCES, errno.EPERM):
-            return f"{where}permission denied; check the file's and its folder's permissions"
+        reason, fix = OS_PROBLEMS.get(code, (None, None))
+        if fix:
+            return f"{where}{reason}; {fix}"
         if "unable to lock file" in text or code in (errno.EAGAIN, errno.EWOULDBLOCK):
             return (f"{where}the file is locked by another process (HDF5 file locking); wait for it to finish, "
                     f"or set HDF5_USE_FILE_LOCKING=FALSE on a file system that cannot lock")

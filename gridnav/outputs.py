@@ -15,7 +15,7 @@ swallowed (h5py runs some code in weakref callbacks, where Python only prints ex
 is still remembered: :func:`publish` refuses to rename after any signal.
 """
 
-import errno
+import glob
 import os
 import re
 import shutil
@@ -25,7 +25,7 @@ import threading
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import GridnavError
+from .errors import GridnavError, os_problem  # noqa: F401 (os_problem: re-exported)
 
 PARTIAL = re.compile(r"\.(?P<name>.+)\.partial-(?P<pid>\d+)")
 
@@ -101,7 +101,7 @@ def remove_stale_partials(path: Path) -> list[Path]:
     path = Path(path)
     removed = []
     try:
-        candidates = list(path.parent.glob(f".{glob_escape(path.name)}.partial-*"))
+        candidates = list(path.parent.glob(f".{glob.escape(path.name)}.partial-*"))
     except OSError:
         return removed
     for candidate in candidates:
@@ -117,10 +117,6 @@ def remove_stale_partials(path: Path) -> list[Path]:
         except OSError:
             pass
     return removed
-
-
-def glob_escape(name: str) -> str:
-    return re.sub(r"([*?\[])", r"[\1]", name)
 
 
 def check_output(path) -> Path:
@@ -240,15 +236,6 @@ def refuse_inputs(output, inputs, option: str = "-o"):
         if item is not None and same_file(output, item):
             raise GridnavError(f"{output}: {option} is the input file {item}; writing it would destroy the "
                                f"input: choose another output path")
-
-
-def os_problem(error: OSError) -> str:
-    """A short reason for an OSError, such as 'read-only file system'."""
-    names = {errno.ENOSPC: "no space left on the device", errno.EROFS: "read-only file system",
-             errno.EACCES: "permission denied", errno.EPERM: "permission denied",
-             errno.EDQUOT: "disk quota exceeded", errno.ENOENT: "no such file or folder",
-             errno.EISDIR: "is a folder", errno.ENOTDIR: "not a folder"}
-    return names.get(error.errno, error.strerror or str(error).split("\n")[0])
 
 
 _hdf5 = {"unclosed": False}

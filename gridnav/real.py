@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GridnavError
+from .errors import GridnavError, os_problem, read_text
 from .outputs import check_output, refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
@@ -108,16 +108,6 @@ class Report:
 CSV_FIELD_LIMIT = 1 << 16
 
 
-def read_text(path, what: str) -> str:
-    """The UTF-8 text of a side file, or one error naming it."""
-    try:
-        return Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError as error:
-        raise GridnavError(f"{path}: the {what} is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
-    except OSError as error:
-        raise GridnavError(f"{path}: cannot read the {what} ({error.strerror})") from None
-
-
 class text_file:
     """A side file open as UTF-8 text whose decoding and csv errors name the file."""
 
@@ -128,11 +118,13 @@ class text_file:
         try:
             self._stream = open(self.path, newline="", encoding="utf-8")
         except OSError as error:
-            raise GridnavError(f"{self.path}: cannot read the {self.what} ({error.strerror})") from None
+            raise GridnavError(f"{self.path}: cannot read the {self.what} ({os_problem(error)})") from None
+        self._limit = csv.field_size_limit(CSV_FIELD_LIMIT)  # csv's limit is process-wide: restored on exit
         return self._stream
 
     def __exit__(self, kind, error, tb):
         self._stream.close()
+        csv.field_size_limit(self._limit)
         if isinstance(error, UnicodeDecodeError):
             raise GridnavError(f"{self.path}: the {self.what} is not UTF-8 text (byte {error.start}); "
                                f"save it as UTF-8") from None
@@ -140,9 +132,6 @@ class text_file:
             raise GridnavError(f"{self.path}: the {self.what} is not valid CSV ({error}); check the quoting "
                                f"(fields are at most {CSV_FIELD_LIMIT} characters)") from None
         return False
-
-
-csv.field_size_limit(CSV_FIELD_LIMIT)
 
 
 # ---------------------------------------------------------------- layouts

@@ -10,7 +10,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from gridnav.errors import GridnavError
+from gridnav.errors import GridnavError, read_text
 
 MODELS = ("merlin", "zhu2017")
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
@@ -148,12 +148,7 @@ def config_from_dict(values: dict, source: str) -> TrainConfig:
 def read_config_file(path) -> dict:
     """The mapping in a TOML (.toml) or YAML (.yaml, .yml) or JSON (.json) file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise GridnavError(f"{path}: cannot read the config ({error.strerror})") from None
-    except UnicodeDecodeError as error:
-        raise GridnavError(f"{path}: the config is not UTF-8 text (byte {error.start}); save it as UTF-8") from None
+    text = read_text(path, "config")
     if path.suffix == ".toml":
         try:
             import tomllib

@@ -431,12 +431,16 @@ def test_side_files_that_are_not_utf8_or_not_csv_are_named(tmp_path):
     folder = tmp_path / "photos"
     folder.mkdir()
     manifest = tmp_path / "poses.csv"
+    import csv
+
+    limit = csv.field_size_limit()  # process-wide: the importer's tighter limit must not leak
     for content, message in ((b"image,x,y,yaw\n\xff.png,0,0,0\n", "not UTF-8"),
                              (b'image,x,y,yaw\n"' + b"a" * 200_000 + b'",0,0,0\n', "not valid CSV")):
         manifest.write_bytes(content)
         line = one_error_line(run("import-real", folder, "-o", tmp_path / "o.h5", "--grid-step", "0.5",
                                   "--poses", manifest))
         assert "poses.csv" in line and message in line
+    assert csv.field_size_limit() == limit
     (folder / "images").mkdir()
     (folder / "info.txt").write_bytes(b"0 0 0 0 0 0 0 0 0 0\n\xff\n")
     assert "info.txt" in one_error_line(run("import-real", folder, "-o", tmp_path / "o.h5", "--grid-step", "0.5"))
