@@ -247,18 +247,12 @@ def mark_hdf5_unclosed():
 
 
 def hdf5_unclosed(failed: bool = True) -> bool:
-    """Whether HDF5 failed to close a file, or (after a ``failed`` command) still holds one open."""
-    if _hdf5["unclosed"]:
-        return True
-    if not failed:
-        return False
-    h5py = sys.modules.get("h5py")
-    if h5py is None:
-        return False
-    try:
-        return bool(h5py.h5f.get_obj_ids(types=h5py.h5f.OBJ_FILE))
-    except Exception:
-        return True
+    """Whether the interpreter should exit without HDF5's own clean-up: HDF5 failed to close a
+    file, or a ``failed`` command had h5py loaded. After a failed write HDF5 can keep a file
+    that no h5py id names any more (so no query finds it) and crash (SIGSEGV or SIGBUS) when
+    its exit handler or the interpreter's finalisation touches it; asking HDF5 which files are
+    open can itself touch it. Every temporary is removed before this point."""
+    return bool(_hdf5["unclosed"]) or (failed and "h5py" in sys.modules)
 
 
 def quiet_unraisable(unraisable):
