@@ -410,7 +410,16 @@ def _targets(value):
 @click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
 @click.option("--lr-schedule", type=click.Choice(["linear", "constant"]),
               help="linear: decayed to 0 over --steps; constant: independent of the budget [default: linear].")
+@click.option("--loss-reduction", type=click.Choice(["sum", "mean"]),
+              help="The loss over a rollout batch's samples [default: sum].")
+@click.option("--grad-clip", type=FiniteRange(min=0, min_open=True), help="Gradient-norm clip [default: 40].")
+@click.option("--rmsprop-eps", type=FiniteRange(min=0, min_open=True), help="RMSprop's eps [default: 0.1].")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
+@click.option("--shaping", type=FiniteRange(min=0),
+              help="Potential-based reward shaping from the shortest path, w·(d(s) − γ·d(s')); 0: the paper's "
+                   "reward [default: 0].")
+@click.option("--aux-actions", type=FiniteRange(min=0),
+              help="Weight of an auxiliary next-best-action loss; 0: none, as in the paper [default: 0].")
 @click.option("--experts", type=click.IntRange(0), help="MERLIN experts, 0 for one per environment [default: 0].")
 @click.option("--room-loss", type=click.Choice(["paper", "cross_entropy"]), help="[default: paper]")
 @click.option("--zhu-heads", type=click.Choice(["shared", "per-env"]), help="zhu2017 heads [default: shared].")

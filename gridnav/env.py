@@ -14,7 +14,8 @@ Episodes
 
 Reward, as in the paper: R = −p_stp·l − p_cr·n_cr + r_ter − p_ter, paid per step: −p_stp on
 every step, −p_cr more on a blocked move (the agent stays), +r_ter on arrival, −p_ter on
-truncation. See :class:`Rewards` for the defaults.
+truncation; optionally (not in the paper) potential-based shaping from the shortest path.
+See :class:`Rewards` for the defaults.
 
 ``info``: ``env_index``, ``env_name``, ``collisions`` (so far), ``steps``, ``shortest_path``
 (the start's distance to the target), ``state``, ``target``.
@@ -43,6 +44,11 @@ class Rewards:
     p_cr: float = 0.1
     r_ter: float = 10.0
     p_ter: float = 1.0
+    #: Potential-based shaping (Ng et al. 1999), not in the paper: w·(d(s) − γ·d(s')) more per
+    #: step, d the shortest path to the target. It keeps the optimal policy: over an episode it
+    #: adds w·d(start) minus the discounted potential where the episode ends. 0: none.
+    shaping: float = 0.0
+    gamma: float = 0.99
 
 
 @dataclass
@@ -108,6 +114,16 @@ def _reachable_targets(path, grid, chosen, fixed: bool) -> np.ndarray:
     return chosen[reachable]
 
 
+def optimal_actions(env: _Environment, states, targets) -> np.ndarray:
+    """(..., 4) bool: the actions that take each of ``states`` one step closer to its target
+    (the next-best actions of a shortest path), from the file's graph and shortest paths."""
+    states, targets = np.asarray(states), np.asarray(targets)
+    following = env.next_state[states]                                  # (..., 4), -1 where blocked
+    distance = env.shortest_path[np.maximum(following, 0), targets[..., None]]
+    now = env.shortest_path[states, targets][..., None]
+    return (following >= 0) & (distance >= 0) & (distance == now - 1)
+
+
 class GridNavEnv(gymnasium.Env):
     """Navigation to a target view on grid environments (see the module docstring).
 
@@ -154,6 +170,7 @@ class GridNavEnv(gymnasium.Env):
         if env.shortest_path[start, target] <= 0:
             raise GridnavError(f"{env.name}: state {start} cannot reach target {target} (or is the target)")
         distance = env.shortest_path[:, target]
+        self._distance = distance
         self._index, self._env = index, env
         self._target, self._state = target, start
         self._steps, self._collisions = 0, 0
@@ -166,11 +183,15 @@ class GridNavEnv(gymnasium.Env):
         env, rewards = self._env, self.rewards
         nxt = int(env.next_state[self._state, int(action)])
         reward = -rewards.p_stp
+        before = int(self._distance[self._state])
         if nxt < 0:
             self._collisions += 1
             reward -= rewards.p_cr
         else:
             self._state = nxt
+        after = int(self._distance[self._state])
+        if rewards.shaping and before >= 0 and after >= 0:  # a blocked move too: the potential of staying
+            reward += rewards.shaping * (before - rewards.gamma * after)
         self._steps += 1
         terminated = self._state == self._target
         truncated = not terminated and self._steps >= self.max_steps

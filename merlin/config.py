@@ -14,7 +14,8 @@ from gridnav.errors import GridnavError, read_text
 
 MODELS = ("merlin", "zhu2017")
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
-           "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant")}
+           "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
+           "loss_reduction": ("sum", "mean")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -28,6 +29,7 @@ LIMITS = {
     "room_weight": (float, 0.0, 1e3, False), "p_stp": (float, 0.0, 1e6, False), "p_cr": (float, 0.0, 1e6, False),
     "r_ter": (float, 0.0, 1e6, False), "p_ter": (float, 0.0, 1e6, False), "window": (int, 1, 10**6, False),
     "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
+    "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
 }
 
 
@@ -51,6 +53,7 @@ class TrainConfig:
     optimizer: str = "rmsprop"         # rmsprop | adam
     lr: float = 7e-4
     lr_schedule: str = "linear"        # linear: decays to 0 over `steps` | constant: the same for any budget
+    loss_reduction: str = "sum"        # sum over a rollout batch's samples (as before) | mean over them
     rmsprop_alpha: float = 0.99
     rmsprop_eps: float = 0.1
     feature_dim: int = 512
@@ -63,6 +66,8 @@ class TrainConfig:
     p_cr: float = 0.1
     r_ter: float = 10.0
     p_ter: float = 1.0
+    shaping: float = 0.0               # potential-based shaping w·(d(s) − γ·d(s')), d the shortest path to the target; 0: the paper's reward
+    aux_actions: float = 0.0           # weight of the auxiliary next-best-action loss (an extra head); 0: none, as in the paper
     targets: list | None = None        # per environment, a list of target states (or null)
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this

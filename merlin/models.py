@@ -50,7 +50,7 @@ class Merlin(nn.Module):
     """
 
     def __init__(self, n_experts: int, n_rooms: int, image_size: int = 64, feature_dim: int = 512,
-                 hidden: int = 512, n_actions: int = 4):
+                 hidden: int = 512, n_actions: int = 4, aux_actions: bool = False):
         super().__init__()
         self.extractor = FeatureExtractor(image_size, feature_dim)
         self.norm_current = nn.LayerNorm(feature_dim)
@@ -61,6 +61,8 @@ class Merlin(nn.Module):
         self.expert_value = nn.ModuleList(nn.Linear(hidden, 1) for _ in range(n_experts))
         self.attention = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_experts))
         self.room_classifier = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_rooms))
+        if aux_actions:  # not in the paper: predicts the next-best actions from F(s) (trainer option aux_actions)
+            self.action_predictor = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
 
     def encode_target(self, target: torch.Tensor) -> torch.Tensor:
         """The target branch of F(s), reusable while the target stays the same."""
@@ -83,12 +85,15 @@ class Merlin(nn.Module):
         policies = torch.stack([F.softmax(head(h), -1) for head, h in zip(self.expert_policy, hidden)], 1)
         values = torch.stack([head(h).squeeze(-1) for head, h in zip(self.expert_value, hidden)], 1)
         weights = F.softmax(self.attention(f), -1)
-        return {
+        out = {
             "policy": (weights.unsqueeze(-1) * policies).sum(1),
             "value": (weights * values).sum(1),
             "weights": weights,
             "room_logits": self.room_classifier(f),
         }
+        if hasattr(self, "action_predictor"):
+            out["action_logits"] = self.action_predictor(f)
+        return out
 
 
 def room_loss(room_logits: torch.Tensor, room: torch.Tensor, kind: str = "paper", reduce: bool = True) -> torch.Tensor:
@@ -103,6 +108,13 @@ def room_loss(room_logits: torch.Tensor, room: torch.Tensor, kind: str = "paper"
     return loss.mean() if reduce else loss
 
 
+def action_loss(action_logits: torch.Tensor, optimal: torch.Tensor) -> torch.Tensor:
+    """Per sample, −log of the probability the prediction gives the next-best actions
+    (``optimal``, (B, A) bool: every action on some shortest path; several may be)."""
+    log_probs = F.log_softmax(action_logits, -1)
+    return -torch.logsumexp(log_probs.masked_fill(~optimal, float("-inf")), -1)
+
+
 class Zhu2017(nn.Module):
     """Zhu et al. 2017's target-driven actor-critic on MERLIN's feature extractor.
 
@@ -112,7 +124,8 @@ class Zhu2017(nn.Module):
     the true environment id (an oracle: the agent is told where it is).
     """
 
-    def __init__(self, heads: int = 1, image_size: int = 64, feature_dim: int = 512, n_actions: int = 4):
+    def __init__(self, heads: int = 1, image_size: int = 64, feature_dim: int = 512, n_actions: int = 4,
+                 aux_actions: bool = False):
         super().__init__()
         self.extractor = FeatureExtractor(image_size, feature_dim)
         self.siamese = nn.Sequential(nn.Linear(feature_dim, 512), nn.ReLU())
@@ -120,6 +133,8 @@ class Zhu2017(nn.Module):
         self.hidden = nn.ModuleList(nn.Sequential(nn.Linear(512, 512), nn.ReLU()) for _ in range(heads))
         self.policy_head = nn.ModuleList(nn.Linear(512, n_actions) for _ in range(heads))
         self.value_head = nn.ModuleList(nn.Linear(512, 1) for _ in range(heads))
+        if aux_actions:  # not in Zhu et al.: predicts the next-best actions from the fused layer
+            self.action_predictor = nn.Sequential(nn.Linear(512, 512), nn.ReLU(), nn.Linear(512, n_actions))
 
     def encode_target(self, target: torch.Tensor) -> torch.Tensor:
         """The target branch before fusion, reusable while the target stays the same."""
@@ -129,9 +144,10 @@ class Zhu2017(nn.Module):
                 env_index: torch.Tensor | None = None, target_code: torch.Tensor | None = None) -> dict:
         code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
         fused = self.fusion(torch.cat([self.siamese(self.extractor(current)), code], 1))
+        extra = {"action_logits": self.action_predictor(fused)} if hasattr(self, "action_predictor") else {}
         if len(self.hidden) == 1:
             h = self.hidden[0](fused)
-            return {"policy": F.softmax(self.policy_head[0](h), -1), "value": self.value_head[0](h).squeeze(-1)}
+            return {"policy": F.softmax(self.policy_head[0](h), -1), "value": self.value_head[0](h).squeeze(-1)} | extra
         if env_index is None:
             raise ValueError("a Zhu2017 model with per-environment heads needs env_index")
         policy = torch.empty(len(fused), self.policy_head[0].out_features, device=fused.device)
@@ -141,4 +157,4 @@ class Zhu2017(nn.Module):
             h = self.hidden[head](fused[rows])
             policy[rows] = F.softmax(self.policy_head[head](h), -1)
             value[rows] = self.value_head[head](h).squeeze(-1)
-        return {"policy": policy, "value": value}
+        return {"policy": policy, "value": value} | extra

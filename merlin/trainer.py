@@ -30,21 +30,22 @@ from torch.nn import functional as F
 from gridnav.errors import GridnavError
 
 from .config import TrainConfig, config_from_dict
-from .models import Merlin, Zhu2017, room_loss
+from .models import Merlin, Zhu2017, action_loss, room_loss
 
 CHECKPOINT = "checkpoint.pt"
 METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
-                   "policy_loss", "value_loss", "entropy", "rc_loss", "lr", "steps_per_s")
+                   "policy_loss", "value_loss", "entropy", "rc_loss", "action_loss", "lr", "steps_per_s")
 
 
 # ---------------------------------------------------------------- pieces
 
 def build_model(config: TrainConfig, n_envs: int) -> torch.nn.Module:
+    aux = config.aux_actions > 0
     if config.model == "merlin":
         return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
-                      feature_dim=config.feature_dim, hidden=config.hidden)
+                      feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux)
     return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
-                   feature_dim=config.feature_dim)
+                   feature_dim=config.feature_dim, aux_actions=aux)
 
 
 def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> np.ndarray:
@@ -64,14 +65,17 @@ def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, g
     return returns
 
 
-def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, returns):
+def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, returns, optimal=None):
     """(loss, per-sample terms) of one rollout batch of B samples, as the workers learn from it.
 
     current, target : (B, 3, S, S) images; actions, rooms : (B,) int64; returns : (B,) the
-    n-step returns. loss = Σ_b [−log π(a_b)·A_b + value_weight·½A_b² − entropy·H(π_b)]
-    (+ room_weight·Σ_b L_rc,b for MERLIN), with the advantage A = R − V detached in the
-    policy term. Summed over the samples. The RL terms use only the policy and the value, so
-    they never reach the room classifier; L_rc uses only the room logits.
+    n-step returns; optimal : (B, 4) bool, the next-best actions (needed with ``aux_actions``).
+    Per sample: −log π(a)·A + value_weight·½A² − entropy·H(π), with the advantage A = R − V
+    detached in the policy term, + room_weight·L_rc for MERLIN, + aux_actions·L_act when
+    that option is on; summed over the samples, or their mean with ``loss_reduction =
+    "mean"``. The RL terms use only the policy and the value, so they never reach the room
+    classifier or the action predictor; L_rc uses only the room logits, L_act only the
+    predicted action logits.
     """
     out = model(current, target, env_index=rooms)
     policy = out["policy"].clamp_min(1e-8)
@@ -79,13 +83,19 @@ def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, return
     advantage = returns - out["value"]
     terms = {"policy_loss": -(log_prob * advantage.detach()), "value_loss": 0.5 * advantage.pow(2),
              "entropy": -(policy * policy.log()).sum(1)}
-    loss = (terms["policy_loss"].sum() + config.value_weight * terms["value_loss"].sum()
-            - config.entropy * terms["entropy"].sum())
+    per_sample = terms["policy_loss"] + config.value_weight * terms["value_loss"] - config.entropy * terms["entropy"]
     if "room_logits" in out:
         rc = room_loss(out["room_logits"], rooms, config.room_loss, reduce=False)
-        loss = loss + config.room_weight * rc.sum()  # summed per sample, like the RL terms
+        per_sample = per_sample + config.room_weight * rc
         terms["rc_loss"] = rc
         terms["rc_correct"] = (out["room_logits"].argmax(1) == rooms).float()
+    if "action_logits" in out:
+        if optimal is None:
+            raise ValueError("a model with an action predictor needs the next-best actions (optimal)")
+        act = action_loss(out["action_logits"], optimal)
+        per_sample = per_sample + config.aux_actions * act
+        terms["action_loss"] = act
+    loss = per_sample.mean() if config.loss_reduction == "mean" else per_sample.sum()
     return loss, terms
 
 
@@ -167,7 +177,7 @@ def worker_environments(rank: int, workers: int, n_envs: int) -> list[int]:
 def _fresh_stats(n_envs: int) -> dict:
     """Per-environment sums of the loss terms over a worker's recent updates."""
     stats = {name: np.zeros(n_envs) for name in ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct",
-                                                  "samples")}
+                                                  "action_loss", "samples")}
     stats["updates"] = 0
     return stats
 
@@ -176,13 +186,13 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
     """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
     this process's own, the weights and the optimiser statistics are shared). It steps
     ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once."""
-    from gridnav.env import GridNavEnv, Rewards, _Environment
+    from gridnav.env import GridNavEnv, Rewards, _Environment, optimal_actions
 
     torch.set_num_threads(1)
     config = TrainConfig(**config_dict)
     torch.manual_seed(config.seed * 1009 + rank)
     environments = [_Environment(name, *(t.numpy() for t in tensors)) for name, tensors in payload]
-    rewards_config = Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter)
+    rewards_config = Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter, config.shaping, config.gamma)
     slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=rewards_config)
              for _ in range(config.envs_per_worker)]
     mine = worker_environments(rank, config.workers, len(environments))
@@ -205,6 +215,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
             targets = np.empty_like(currents)
             actions = np.empty((t_max, m), dtype=np.int64)
             rooms = np.empty((t_max, m), dtype=np.int64)
+            optimal = np.zeros((t_max, m, 4), dtype=bool)
             rewards = np.zeros((t_max, m))
             terminated = np.zeros((t_max, m), dtype=bool)
             truncated = np.zeros((t_max, m), dtype=bool)
@@ -218,6 +229,9 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
                     for j, o in enumerate(observations):
                         currents[t, j], targets[t, j] = o["current"], o["target"]
                         rooms[t, j] = infos[j]["env_index"]
+                        if config.aux_actions:
+                            optimal[t, j] = optimal_actions(environments[rooms[t, j]], infos[j]["state"],
+                                                            infos[j]["target"])
                     room = torch.from_numpy(rooms[t])
                     out = model(images(currents[t]), env_index=room, target_code=codes)
                     actions[t] = torch.multinomial(out["policy"], 1).squeeze(1).numpy()
@@ -247,7 +261,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
             shape = (-1,) + currents.shape[2:]
             loss, terms = a3c_loss(model, config, images(currents.reshape(shape)), images(targets.reshape(shape)),
                                    torch.from_numpy(actions.reshape(-1)), torch.from_numpy(rooms.reshape(-1)),
-                                   returns)
+                                   returns, torch.from_numpy(optimal.reshape(-1, 4)))
             # 4. step: clip the gradient norm, update the shared weights with the shared statistics
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
@@ -336,7 +350,7 @@ class _Tracker:
                          "rolling_success": round(self.success(e), 4), "rolling_length": round(self.length(e), 2),
                          "rc_accuracy": mean("rc_correct"), "policy_loss": mean("policy_loss"),
                          "value_loss": mean("value_loss"), "entropy": mean("entropy"), "rc_loss": mean("rc_loss"),
-                         "lr": loss.get("lr", float("nan")), "steps_per_s": round(rate, 1)})
+                         "action_loss": mean("action_loss"), "lr": loss.get("lr", float("nan")), "steps_per_s": round(rate, 1)})
         self.losses = [dict() for _ in self.names]
         return rows
 

@@ -99,3 +99,41 @@ def test_a_file_with_a_single_state_is_refused(tmp_path):
         w.write_views(0, np.zeros((1, 1, 8, 8, 3), np.uint8), np.zeros((1, 1, 3)))
     with pytest.raises(GridnavError, match="only 1 state"):
         GridNavEnv([path])
+
+
+def test_potential_based_shaping_adds_the_discounted_potential_difference(two_files):
+    """Over any episode the shaped rewards add Σ γ^t F_t = w·d(start) − γ^T·w·d(end) to the
+    paper's (Ng et al. 1999), whatever the actions, blocked moves included."""
+    w, gamma = 0.1, 0.9
+    plain = GridNavEnv(two_files[:1], image_size=8, max_steps=40)
+    shaped = GridNavEnv(environments=plain.environments, max_steps=40, rewards=Rewards(shaping=w, gamma=gamma))
+    actions = np.random.default_rng(0).integers(4, size=40)
+    for seed in range(5):
+        _, info = plain.reset(seed=seed)
+        _, shaped_info = shaped.reset(seed=seed)
+        assert shaped_info["state"] == info["state"] and shaped_info["target"] == info["target"]
+        distance = plain.environments[0].shortest_path[:, info["target"]]
+        start, difference, t = info["state"], 0.0, 0
+        for t, action in enumerate(actions):
+            *_, r, term, trunc, info = plain.step(action)
+            *_, r_shaped, _, _, _ = shaped.step(action)
+            difference += gamma**t * (r_shaped - r)
+            if term or trunc:
+                break
+        assert difference == pytest.approx(w * distance[start] - gamma ** (t + 1) * w * distance[info["state"]])
+
+
+def test_optimal_actions_are_the_steps_along_a_shortest_path(two_files):
+    from gridnav.env import optimal_actions
+
+    env = GridNavEnv(two_files[:1], image_size=8).environments[0]
+    n = len(env.next_state)
+    states, targets = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    mask = optimal_actions(env, states, targets)
+    assert mask.shape == (n, n, 4)
+    for s, g in np.ndindex(n, n):
+        d = env.shortest_path[s, g]
+        expected = [a for a in range(4) if env.next_state[s, a] >= 0 and d > 0
+                    and env.shortest_path[env.next_state[s, a], g] == d - 1]
+        assert np.flatnonzero(mask[s, g]).tolist() == expected
+        assert (d <= 0) or expected  # every state that reaches its target has a next-best action

@@ -77,6 +77,31 @@ def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
     assert checkpoint["step"] == summary["steps"] and checkpoint["config"]["model"] == "merlin"
 
 
+@pytest.fixture
+def two_corridors(tmp_path, corridor):
+    """The corridor, and a second room of the same shape in other colours: only the views tell them apart."""
+    grid = make_grid(np.ones((4, 1), bool), views=1, size=40, seed=0, name="other")
+    palette = np.random.default_rng(7).integers(0, 256, (grid.num_states, 3))
+    for s in range(grid.num_states):
+        grid.rgb[s, 0] = palette[s]
+        grid.rgb[s, 0, : 5 * (1 + grid.rotation[s])] = 255 - palette[s]  # stripes across, not down
+    other = tmp_path / "other.h5"
+    write_grid(other, grid)
+    return [corridor, other]
+
+
+def test_the_room_classifier_learns_to_tell_two_rooms_apart(tmp_path, two_corridors):
+    """RC accuracy with two rooms, where a constant answer scores 50%: trained until both rooms
+    converge (hogwild: the step differs run to run, the budget is generous)."""
+    run = tmp_path / "run"
+    summary = train(small(two_corridors, steps=80000, targets=[[13], [2]], stop_at_convergence=True), run,
+                    progress=False, echo=lambda *_: None)
+    assert summary["converged"] is not None, summary
+    report = evaluate(run, episodes=200, seed=1)
+    accuracy = [e["rc_accuracy_pct"] for e in report["environments"]]
+    assert min(accuracy) >= 95.0, accuracy
+
+
 def test_resume_continues_steps_and_optimiser_state(tmp_path, corridor):
     run = tmp_path / "run"
     train(small([corridor], steps=2000, model="zhu2017"), run, progress=False, echo=lambda *_: None)
@@ -246,38 +271,63 @@ def _gradients(model, loss):
     return {name: p.grad.clone() for name, p in model.named_parameters()}
 
 
-@pytest.mark.parametrize("kind", ["paper", "cross_entropy"])
-def test_the_trainers_own_loss_routes_gradients_as_the_paper_says(kind):
+@pytest.mark.parametrize("kind, reduction", [("paper", "sum"), ("cross_entropy", "sum"), ("paper", "mean")])
+def test_the_trainers_own_loss_routes_gradients_as_the_paper_says(kind, reduction):
     """Through a3c_loss, the function the workers learn with: the room classifier's gradient is
-    the RC loss's alone, the experts', attention's and heads' the RL loss's alone, and the
-    extractor gets the sum of the two."""
+    the RC loss's alone, the experts', attention's and heads' the RL loss's alone, the action
+    predictor's (an option) its own loss's alone, and the extractor gets the sum of them."""
     from dataclasses import replace
 
-    from merlin.models import Merlin, room_loss
+    from merlin.models import Merlin, action_loss, room_loss
     from merlin.trainer import a3c_loss
 
     torch.manual_seed(0)
-    model = Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=32, hidden=16)
+    model = Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=32, hidden=16, aux_actions=True)
     g = torch.Generator().manual_seed(1)
     current, target = torch.rand(6, 3, 40, 40, generator=g), torch.rand(6, 3, 40, 40, generator=g)
     actions, rooms = torch.tensor([0, 1, 2, 3, 0, 1]), torch.tensor([0, 1, 2, 0, 1, 2])
     returns = torch.randn(6, generator=g)
-    config = TrainConfig(room_loss=kind, room_weight=0.7)
-    full = _gradients(model, a3c_loss(model, config, current, target, actions, rooms, returns)[0])
-    rl = _gradients(model, a3c_loss(model, replace(config, room_weight=0.0), current, target, actions, rooms,
-                                    returns)[0])
+    optimal = torch.tensor([[1, 0, 0, 0], [0, 1, 1, 0], [0, 0, 0, 1], [1, 1, 1, 1], [0, 0, 1, 0], [1, 0, 0, 1]],
+                           dtype=torch.bool)
+    config = TrainConfig(room_loss=kind, room_weight=0.7, aux_actions=0.3, loss_reduction=reduction)
+    scale = 1 / 6 if reduction == "mean" else 1.0
+    batch = (current, target, actions, rooms, returns, optimal)
+    full = _gradients(model, a3c_loss(model, config, *batch)[0])
+    rl = _gradients(model, a3c_loss(model, replace(config, room_weight=0.0, aux_actions=0.0), *batch)[0])
     out = model(current, target)
-    rc = _gradients(model, 0.7 * room_loss(out["room_logits"], rooms, kind, reduce=False).sum())
+    rc = _gradients(model, scale * 0.7 * room_loss(out["room_logits"], rooms, kind, reduce=False).sum())
+    out = model(current, target)
+    act = _gradients(model, scale * 0.3 * action_loss(out["action_logits"], optimal).sum())
     for name in full:
         if name.startswith("room_classifier"):
-            torch.testing.assert_close(full[name], rc[name])
-            assert rl[name].abs().sum() == 0, name
+            own, others = rc, (rl, act)
+        elif name.startswith("action_predictor"):
+            own, others = act, (rl, rc)
         elif name.startswith(("experts", "expert_policy", "expert_value", "attention")):
-            torch.testing.assert_close(full[name], rl[name])
-            assert rc[name].abs().sum() == 0, name
-        else:  # the shared extractor and the norms: both losses
-            torch.testing.assert_close(full[name], rl[name] + rc[name], rtol=1e-4, atol=1e-6)
+            own, others = rl, (rc, act)
+        else:  # the shared extractor and the norms: every loss
+            torch.testing.assert_close(full[name], rl[name] + rc[name] + act[name], rtol=1e-4, atol=1e-6)
+            continue
+        torch.testing.assert_close(full[name], own[name])
+        assert all(other[name].abs().sum() == 0 for other in others), name
     assert any(rc[n].abs().sum() > 0 for n in rc if n.startswith("extractor"))
+    assert any(act[n].abs().sum() > 0 for n in act if n.startswith("extractor"))
+
+
+def test_the_loss_mean_is_the_sum_over_the_batch_size():
+    from dataclasses import replace
+
+    from merlin.trainer import a3c_loss
+
+    torch.manual_seed(0)
+    model = build_model(TrainConfig(image_size=40, feature_dim=32, hidden=16), 2)
+    g = torch.Generator().manual_seed(2)
+    batch = (torch.rand(5, 3, 40, 40, generator=g), torch.rand(5, 3, 40, 40, generator=g), torch.tensor([0, 1, 2, 3, 0]),
+             torch.tensor([0, 1, 1, 0, 1]), torch.randn(5, generator=g))
+    config = TrainConfig()
+    total = a3c_loss(model, config, *batch)[0]
+    mean = a3c_loss(model, replace(config, loss_reduction="mean"), *batch)[0]
+    torch.testing.assert_close(mean, total / 5)
 
 
 def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor):
