@@ -522,6 +522,39 @@ def experiment_table(more_data, data, out, config_file, seeds, episodes, **optio
     run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
 
 
+@experiment.command("ablation")
+@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="[FILES]...")
+@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Grid files, one environment each: --data A.h5 B.h5 ...")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
+@click.option("--config", "config_file", type=existing_file,
+              help="Training options of every row, from a TOML, YAML or JSON file.")
+@click.option("--steps", type=click.IntRange(1), help="Env steps per row and seed [default: the trainer's, 100000].")
+@click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
+@click.option("--seed", type=SEED, help="First seed [default: 0].")
+@click.option("--image-size", type=click.IntRange(36, 512))
+@click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
+@click.option("--targets", callback=lambda ctx, param, value: _targets(value),
+              help='Fixed target states per environment [default: a random target every episode, the paper\'s task].')
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
+              help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
+def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):
+    """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
+    from merlin.ablation import run_ablation
+    from merlin.config import config_from_dict, read_config_file
+
+    files = [str(p) for p in (*data, *more_data)]
+    if len(files) < 2:
+        raise click.UsageError("pass at least two grid files: --data A.h5 B.h5 ...")
+    values = read_config_file(config_file) if config_file else {}
+    values.update({k: v for k, v in options.items() if v is not None})
+    values["data"] = files
+    base = config_from_dict(values, str(config_file or "the command line"))
+    base.check()
+    run_ablation(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+
+
 @experiment.command("noise")
 @click.argument("scenes", nargs=-1, required=True, type=existing_file)
 @click.option("--merlin", "merlin_run", type=click.Path(exists=True, file_okay=False, path_type=Path),

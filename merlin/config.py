@@ -30,7 +30,10 @@ LIMITS = {
     "r_ter": (float, 0.0, 1e6, False), "p_ter": (float, 0.0, 1e6, False), "window": (int, 1, 10**6, False),
     "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
     "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
+    "zhu_width": (int, 1, 8192, False),
 }
+#: The on/off options.
+SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
 
 
 @dataclass
@@ -62,6 +65,9 @@ class TrainConfig:
     room_loss: str = "paper"           # paper (1 - RC·M) | cross_entropy
     room_weight: float = 1.0
     zhu_heads: str = "shared"          # shared (Joint Expert / Expert_i) | per-env (oracle)
+    zhu_width: int = 512               # zhu2017's layer width (Zhu et al.: 512)
+    zhu_norm: bool = False             # zhu2017 + a LayerNorm per siamese branch, as MERLIN normalises F(s)
+    zhu_room_classifier: bool = False  # zhu2017 + MERLIN's room classifier and its loss (room_loss, room_weight)
     p_stp: float = 0.01
     p_cr: float = 0.1
     r_ter: float = 10.0
@@ -80,8 +86,9 @@ class TrainConfig:
         for name, choices in CHOICES.items():
             if getattr(self, name) not in choices:
                 raise GridnavError(f"{name} must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
-        if not isinstance(self.stop_at_convergence, bool):
-            raise GridnavError(f"stop_at_convergence must be true or false, got {self.stop_at_convergence!r}")
+        for name in SWITCHES:
+            if not isinstance(getattr(self, name), bool):
+                raise GridnavError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not isinstance(self.data, (list, tuple)) or not all(isinstance(p, str) for p in self.data):
             raise GridnavError(f"data must be a list of grid file paths, got {self.data!r}")
         self.data = list(self.data)

@@ -57,7 +57,7 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
 
     config, model, step = load_run(run)
     data = list(data or config.data)
-    labelled = config.model == "merlin" or config.zhu_heads == "per-env"  # uses the environment index
+    labelled = config.model == "merlin" or config.zhu_heads == "per-env" or config.zhu_room_classifier  # rooms matter
     if labelled and len(data) != len(config.data):
         raise GridnavError(f"{run} was trained on {len(config.data)} environments but {len(data)} files were given; "
                            f"pass one file per training environment, in the training order")

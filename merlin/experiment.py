@@ -203,8 +203,9 @@ def _colour(label: str):
         return "tab:red"
     if label == "Joint Expert":
         return "tab:blue"
-    index = int(label.split("_")[1]) - 1
-    return str(0.25 + 0.5 * (index % 4) / 3)
+    if label.startswith("Expert_") and label[7:].isdigit():
+        return str(0.25 + 0.5 * ((int(label[7:]) - 1) % 4) / 3)
+    return None  # other rows (the ablation's): matplotlib's colour cycle
 
 
 def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0), samples: int = 50,

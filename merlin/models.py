@@ -118,33 +118,48 @@ def action_loss(action_logits: torch.Tensor, optimal: torch.Tensor) -> torch.Ten
 class Zhu2017(nn.Module):
     """Zhu et al. 2017's target-driven actor-critic on MERLIN's feature extractor.
 
-    Siamese 512-unit layer with shared weights on both branches, a 512-unit fusion layer,
-    then per head a 512-unit hidden layer with policy and value outputs. ``heads = 1`` is the
-    Joint Expert (all environments) or an Expert_i (one); ``heads = n`` selects the head by
-    the true environment id (an oracle: the agent is told where it is).
+    Siamese ``width``-unit layer with shared weights on both branches, a ``width``-unit fusion
+    layer, then per head a ``width``-unit hidden layer with policy and value outputs (Zhu et
+    al.: 512). ``heads = 1`` is the Joint Expert (all environments) or an Expert_i (one);
+    ``heads = n`` selects the head by the true environment id (an oracle: the agent is told
+    where it is). For the ablations, not in Zhu et al.: ``norm`` puts a LayerNorm on each
+    siamese branch (MERLIN's normalisation of F(s)); ``n_rooms > 0`` adds a room classifier
+    on the two branches (MERLIN's RC: its loss reaches only itself, the siamese layer and the
+    extractor); ``aux_actions`` an action predictor on the fused layer.
     """
 
     def __init__(self, heads: int = 1, image_size: int = 64, feature_dim: int = 512, n_actions: int = 4,
-                 aux_actions: bool = False):
+                 aux_actions: bool = False, width: int = 512, norm: bool = False, n_rooms: int = 0):
         super().__init__()
         self.extractor = FeatureExtractor(image_size, feature_dim)
-        self.siamese = nn.Sequential(nn.Linear(feature_dim, 512), nn.ReLU())
-        self.fusion = nn.Sequential(nn.Linear(1024, 512), nn.ReLU())
-        self.hidden = nn.ModuleList(nn.Sequential(nn.Linear(512, 512), nn.ReLU()) for _ in range(heads))
-        self.policy_head = nn.ModuleList(nn.Linear(512, n_actions) for _ in range(heads))
-        self.value_head = nn.ModuleList(nn.Linear(512, 1) for _ in range(heads))
+        self.siamese = nn.Sequential(nn.Linear(feature_dim, width), nn.ReLU())
+        if norm:
+            self.norm_current, self.norm_target = nn.LayerNorm(width), nn.LayerNorm(width)
+        self.fusion = nn.Sequential(nn.Linear(2 * width, width), nn.ReLU())
+        self.hidden = nn.ModuleList(nn.Sequential(nn.Linear(width, width), nn.ReLU()) for _ in range(heads))
+        self.policy_head = nn.ModuleList(nn.Linear(width, n_actions) for _ in range(heads))
+        self.value_head = nn.ModuleList(nn.Linear(width, 1) for _ in range(heads))
+        if n_rooms:
+            self.room_classifier = nn.Sequential(nn.Linear(2 * width, width), nn.ReLU(), nn.Linear(width, n_rooms))
         if aux_actions:  # not in Zhu et al.: predicts the next-best actions from the fused layer
-            self.action_predictor = nn.Sequential(nn.Linear(512, 512), nn.ReLU(), nn.Linear(512, n_actions))
+            self.action_predictor = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.Linear(width, n_actions))
+
+    def _branch(self, image: torch.Tensor, norm: str) -> torch.Tensor:
+        code = self.siamese(self.extractor(image))
+        return getattr(self, norm)(code) if hasattr(self, norm) else code
 
     def encode_target(self, target: torch.Tensor) -> torch.Tensor:
         """The target branch before fusion, reusable while the target stays the same."""
-        return self.siamese(self.extractor(target))
+        return self._branch(target, "norm_target")
 
     def forward(self, current: torch.Tensor, target: torch.Tensor | None = None,
                 env_index: torch.Tensor | None = None, target_code: torch.Tensor | None = None) -> dict:
         code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
-        fused = self.fusion(torch.cat([self.siamese(self.extractor(current)), code], 1))
+        both = torch.cat([self._branch(current, "norm_current"), code], 1)
+        fused = self.fusion(both)
         extra = {"action_logits": self.action_predictor(fused)} if hasattr(self, "action_predictor") else {}
+        if hasattr(self, "room_classifier"):
+            extra["room_logits"] = self.room_classifier(both)
         if len(self.hidden) == 1:
             h = self.hidden[0](fused)
             return {"policy": F.softmax(self.policy_head[0](h), -1), "value": self.value_head[0](h).squeeze(-1)} | extra
@@ -158,3 +173,7 @@ class Zhu2017(nn.Module):
             policy[rows] = F.softmax(self.policy_head[head](h), -1)
             value[rows] = self.value_head[head](h).squeeze(-1)
         return {"policy": policy, "value": value} | extra
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

@@ -45,7 +45,8 @@ def build_model(config: TrainConfig, n_envs: int) -> torch.nn.Module:
         return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
                       feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux)
     return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
-                   feature_dim=config.feature_dim, aux_actions=aux)
+                   feature_dim=config.feature_dim, aux_actions=aux, width=config.zhu_width, norm=config.zhu_norm,
+                   n_rooms=n_envs if config.zhu_room_classifier else 0)
 
 
 def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> np.ndarray:
@@ -503,8 +504,10 @@ def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
     if len(config.data) != len(saved.data):
         raise GridnavError(f"{run}: the run was trained on {len(saved.data)} environments but {len(config.data)} "
                            f"--data files were given; resume with the same files, in the same order")
-    changed = [name for name in ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads")
-               if getattr(config, name) != getattr(saved, name)]
+    changed = [name for name in ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads", "zhu_width",
+                                 "zhu_norm", "zhu_room_classifier") if getattr(config, name) != getattr(saved, name)]
+    if (config.aux_actions > 0) != (saved.aux_actions > 0):  # the action predictor's weights exist or not
+        changed.append("aux_actions between 0 and more")
     if changed:
         raise GridnavError(f"{run}: --resume cannot change {', '.join(changed)} (the saved weights have their "
                            f"shape); start a new run with --out instead")
@@ -605,6 +608,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                 alive -= 1
             elif kind == "episode":
                 tracker.episode(env, data)
+                if tracker.converged and "updates" not in tracker.converged:  # as the main process sees it
+                    tracker.converged["updates"] = int(updates.value)
                 if tracker.converged and config.stop_at_convergence:
                     stop.set()
             elif kind == "losses":

@@ -103,3 +103,56 @@ def test_experiment_noise(tmp_path):
     with h5py.File(out / "renders" / "a_uniform1_k3.h5") as f:
         assert f["noise"].attrs["model"] == "uniform" and f["noise"].attrs["ratio"] == 1.0
         assert f["observations/rgb"].shape[1] == 3
+
+
+def test_mean_ci_is_students_t_interval():
+    from merlin.ablation import mean_ci
+
+    stat = mean_ci([1.0, 2.0, 3.0])
+    # s = 1, t(0.975, 2) = 4.303: 2 ± 4.303 / sqrt(3)
+    assert stat["mean"] == 2.0 and abs(stat["ci95"] - 4.303 / 3**0.5) < 1e-9 and stat["n"] == 3
+    assert mean_ci([5.0])["ci95"] is None and mean_ci([None, None]) is None
+
+
+def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monkeypatch):
+    import merlin.ablation as ablation
+
+    files = []
+    for seed, name in ((0, "left"), (1, "right")):
+        path = tmp_path / f"{name}.h5"
+        write_grid(path, make_grid(np.ones((2, 2), bool), views=1, size=40, seed=seed, name=name))
+        files.append(str(path))
+    # every row's configuration, as the command builds it
+    from merlin.config import TrainConfig
+    from merlin.models import parameter_count
+    from merlin.trainer import build_model
+
+    configs = dict(ablation.row_configs(TrainConfig(data=files, image_size=40, steps=300, lr_schedule="constant"), 2))
+    assert list(configs) == [label for label, _ in ablation.ROWS]
+    assert {(c.steps, c.lr_schedule, c.image_size) for c in configs.values()} == {(300, "constant", 40)}
+    assert configs["MERLIN, one expert, no RC loss"].experts == 1 and configs["MERLIN, no RC loss"].room_weight == 0
+    assert configs["Joint Expert"].zhu_heads == "shared" and configs["Zhu2017 + RC"].zhu_room_classifier
+    size = {label: parameter_count(build_model(c, 2)) for label, c in configs.items()}
+    assert abs(size["Joint Expert, MERLIN's size"] - size["MERLIN"]) < 0.01 * size["MERLIN"]
+    assert size["Joint Expert"] < 0.6 * size["MERLIN"]  # two rooms: two experts
+    # the command, on two of the rows (all nine take too long for the test suite)
+    monkeypatch.setattr(ablation, "ROWS", (ablation.ROWS[4], ablation.ROWS[7]))
+    out = tmp_path / "ablation"
+    args = ["experiment", "ablation", "--data", *files, "--out", str(out), "--steps", "200", "--seeds", "2",
+            "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config", str(tmp_path / "c.json")]
+    (tmp_path / "c.json").write_text(json.dumps({"workers": 1, "envs_per_worker": 2, "lr_schedule": "constant"}))
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 0, result.output
+    table = json.loads((out / "ablation.json").read_text())
+    assert [row["model"] for row in table["rows"]] == ["Joint Expert", "Zhu2017 + RC"]
+    assert table["task"] == "random targets" and len(table["runs"]) == 4
+    joint, rc = table["rows"]
+    assert joint["success_pct"]["n"] == 2 and joint["greedy_success_pct"]["ci95"] is not None
+    assert joint["rc_accuracy_pct"] is None and rc["rc_accuracy_pct"] is not None
+    assert "± 95% confidence interval" in (out / "ablation.md").read_text()
+    assert cv2.imread(str(out / "curves.png")) is not None
+    # one more seed: only the new seed's runs are trained
+    result = CliRunner().invoke(main, [*args[:args.index("--seeds") + 1], "3", *args[args.index("--seeds") + 2:]])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("training ") == 2 and "seed 2" in result.output
+    assert json.loads((out / "ablation.json").read_text())["rows"][0]["seeds"] == 3

@@ -81,3 +81,30 @@ def test_zhu2017_heads():
 def test_too_small_images_are_refused():
     with pytest.raises(ValueError, match="at least 36"):
         Merlin(n_experts=1, n_rooms=1, image_size=32)
+
+
+def test_zhu2017_ablation_variants_keep_the_default_layout_and_route_the_room_loss():
+    from merlin.trainer import a3c_loss
+    from merlin.config import TrainConfig
+
+    torch.manual_seed(0)
+    default = Zhu2017(heads=1, image_size=40, feature_dim=64)
+    # the default has the layout of every checkpoint saved before the variants existed
+    assert sorted({k.split(".")[0] for k in default.state_dict()}) == [
+        "extractor", "fusion", "hidden", "policy_head", "siamese", "value_head"]
+    variant = Zhu2017(heads=1, image_size=40, feature_dim=64, width=48, norm=True, n_rooms=3)
+    current, target = batch()
+    out = variant(current, target)
+    assert out["room_logits"].shape == (6, 3) and variant.fusion[0].in_features == 96
+    # the target code stands in for the target image, normalised like the current branch
+    torch.testing.assert_close(variant(current, target_code=variant.encode_target(target[:1]))["policy"],
+                               variant(current, target[:1].expand_as(target))["policy"])
+    config = TrainConfig(model="zhu2017", room_weight=0.0)
+    rooms = torch.tensor([0, 1, 2, 0, 1, 2])
+    rl, _ = a3c_loss(variant, config, current, target, torch.tensor([0, 1, 2, 3, 0, 1]), rooms, torch.randn(6))
+    rl.backward()
+    assert not _touched(variant.room_classifier)  # the RL loss never reaches the room classifier
+    variant.zero_grad()
+    room_loss(variant(current, target)["room_logits"], rooms).backward()
+    assert _touched(variant.room_classifier) and _touched(variant.siamese) and _touched(variant.extractor)
+    assert not any(_touched(m) for m in (variant.fusion, variant.hidden, variant.policy_head, variant.value_head))

@@ -1,0 +1,203 @@
+"""``gridnav experiment ablation``: what MERLIN's lead over the Joint Expert is owed to.
+
+Every row trains on all the grid files with the same options, budget, schedule and seeds
+(the base configuration), and differs from it only in the model, as :data:`ROWS` lists:
+MERLIN; without the room-classifier loss; with one expert; with one expert and no RC loss;
+the Joint Expert (Zhu2017, one head); Zhu2017 with MERLIN's normalisation; Zhu2017 with
+per-environment heads (an oracle told the room); Zhu2017 with MERLIN's room classifier; and
+a Joint Expert as wide as it takes to have MERLIN's parameter count. Each run is evaluated
+on every environment with sampled and with greedy actions; the table gives mean ± 95%
+confidence interval over the seeds (Student's t), the share of runs that converged and,
+over those, the env steps and optimiser updates to convergence.
+
+Written as ``ablation.md``, ``.csv``, ``.json`` and ``curves.png`` in the report folder;
+finished runs are kept under ``runs/`` and reused, so a table can be completed over several
+invocations (``--seeds 1``, then ``--seeds 3`` trains only the new seeds).
+"""
+
+import csv
+import json
+import math
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from .config import TrainConfig
+
+#: (label, options that differ from the base configuration) of every row, in table order.
+ROWS = (
+    ("MERLIN", {"model": "merlin"}),
+    ("MERLIN, no RC loss", {"model": "merlin", "room_weight": 0.0}),
+    ("MERLIN, one expert", {"model": "merlin", "experts": 1}),
+    ("MERLIN, one expert, no RC loss", {"model": "merlin", "experts": 1, "room_weight": 0.0}),
+    ("Joint Expert", {"model": "zhu2017"}),
+    ("Zhu2017 + MERLIN's LayerNorm", {"model": "zhu2017", "zhu_norm": True}),
+    ("Zhu2017, per-env heads (oracle)", {"model": "zhu2017", "zhu_heads": "per-env"}),
+    ("Zhu2017 + RC", {"model": "zhu2017", "zhu_room_classifier": True}),
+    ("Joint Expert, MERLIN's size", {"model": "zhu2017", "zhu_width": "match"}),
+)
+#: The model options a row sets; every other option is the base configuration's.
+MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier")
+
+# two-sided 95% quantiles of Student's t for 1..30 degrees of freedom
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+
+def mean_ci(values) -> dict | None:
+    """Mean and the half-width of its 95% confidence interval (Student's t; None for one value)."""
+    values = [float(v) for v in values if v is not None]
+    if not values:
+        return None
+    n = len(values)
+    half = None
+    if n > 1:
+        t = _T95[n - 2] if n - 1 <= len(_T95) else 1.960
+        half = t * float(np.std(values, ddof=1)) / math.sqrt(n)
+    return {"mean": float(np.mean(values)), "ci95": half, "n": n}
+
+
+def row_configs(base: TrainConfig, n_envs: int) -> list[tuple[str, TrainConfig]]:
+    """(label, configuration) of every row: the base with the row's model options."""
+    from .models import parameter_count
+    from .trainer import build_model
+
+    defaults = {f.name: f.default for f in fields(TrainConfig) if f.name in MODEL_OPTIONS}
+    rows = []
+    for label, changes in ROWS:
+        changes = dict(changes)
+        if changes.get("zhu_width") == "match":
+            target = parameter_count(build_model(replace(base, **(defaults | {"model": "merlin"})), n_envs))
+            changes["zhu_width"] = matching_width(base, n_envs, target)
+        rows.append((label, replace(base, **(defaults | changes))))
+    return rows
+
+
+def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
+    """The zhu2017 width whose parameter count is closest to ``parameters``."""
+    from .models import parameter_count
+    from .trainer import build_model
+
+    def count(width):
+        return parameter_count(build_model(replace(base, model="zhu2017", zhu_heads="shared", zhu_norm=False,
+                                                   zhu_room_classifier=False, zhu_width=width), n_envs))
+
+    low, high = 1, 8192
+    while high - low > 1:  # the count grows with the width
+        middle = (low + high) // 2
+        low, high = (middle, high) if count(middle) <= parameters else (low, middle)
+    return min((low, high), key=lambda w: abs(count(w) - parameters))
+
+
+def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int = 1000, echo=print) -> dict:
+    """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring)."""
+    import shutil
+
+    from .evaluate import evaluate
+    from .experiment import _finished
+    from .models import parameter_count
+    from .trainer import build_model, train
+
+    out = Path(out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    files = [str(f) for f in files]
+    base = replace(base, data=files)
+    results = []
+    for label, config in row_configs(base, len(files)):
+        for seed in range(base.seed, base.seed + seeds):
+            run = out / "runs" / f"{_slug(label)}_seed{seed}"
+            seeded = replace(config, seed=seed)
+            if not _finished(run, seeded):
+                if run.exists():
+                    shutil.rmtree(run)
+                echo(f"training {label}, seed {seed}: {seeded.steps} steps on {len(files)} environments")
+                train(seeded, run, progress=False, echo=echo)
+            summary = json.loads((run / "summary.json").read_text())
+            sampled = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
+            greedy = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True)
+            results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
+                            "parameters": parameter_count(build_model(seeded, len(files))),
+                            "sampled": sampled, "greedy": greedy})
+    table = _tabulate(results, base, episodes)
+    _write(out, table, results)
+    from .experiment import _curves
+
+    _curves(out / "curves.png", [dict(r, evaluation=r["sampled"]) for r in results])
+    echo((out / "ablation.md").read_text())
+    return table
+
+
+def _slug(label: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in label.lower()).strip("_").replace("__", "_")
+
+
+def _tabulate(results, base: TrainConfig, episodes: int) -> dict:
+    rows = []
+    for label in dict.fromkeys(r["label"] for r in results):
+        mine = [r for r in results if r["label"] == label]
+        converged = [r["summary"]["converged"] for r in mine if r["summary"]["converged"]]
+        rows.append({
+            "model": label, "seeds": len(mine), "parameters": mine[0]["parameters"],
+            "success_pct": mean_ci(r["sampled"]["overall"]["success_pct"] for r in mine),
+            "greedy_success_pct": mean_ci(r["greedy"]["overall"]["success_pct"] for r in mine),
+            "spl": mean_ci(r["sampled"]["overall"]["spl"] for r in mine),
+            "greedy_spl": mean_ci(r["greedy"]["overall"]["spl"] for r in mine),
+            "episode_length": mean_ci(r["sampled"]["overall"]["episode_length"] for r in mine),
+            "rc_accuracy_pct": mean_ci(r["sampled"]["overall"]["rc_accuracy_pct"] for r in mine),
+            "converged_runs": len(converged),
+            "converge_step": mean_ci(c["step"] for c in converged),
+            "converge_updates": mean_ci(c.get("updates") for c in converged),
+            "steps": mean_ci(r["summary"]["steps"] for r in mine),
+            "updates": mean_ci(r["summary"]["updates"] for r in mine),
+            "seconds": mean_ci(r["summary"]["seconds"] for r in mine),
+        })
+    task = "random targets" if base.targets is None else "fixed targets"
+    return {"files": list(base.data), "task": task, "episodes": episodes, "base": base.to_dict(), "rows": rows}
+
+
+def _text(value, digits=1) -> str:
+    if value is None:
+        return "–"
+    if value["ci95"] is None:
+        return f"{value['mean']:.{digits}f}"
+    return f"{value['mean']:.{digits}f} ± {value['ci95']:.{digits}f}"
+
+
+HEADER = ["model", "parameters", "reach goal % (sampled)", "reach goal % (greedy)", "SPL (sampled)", "SPL (greedy)",
+          "ep. length (sampled)", "RC accuracy %", "converged runs", "converge step", "converge updates",
+          "updates per run", "minutes per run"]
+
+
+def _write(out: Path, table: dict, results):
+    from gridnav.outputs import atomic_outputs
+
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + " --- |" * len(HEADER)]
+    csv_rows = []
+    for row in table["rows"]:
+        minutes = row["seconds"] and {**row["seconds"], "mean": row["seconds"]["mean"] / 60,
+                                      "ci95": row["seconds"]["ci95"] and row["seconds"]["ci95"] / 60}
+        cells = [row["model"], f"{row['parameters'] / 1e6:.2f}M", _text(row["success_pct"]),
+                 _text(row["greedy_success_pct"]), _text(row["spl"], 3), _text(row["greedy_spl"], 3),
+                 _text(row["episode_length"]), _text(row["rc_accuracy_pct"]), f"{row['converged_runs']}/{row['seeds']}",
+                 _text(row["converge_step"], 0), _text(row["converge_updates"], 0), _text(row["updates"], 0),
+                 _text(minutes)]
+        lines.append("| " + " | ".join(cells) + " |")
+        csv_rows.append(dict(zip(HEADER, cells)))
+    base = table["base"]
+    seeds = sorted({r["seed"] for r in results})
+    note = (f"{table['task'].capitalize()}, {len(table['files'])} environments; every row trained for {base['steps']} "
+            f"env steps with the same options and seeds {', '.join(map(str, seeds))} (lr {base['lr']:g}, "
+            f"{base['lr_schedule']} schedule); mean ± 95% confidence interval over the seeds (Student's t). "
+            f"Evaluated on {table['episodes']} episodes per run, sampled and greedy actions. Converge step and "
+            f"updates: the first step at which every environment's rolling success over {base['window']} episodes "
+            f"reached {base['converged_at']:.0%}, over the runs that converged.")
+    with atomic_outputs([out / "ablation.md", out / "ablation.csv", out / "ablation.json"]) as (md, csv_tmp, js):
+        md.write_text(note + "\n\n" + "\n".join(lines) + "\n")
+        with open(csv_tmp, "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=HEADER)
+            writer.writeheader()
+            writer.writerows(csv_rows)
+        runs = [{k: r[k] for k in ("label", "seed", "run", "parameters", "summary", "sampled", "greedy")}
+                for r in results]
+        js.write_text(json.dumps(table | {"runs": runs}, indent=2))
