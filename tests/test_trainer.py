@@ -353,3 +353,15 @@ def test_learning_rate_schedules():
     assert [learning_rate(constant, s) for s in (0, 500, 1200)] == [1e-3] * 3
     with pytest.raises(GridnavError, match="lr_schedule must be one of linear, constant"):
         TrainConfig(lr_schedule="cosine")
+
+
+def test_bundled_configs_parse_and_paper_is_the_default_method():
+    root = Path(__file__).resolve().parents[1] / "configs"
+    paper = read_config_file(root / "paper.toml")
+    config = config_from_dict(paper, "paper.toml")
+    defaults = TrainConfig()
+    assert all(getattr(config, key) == getattr(defaults, key) for key in paper), \
+        "configs/paper.toml states the defaults: a changed default must be a deliberate change of both"
+    assert config.shaping == 0 and config.aux_actions == 0 and config.targets is None
+    recipe = config_from_dict(read_config_file(root / "random-targets.toml"), "random-targets.toml")
+    assert recipe.targets is None and recipe.max_steps == 200  # the paper's task

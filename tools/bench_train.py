@@ -1,31 +1,95 @@
-"""Environment steps/s of training MERLIN and zhu2017 on four bundled scenes, 1 and 2 workers.
+"""Env steps/s and optimiser updates/s of training, per configuration, beside the compute bound.
 
-    python tools/bench_train.py [--steps 8000] [--envs-per-worker 1 16]
+    python tools/bench_train.py [--steps 8000] [--set lockstep|ablation|all]
 
 The kitchen, living room, bathroom and tiny bathroom (the paper's four simulated rooms) are
 rendered once at 64x64 with 5 views per state into ``--data`` (kept for the next run).
-Each configuration trains for ``--steps`` steps from scratch at the default input size and
-network widths; the rate printed is measured after start-up (worker processes spawned and
-the environments loaded), from the trainer's summary.
+Each configuration trains for ``--steps`` steps from scratch; the rates printed are
+measured after start-up (worker processes spawned and the environments loaded), from the
+trainer's summary.
+
+``lockstep``: MERLIN and zhu2017 at the default input size (64) with 1 and 2 workers, 1 and
+16 episodes in lockstep per worker. ``ablation``: every row of ``gridnav experiment
+ablation`` and the random-target recipe (``configs/random-targets.toml``) at 48x48 with the
+default 2 workers x 16 episodes. Beside each rate: the FLOPs one env step costs (a forward
+pass to act, a forward and backward pass over the current and target views to learn,
+counted by ``torch.utils.flop_counter``), the bound that puts on env steps/s given the
+large-matmul rate measured on this machine at the start (on all its cores), and the share
+of that bound reached.
 """
 
 import argparse
-import json
 import tempfile
+import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 
 
+def matmul_rate(size: int = 2048, seconds: float = 3.0) -> float:
+    """FLOP/s of a large float32 matmul on all cores (the machine's practical peak)."""
+    import torch
+
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        a @ b
+        count += 1
+    return 2 * size**3 * count / (time.perf_counter() - start)
+
+
+def flops_per_step(config, n_envs: int) -> float:
+    """FLOPs of one env step: acting (one forward) plus learning (forward and backward of one sample)."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from merlin.trainer import a3c_loss, build_model
+
+    model = build_model(config, n_envs)
+    s, b = config.image_size, 16
+    current, target = torch.rand(b, 3, s, s), torch.rand(b, 3, s, s)
+    rooms = torch.arange(b) % n_envs
+    with FlopCounterMode(display=False) as act:
+        with torch.no_grad():
+            model(current, env_index=rooms, target_code=model.encode_target(target[:1]))
+    optimal = torch.zeros(b, 4, dtype=torch.bool)
+    optimal[:, 0] = True
+    with FlopCounterMode(display=False) as learn:
+        loss, _ = a3c_loss(model, config, current, target, torch.zeros(b, dtype=torch.long), rooms, torch.zeros(b),
+                           optimal)
+        loss.backward()
+    return (act.get_total_flops() + learn.get_total_flops()) / b
+
+
+def configurations(which: str, files):
+    from merlin.ablation import row_configs
+    from merlin.config import TrainConfig, config_from_dict, read_config_file
+
+    if which in ("lockstep", "all"):
+        for lockstep in (1, 16):
+            for model in ("merlin", "zhu2017"):
+                for workers in (1, 2):
+                    yield (f"{model}, {workers} worker{'s' if workers > 1 else ''}, {lockstep} in lockstep, 64x64",
+                           TrainConfig(data=files, model=model, workers=workers, envs_per_worker=lockstep))
+    if which in ("ablation", "all"):
+        base = TrainConfig(data=files, image_size=48)
+        for label, config in row_configs(base, len(files)):
+            yield f"{label}, 48x48", config
+        recipe = config_from_dict(read_config_file(ROOT / "configs/random-targets.toml") | {"data": files},
+                                  "configs/random-targets.toml")
+        yield f"random-target recipe (MERLIN), {recipe.image_size}x{recipe.image_size}", recipe
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=8000)
-    parser.add_argument("--envs-per-worker", type=int, nargs="+", default=[1, 16])
+    parser.add_argument("--set", choices=["lockstep", "ablation", "all"], default="all")
     parser.add_argument("--data", type=Path, default=ROOT / "runs/bench_train_data")
     args = parser.parse_args()
     from gridnav.render_scene import RenderConfig, render_scene
-    from merlin.config import TrainConfig
     from merlin.trainer import train
 
     args.data.mkdir(parents=True, exist_ok=True)
@@ -36,17 +100,19 @@ def main():
             render_scene(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64,
                                       height=64, samples=5, workers=2), progress=False)
         files.append(str(path))
-    print(f"training on {', '.join(SCENES)} (64x64, 5 views per state), {args.steps} steps each, "
-          f"default input size and widths")
-    for lockstep in args.envs_per_worker:
-        for model in ("merlin", "zhu2017"):
-            for workers in (1, 2):
-                with tempfile.TemporaryDirectory() as run:
-                    config = TrainConfig(data=files, model=model, steps=args.steps, workers=workers,
-                                         envs_per_worker=lockstep, log_every=10**9)
-                    summary = train(config, Path(run) / "run", progress=False, echo=lambda *_: None)
-                print(f"  {model:<8} {workers} worker{'s' if workers > 1 else ' '}, {lockstep:2d} episodes in lockstep "
-                      f"per worker  {summary['steps_per_s_after_startup']:7.0f} env steps/s")
+    peak = matmul_rate()
+    print(f"training on {', '.join(SCENES)} (64x64 renders, 5 views per state), {args.steps} steps each; "
+          f"large matmul here: {peak / 1e9:.0f} GFLOP/s")
+    print(f"  {'configuration':<58} {'env steps/s':>11} {'updates/s':>9} {'MFLOP/step':>10} {'bound':>7} {'share':>6}")
+    for label, config in configurations(args.set, files):
+        config = replace(config, steps=args.steps, log_every=10**9)
+        flops = flops_per_step(config, len(files))
+        with tempfile.TemporaryDirectory() as run:
+            summary = train(config, Path(run) / "run", progress=False, echo=lambda *_: None)
+        rate = summary["steps_per_s_after_startup"]
+        updates = rate * summary["updates"] / max(1, summary["steps"])
+        bound = peak / flops
+        print(f"  {label:<58} {rate:11.0f} {updates:9.1f} {flops / 1e6:10.1f} {bound:7.0f} {rate / bound:6.0%}")
 
 
 if __name__ == "__main__":
