@@ -157,6 +157,21 @@ def config_from_dict(values: dict, source: str) -> TrainConfig:
         raise GridnavError(f"{source}: {error}") from None
 
 
+#: What a saved configuration (a run's ``config.json``, a checkpoint's) that lacks an option
+#: meant: the behaviour before the option existed, which is not always today's default.
+BEFORE_OPTION = {"lr_schedule": "linear", "loss_reduction": "sum", "grad_clip": 40.0, "rmsprop_eps": 0.1,
+                 "shaping": 0.0, "aux_actions": 0.0, "zhu_width": 512, "zhu_norm": False,
+                 "zhu_room_classifier": False}
+
+
+def saved_config(values: dict, source: str) -> TrainConfig:
+    """The TrainConfig of a saved run: as :func:`config_from_dict`, an option the run did not
+    record taking the value it had before it was added (:data:`BEFORE_OPTION`)."""
+    if isinstance(values, dict):
+        values = {k: v for k, v in BEFORE_OPTION.items() if k not in values} | values
+    return config_from_dict(values, source)
+
+
 def read_config_file(path) -> dict:
     """The mapping in a TOML (.toml) or YAML (.yaml, .yml) or JSON (.json) file."""
     path = Path(path)

@@ -24,10 +24,10 @@ from .trainer import build_model, images, load_checkpoint, restore_model
 
 def load_run(run):
     """(config, model in eval mode, step) of the checkpoint in a run folder."""
-    from merlin.config import config_from_dict
+    from merlin.config import saved_config
 
     checkpoint = load_checkpoint(run)
-    config = config_from_dict(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
+    config = saved_config(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
     model = build_model(config, len(config.data))
     restore_model(Path(run) / "checkpoint.pt", model, checkpoint["model"])
     model.eval()

@@ -74,15 +74,14 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
 def _finished(run: Path, config: TrainConfig) -> bool:
     from gridnav.errors import GridnavError
 
-    from .config import config_from_dict
+    from .config import saved_config
 
     try:
-        saved = config_from_dict(json.loads((run / "config.json").read_text()), str(run / "config.json"))
+        saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
         summary = json.loads((run / "summary.json").read_text())
     except (OSError, ValueError, GridnavError):
         return False
-    # through TrainConfig: an option added since the run was made takes its default, which
-    # reproduces the behaviour of before it was added
+    # an option added since the run was made takes the value it had before it existed
     return saved.to_dict() == config.to_dict() and summary["steps"] >= config.steps
 
 

@@ -29,7 +29,7 @@ from torch.nn import functional as F
 
 from gridnav.errors import GridnavError
 
-from .config import TrainConfig, config_from_dict
+from .config import TrainConfig, saved_config
 from .models import Merlin, Zhu2017, action_loss, room_loss
 
 CHECKPOINT = "checkpoint.pt"
@@ -400,7 +400,7 @@ def load_checkpoint(run) -> dict:
     if problem:
         raise GridnavError(f"{path}: not a gridnav checkpoint: {problem}")
     try:
-        config_from_dict(checkpoint["config"], str(path))
+        saved_config(checkpoint["config"], str(path))
     except GridnavError as error:
         raise GridnavError(f"{error} (in the checkpoint's saved configuration)") from None
     return checkpoint
@@ -500,7 +500,7 @@ class RunLock:
 
 def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
     """A resumed run keeps what its weights were shaped by and its environments."""
-    saved = config_from_dict(checkpoint["config"], str(run / CHECKPOINT))
+    saved = saved_config(checkpoint["config"], str(run / CHECKPOINT))
     if len(config.data) != len(saved.data):
         raise GridnavError(f"{run}: the run was trained on {len(saved.data)} environments but {len(config.data)} "
                            f"--data files were given; resume with the same files, in the same order")
@@ -686,4 +686,4 @@ def resolve_resume(run, overrides: dict) -> TrainConfig:
     checkpoint = load_checkpoint(run)
     values = dict(checkpoint["config"])
     values.update(overrides)
-    return config_from_dict(values, f"{Path(run) / CHECKPOINT}")
+    return saved_config(values, f"{Path(run) / CHECKPOINT}")

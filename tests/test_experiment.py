@@ -47,21 +47,32 @@ def test_experiment_table(tmp_path):
     assert saved["merlin_seed0"] == saved["joint_expert_seed1"] == [[1], [2, 3]]
     # made again with the same options, the finished runs are reused, not trained again
     before = (out / "runs" / "merlin_seed0" / "checkpoint.pt").stat().st_mtime_ns
-    # ... also a run saved before an option existed (its default keeps the old behaviour)
+    # ... also a run saved before an option existed: a missing option means its value of before
+    from merlin.config import BEFORE_OPTION
+
     saved_config = out / "runs" / "merlin_seed0" / "config.json"
-    saved_config.write_text(json.dumps({k: v for k, v in json.loads(saved_config.read_text()).items()
-                                        if k != "lr_schedule"}))
+    recorded = json.loads(saved_config.read_text())
+    saved_config.write_text(json.dumps({k: v for k, v in recorded.items() if BEFORE_OPTION.get(k, object()) != v}))
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0 and "training Expert" not in result.output and "training MERLIN" not in result.output
     assert (out / "runs" / "merlin_seed0" / "checkpoint.pt").stat().st_mtime_ns == before
     from dataclasses import replace
 
-    from merlin.config import config_from_dict
+    from merlin.config import saved_config as read_saved
     from merlin.experiment import _finished
 
-    made = config_from_dict(json.loads(saved_config.read_text()), "saved")
+    made = read_saved(json.loads(saved_config.read_text()), "saved")
     assert _finished(saved_config.parent, made)
-    assert not _finished(saved_config.parent, replace(made, lr_schedule="constant"))  # another schedule: retrain
+    assert not _finished(saved_config.parent, replace(made, shaping=0.5))  # another option: retrain
+
+
+def test_a_saved_config_without_an_option_means_the_behaviour_before_it():
+    from merlin.config import BEFORE_OPTION, TrainConfig, saved_config
+
+    old = saved_config({"steps": 5}, "old run")
+    assert all(getattr(old, name) == value for name, value in BEFORE_OPTION.items())
+    assert saved_config({"lr_schedule": "constant"}, "run").lr_schedule == "constant"
+    assert set(BEFORE_OPTION) <= {name for name in TrainConfig.__dataclass_fields__}
 
 
 def test_experiment_table_needs_two_files(tmp_path, grid_file):
