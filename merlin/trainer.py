@@ -183,11 +183,99 @@ def _fresh_stats(n_envs: int) -> dict:
     return stats
 
 
+class Rollout:
+    """One rollout of ``t_max`` lockstep steps of ``m`` episodes: the buffers, allocated once
+    per worker and refilled by :func:`collect` for every update."""
+
+    def __init__(self, t_max: int, m: int, image_shape: tuple):
+        self.currents = np.empty((t_max, m) + tuple(image_shape), dtype=np.uint8)
+        self.targets = np.empty_like(self.currents)
+        self.actions = np.empty((t_max, m), dtype=np.int64)
+        self.rooms = np.empty((t_max, m), dtype=np.int64)
+        self.optimal = np.zeros((t_max, m, 4), dtype=bool)   # next-best actions (aux_actions)
+        self.rewards = np.zeros((t_max, m))
+        self.terminated = np.zeros((t_max, m), dtype=bool)
+        self.truncated = np.zeros((t_max, m), dtype=bool)
+        self.truncated_value = np.zeros((t_max, m))            # V(s_end) where an episode was truncated
+        self.bootstrap = np.zeros(m)                           # V(s_T) after the last step
+
+    def returns(self, gamma: float) -> torch.Tensor:
+        """The (t_max·m,) n-step returns of the rollout."""
+        return torch.from_numpy(n_step_returns(self.rewards, self.terminated, self.truncated, self.bootstrap,
+                                               self.truncated_value, gamma).reshape(-1)).float()
+
+    def batch(self, gamma: float) -> tuple:
+        """(current, target, actions, rooms, returns, optimal): the arguments of :func:`a3c_loss`."""
+        shape = (-1,) + self.currents.shape[2:]
+        return (images(self.currents.reshape(shape)), images(self.targets.reshape(shape)),
+                torch.from_numpy(self.actions.reshape(-1)), torch.from_numpy(self.rooms.reshape(-1)),
+                self.returns(gamma), torch.from_numpy(self.optimal.reshape(-1, 4)))
+
+
+class _Episodes:
+    """The ``m`` lockstep episodes of a worker: their environments, current observations and
+    infos, and how to start the next episode of a slot."""
+
+    def __init__(self, slots, mine, rng):
+        self.slots, self.mine, self.rng = slots, mine, rng
+        self.counts = [0] * len(slots)
+        self.observations, self.infos = map(list, zip(*(self.start(j) for j in range(len(slots)))))
+
+    def start(self, j):
+        """A new episode in slot ``j``: the worker's environments in turn, an episode each."""
+        return self.slots[j].reset(seed=int(self.rng.integers(2**31)),
+                                   options={"env_index": self.mine[(j + self.counts[j]) % len(self.mine)]})
+
+
+def collect(model, episodes: _Episodes, rollout: Rollout, environments, with_optimal: bool) -> list:
+    """Fill ``rollout`` with ``t_max`` lockstep steps of every episode, without gradients; the
+    targets are encoded once a rollout (and for a new episode), with the weights of the
+    moment. An episode that ends is restarted in its slot. Returns the finished episodes as
+    (room, result) pairs."""
+    from gridnav.env import optimal_actions
+
+    r, obs, infos = rollout, episodes.observations, episodes.infos
+    r.rewards.fill(0)
+    r.terminated.fill(False)
+    r.truncated.fill(False)
+    r.truncated_value.fill(0)
+    finished = []
+    with torch.no_grad():
+        codes = model.encode_target(images(np.stack([o["target"] for o in obs])))
+        for t in range(len(r.actions)):
+            for j, o in enumerate(obs):
+                r.currents[t, j], r.targets[t, j] = o["current"], o["target"]
+                r.rooms[t, j] = infos[j]["env_index"]
+                if with_optimal:
+                    r.optimal[t, j] = optimal_actions(environments[r.rooms[t, j]], infos[j]["state"],
+                                                      infos[j]["target"])
+            room = torch.from_numpy(r.rooms[t])
+            out = model(images(r.currents[t]), env_index=room, target_code=codes)
+            r.actions[t] = torch.multinomial(out["policy"], 1).squeeze(1).numpy()
+            for j, env in enumerate(episodes.slots):
+                o, reward, term, trunc, info = env.step(int(r.actions[t, j]))
+                r.rewards[t, j], r.terminated[t, j], r.truncated[t, j] = reward, term, trunc
+                obs[j], infos[j] = o, info
+                if trunc:  # the episode did not end at a target: bootstrap from its last state
+                    r.truncated_value[t, j] = float(model(images(o["current"][None]), env_index=room[j:j + 1],
+                                                          target_code=codes[j:j + 1])["value"][0])
+                if term or trunc:
+                    finished.append((int(r.rooms[t, j]), {"success": bool(term), "length": info["steps"],
+                                                          "collisions": info["collisions"],
+                                                          "shortest_path": info["shortest_path"]}))
+                    episodes.counts[j] += 1
+                    obs[j], infos[j] = episodes.start(j)
+                    codes[j] = model.encode_target(images(obs[j]["target"][None]))[0]
+        r.bootstrap[:] = model(images(np.stack([o["current"] for o in obs])),
+                               env_index=torch.tensor([i["env_index"] for i in infos]), target_code=codes)["value"]
+    return finished
+
+
 def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop, queue):
     """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
     this process's own, the weights and the optimiser statistics are shared). It steps
     ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once."""
-    from gridnav.env import GridNavEnv, Rewards, _Environment, optimal_actions
+    from gridnav.env import GridNavEnv, Rewards, _Environment
 
     torch.set_num_threads(1)
     config = TrainConfig(**config_dict)
@@ -196,74 +284,21 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
     rewards_config = Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter, config.shaping, config.gamma)
     slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=rewards_config)
              for _ in range(config.envs_per_worker)]
-    mine = worker_environments(rank, config.workers, len(environments))
-    rng = np.random.default_rng([config.seed, rank])
-    episodes = [0] * len(slots)
-
-    def start(j):
-        return slots[j].reset(seed=int(rng.integers(2**31)),
-                              options={"env_index": mine[(j + episodes[j]) % len(mine)]})
-
-    observations, infos = zip(*(start(j) for j in range(len(slots))))
-    observations, infos = list(observations), list(infos)
+    episodes = _Episodes(slots, worker_environments(rank, config.workers, len(environments)),
+                         np.random.default_rng([config.seed, rank]))
+    rollout = Rollout(config.t_max, len(slots), episodes.observations[0]["current"].shape)
     stats = _fresh_stats(len(environments))
-    m = len(slots)
     parent = os.getppid()  # when the main process is killed outright, the worker is re-parented: stop then
     try:
         while not stop.is_set() and counter.value < config.steps and os.getppid() == parent:
-            t_max = config.t_max
-            currents = np.empty((t_max, m) + observations[0]["current"].shape, dtype=np.uint8)
-            targets = np.empty_like(currents)
-            actions = np.empty((t_max, m), dtype=np.int64)
-            rooms = np.empty((t_max, m), dtype=np.int64)
-            optimal = np.zeros((t_max, m, 4), dtype=bool)
-            rewards = np.zeros((t_max, m))
-            terminated = np.zeros((t_max, m), dtype=bool)
-            truncated = np.zeros((t_max, m), dtype=bool)
-            truncated_value = np.zeros((t_max, m))
-            finished = []
-            # 1. rollout: t_max lockstep steps of every slot, without gradients; the targets are
-            #    encoded once a rollout, with the weights of the moment
-            with torch.no_grad():
-                codes = model.encode_target(images(np.stack([o["target"] for o in observations])))
-                for t in range(t_max):
-                    for j, o in enumerate(observations):
-                        currents[t, j], targets[t, j] = o["current"], o["target"]
-                        rooms[t, j] = infos[j]["env_index"]
-                        if config.aux_actions:
-                            optimal[t, j] = optimal_actions(environments[rooms[t, j]], infos[j]["state"],
-                                                            infos[j]["target"])
-                    room = torch.from_numpy(rooms[t])
-                    out = model(images(currents[t]), env_index=room, target_code=codes)
-                    actions[t] = torch.multinomial(out["policy"], 1).squeeze(1).numpy()
-                    for j, env in enumerate(slots):
-                        obs, reward, term, trunc, info = env.step(int(actions[t, j]))
-                        rewards[t, j], terminated[t, j], truncated[t, j] = reward, term, trunc
-                        observations[j], infos[j] = obs, info
-                        if trunc:  # the episode did not end at a target: bootstrap from its last state
-                            truncated_value[t, j] = float(model(images(obs["current"][None]), env_index=room[j:j + 1],
-                                                                target_code=codes[j:j + 1])["value"][0])
-                        if term or trunc:
-                            finished.append((rooms[t, j], {"success": bool(term), "length": info["steps"],
-                                                           "collisions": info["collisions"],
-                                                           "shortest_path": info["shortest_path"]}))
-                            episodes[j] += 1
-                            observations[j], infos[j] = start(j)
-                            codes[j] = model.encode_target(images(observations[j]["target"][None]))[0]
-                bootstrap = model(images(np.stack([o["current"] for o in observations])),
-                                  env_index=torch.tensor([i["env_index"] for i in infos]), target_code=codes)["value"]
+            # 1. rollout
+            finished = collect(model, episodes, rollout, environments, config.aux_actions > 0)
             with counter.get_lock():
-                counter.value += t_max * m
+                counter.value += rollout.actions.size
                 step = counter.value
-            # 2. returns
-            returns = torch.from_numpy(n_step_returns(rewards, terminated, truncated, bootstrap.numpy(),
-                                                      truncated_value, config.gamma).reshape(-1)).float()
-            # 3. losses, on the rollout again, with gradients (the target branch included)
-            shape = (-1,) + currents.shape[2:]
-            loss, terms = a3c_loss(model, config, images(currents.reshape(shape)), images(targets.reshape(shape)),
-                                   torch.from_numpy(actions.reshape(-1)), torch.from_numpy(rooms.reshape(-1)),
-                                   returns, torch.from_numpy(optimal.reshape(-1, 4)))
-            # 4. step: clip the gradient norm, update the shared weights with the shared statistics
+            # 2. returns and losses, on the rollout again, with gradients (the target branch included)
+            loss, terms = a3c_loss(model, config, *rollout.batch(config.gamma))
+            # 3. step: clip the gradient norm, update the shared weights with the shared statistics
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
@@ -273,12 +308,11 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
             optimizer.step()
             with updates.get_lock():
                 updates.value += 1
-            # 5. log, per environment
-            rooms_flat = rooms.reshape(-1)
-            counts = np.bincount(rooms_flat, minlength=len(environments))
+            # 4. log, per environment
+            rooms_flat = rollout.rooms.reshape(-1)
             for name, values in terms.items():
                 stats[name] += np.bincount(rooms_flat, weights=values.detach().numpy(), minlength=len(environments))
-            stats["samples"] += counts
+            stats["samples"] += np.bincount(rooms_flat, minlength=len(environments))
             stats["updates"] += 1
             if stats["updates"] >= 20:
                 for e in np.flatnonzero(stats["samples"]):
@@ -286,7 +320,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
                                | {"lr": lr}))
                 stats = _fresh_stats(len(environments))
             for room_id, result in finished:
-                queue.put(("episode", int(room_id), dict(result, step=step)))
+                queue.put(("episode", room_id, dict(result, step=step)))
     except KeyboardInterrupt:
         pass
     except Exception as error:  # reported by the main process as one line, not a worker traceback

@@ -365,3 +365,35 @@ def test_bundled_configs_parse_and_paper_is_the_default_method():
     assert config.shaping == 0 and config.aux_actions == 0 and config.targets is None
     recipe = config_from_dict(read_config_file(root / "random-targets.toml"), "random-targets.toml")
     assert recipe.targets is None and recipe.max_steps == 200  # the paper's task
+
+
+def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
+    """The rollout's buffers are allocated once and refilled for every update; every episode
+    that ends is reported once and restarted in its slot."""
+    from gridnav.env import GridNavEnv, load_environments, optimal_actions
+    from merlin.trainer import Rollout, _Episodes, collect
+
+    torch.manual_seed(0)
+    config = small([corridor], max_steps=3, t_max=4, aux_actions=1.0)
+    environments = load_environments(config.data, config.image_size)
+    slots = [GridNavEnv(environments=environments, max_steps=3) for _ in range(3)]
+    episodes = _Episodes(slots, [0], np.random.default_rng(0))
+    rollout = Rollout(config.t_max, len(slots), (40, 40, 3))
+    model = build_model(config, 1)
+    buffers = [id(a) for a in vars(rollout).values()]
+    for _ in range(3):
+        states = [i["state"] for i in episodes.infos]
+        targets = [i["target"] for i in episodes.infos]
+        finished = collect(model, episodes, rollout, environments, with_optimal=True)
+        assert [id(a) for a in vars(rollout).values()] == buffers
+        np.testing.assert_array_equal(rollout.optimal[0], optimal_actions(environments[0], states, targets))
+        ended = rollout.terminated | rollout.truncated
+        assert len(finished) == ended.sum() and not (rollout.terminated & rollout.truncated).any()
+        assert rollout.truncated.any()  # t_lm 3 < t_max 4: some episode ran out of time
+        assert (rollout.truncated_value[~rollout.truncated] == 0).all()
+        # each step's reward is the paper's: -p_stp, -p_cr more on a blocked move, r_ter or -p_ter at the end
+        possible = {-0.01, -0.11, 9.99, 9.89, -1.01, -1.11}
+        assert all(any(abs(r - p) < 1e-9 for p in possible) for r in rollout.rewards.flat)
+        batch = rollout.batch(config.gamma)
+        assert batch[0].shape == (12, 3, 40, 40) and batch[4].shape == (12,) and batch[5].shape == (12, 4)
+    assert sum(episodes.counts) >= 3
