@@ -508,8 +508,15 @@ def experiment():
               help="Evaluation episodes per model and seed, split over the environments.")
 def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):
     """Train Expert_1..n, the Joint Expert and MERLIN, evaluate each everywhere, tabulate."""
-    from merlin.config import config_from_dict, read_config_file
     from merlin.experiment import run_table
+
+    files, base = _experiment_base(data, more_data, config_file, options)
+    run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+
+
+def _experiment_base(data, more_data, config_file, options):
+    """(files, base TrainConfig) of an experiment: the config file, then the options given."""
+    from merlin.config import config_from_dict, read_config_file
 
     files = [str(p) for p in (*data, *more_data)]
     if len(files) < 2:
@@ -519,7 +526,7 @@ def experiment_table(more_data, data, out, config_file, seeds, episodes, **optio
     values["data"] = files
     base = config_from_dict(values, str(config_file or "the command line"))
     base.check()
-    run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+    return files, base
 
 
 @experiment.command("ablation")
@@ -542,16 +549,8 @@ def experiment_table(more_data, data, out, config_file, seeds, episodes, **optio
 def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from merlin.ablation import run_ablation
-    from merlin.config import config_from_dict, read_config_file
 
-    files = [str(p) for p in (*data, *more_data)]
-    if len(files) < 2:
-        raise click.UsageError("pass at least two grid files: --data A.h5 B.h5 ...")
-    values = read_config_file(config_file) if config_file else {}
-    values.update({k: v for k, v in options.items() if v is not None})
-    values["data"] = files
-    base = config_from_dict(values, str(config_file or "the command line"))
-    base.check()
+    files, base = _experiment_base(data, more_data, config_file, options)
     run_ablation(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
 
 

@@ -15,7 +15,6 @@ finished runs are kept under ``runs/`` and reused, so a table can be completed o
 invocations (``--seeds 1``, then ``--seeds 3`` trains only the new seeds).
 """
 
-import csv
 import json
 import math
 from dataclasses import fields, replace
@@ -170,10 +169,9 @@ HEADER = ["model", "parameters", "reach goal % (sampled)", "reach goal % (greedy
 
 
 def _write(out: Path, table: dict, results):
-    from gridnav.outputs import atomic_outputs
+    from .experiment import write_tables
 
-    lines = ["| " + " | ".join(HEADER) + " |", "|" + " --- |" * len(HEADER)]
-    csv_rows = []
+    rows = []
     for row in table["rows"]:
         minutes = row["seconds"] and {**row["seconds"], "mean": row["seconds"]["mean"] / 60,
                                       "ci95": row["seconds"]["ci95"] and row["seconds"]["ci95"] / 60}
@@ -182,8 +180,7 @@ def _write(out: Path, table: dict, results):
                  _text(row["episode_length"]), _text(row["rc_accuracy_pct"]), f"{row['converged_runs']}/{row['seeds']}",
                  _text(row["converge_step"], 0), _text(row["converge_updates"], 0), _text(row["updates"], 0),
                  _text(minutes)]
-        lines.append("| " + " | ".join(cells) + " |")
-        csv_rows.append(dict(zip(HEADER, cells)))
+        rows.append(dict(zip(HEADER, cells)))
     base = table["base"]
     seeds = sorted({r["seed"] for r in results})
     note = (f"{table['task'].capitalize()}, {len(table['files'])} environments; every row trained for {base['steps']} "
@@ -192,12 +189,5 @@ def _write(out: Path, table: dict, results):
             f"Evaluated on {table['episodes']} episodes per run, sampled and greedy actions. Converge step and "
             f"updates: the first step at which every environment's rolling success over {base['window']} episodes "
             f"reached {base['converged_at']:.0%}, over the runs that converged.")
-    with atomic_outputs([out / "ablation.md", out / "ablation.csv", out / "ablation.json"]) as (md, csv_tmp, js):
-        md.write_text(note + "\n\n" + "\n".join(lines) + "\n")
-        with open(csv_tmp, "w", newline="") as stream:
-            writer = csv.DictWriter(stream, fieldnames=HEADER)
-            writer.writeheader()
-            writer.writerows(csv_rows)
-        runs = [{k: r[k] for k in ("label", "seed", "run", "parameters", "summary", "sampled", "greedy")}
-                for r in results]
-        js.write_text(json.dumps(table | {"runs": runs}, indent=2))
+    runs = [{k: r[k] for k in ("label", "seed", "run", "parameters", "summary", "sampled", "greedy")} for r in results]
+    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs})

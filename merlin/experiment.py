@@ -124,13 +124,10 @@ def _text(value, digits=2) -> str:
 
 
 def _write(out: Path, table: dict, results):
-    from gridnav.outputs import atomic_outputs
-
     names = table["environments"]
     header = ["model"] + [f"{n} ep. length" for n in names] + ["avg. ep. length", "reach goal %", "SPL",
                                                                "collisions / episode", "RC accuracy %",
                                                                "converge step"]
-    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     csv_rows = []
     for row in table["rows"]:
         converge = row["converge_step"]
@@ -141,7 +138,6 @@ def _write(out: Path, table: dict, results):
         cells = ([row["model"]] + [_text(row["episode_length"][n]) for n in names]
                  + [_text(row["overall_episode_length"]), _text(row["success_pct"], 1), _text(row["spl"], 3),
                     _text(row["collisions"]), _text(row["rc_accuracy_pct"], 1), converge_text])
-        lines.append("| " + " | ".join(cells) + " |")
         csv_rows.append(dict(zip(header, cells)))
     steps = results[0]["summary"]["steps"] if results else 0
     seeds = table["rows"][0]["seeds"] if table["rows"] else 0
@@ -150,15 +146,25 @@ def _write(out: Path, table: dict, results):
             f"sampled actions). Converge step: the first step at which every training environment's rolling "
             f"success over 100 episodes reached 99%. {RANDOM}: uniform random actions on the same starts and "
             f"targets, untrained, for reference.")
-    with atomic_outputs([out / "table.md", out / "table.csv", out / "table.json"]) as (md, csv_tmp, json_tmp):
+    runs = [{"model": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
+             "evaluation": r["evaluation"]} for r in results]  # per environment: success, SPL, collisions
+    write_tables(out / "table", note, header, csv_rows, table | {"runs": runs})
+
+
+def write_tables(stem: Path, note: str, header: list, rows: list, payload: dict):
+    """STEM.md (the note and a Markdown table), STEM.csv and STEM.json, published together."""
+    from gridnav.outputs import atomic_outputs
+
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    lines += ["| " + " | ".join(row[h] for h in header) + " |" for row in rows]
+    paths = [stem.with_suffix(suffix) for suffix in (".md", ".csv", ".json")]
+    with atomic_outputs(paths) as (md, csv_tmp, json_tmp):
         md.write_text(note + "\n\n" + "\n".join(lines) + "\n")
         with open(csv_tmp, "w", newline="") as stream:
             writer = csv.DictWriter(stream, fieldnames=header)
             writer.writeheader()
-            writer.writerows(csv_rows)
-        runs = [{"model": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
-                 "evaluation": r["evaluation"]} for r in results]  # per environment: success, SPL, collisions
-        json_tmp.write_text(json.dumps(table | {"runs": runs}, indent=2))
+            writer.writerows(rows)
+        json_tmp.write_text(json.dumps(payload, indent=2))
 
 
 def _curves(path: Path, results):

@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import multiprocessing as mp
-from torch.nn import functional as F
 
 from gridnav.errors import GridnavError
 
