@@ -397,3 +397,18 @@ def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
         batch = rollout.batch(config.gamma)
         assert batch[0].shape == (12, 3, 40, 40) and batch[4].shape == (12,) and batch[5].shape == (12, 4)
     assert sum(episodes.counts) >= 3
+
+
+def test_one_worker_trains_deterministically(tmp_path, corridor):
+    """With one worker nothing interleaves: the same seed gives the same weights, bit for bit
+    (hogwild nondeterminism comes only from several workers updating at once)."""
+    weights = []
+    for name in ("a", "b"):
+        config = small([corridor], steps=800, workers=1, envs_per_worker=4, aux_actions=0.5, shaping=0.1)
+        train(config, tmp_path / name, progress=False, echo=lambda *_: None)
+        weights.append(load_checkpoint(tmp_path / name)["model"])
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    other = small([corridor], steps=800, workers=1, envs_per_worker=4, aux_actions=0.5, shaping=0.1, seed=1)
+    train(other, tmp_path / "c", progress=False, echo=lambda *_: None)
+    assert not all(torch.equal(weights[0][k], v) for k, v in load_checkpoint(tmp_path / "c")["model"].items())
