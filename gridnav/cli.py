@@ -409,7 +409,7 @@ def _targets(value):
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
 @click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
 @click.option("--lr-schedule", type=click.Choice(["linear", "constant"]),
-              help="linear: decayed to 0 over --steps; constant: independent of the budget [default: linear].")
+              help="constant: independent of the budget; linear: decayed to 0 over --steps [default: constant].")
 @click.option("--loss-reduction", type=click.Choice(["sum", "mean"]),
               help="The loss over a rollout batch's samples [default: sum].")
 @click.option("--grad-clip", type=FiniteRange(min=0, min_open=True), help="Gradient-norm clip [default: 40].")
@@ -500,7 +500,7 @@ def experiment():
 @click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
 @click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
 @click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
-@click.option("--lr-schedule", type=click.Choice(["linear", "constant"]), help="[default: linear]")
+@click.option("--lr-schedule", type=click.Choice(["linear", "constant"]), help="[default: constant]")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
 @click.option("--targets", callback=lambda ctx, param, value: _targets(value),
               help='Fixed target states per environment, in training and evaluation, e.g. "0,5;3;*".')

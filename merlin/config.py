@@ -55,7 +55,7 @@ class TrainConfig:
     grad_clip: float = 40.0            # gradient-norm clip
     optimizer: str = "rmsprop"         # rmsprop | adam
     lr: float = 7e-4
-    lr_schedule: str = "linear"        # linear: decays to 0 over `steps` | constant: the same for any budget
+    lr_schedule: str = "constant"      # constant: the same for any budget | linear: decays to 0 over `steps`
     loss_reduction: str = "sum"        # sum over a rollout batch's samples (as before) | mean over them
     rmsprop_alpha: float = 0.99
     rmsprop_eps: float = 0.1

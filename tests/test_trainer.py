@@ -348,7 +348,8 @@ def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor):
 def test_learning_rate_schedules():
     from merlin.trainer import learning_rate
 
-    linear, constant = TrainConfig(steps=1000, lr=1e-3), TrainConfig(steps=1000, lr=1e-3, lr_schedule="constant")
+    linear, constant = TrainConfig(steps=1000, lr=1e-3, lr_schedule="linear"), TrainConfig(steps=1000, lr=1e-3)
+    assert constant.lr_schedule == "constant"  # the default: a convergence step independent of the budget
     assert [learning_rate(linear, s) for s in (0, 500, 1000, 1200)] == pytest.approx([1e-3, 5e-4, 0.0, 0.0])
     assert [learning_rate(constant, s) for s in (0, 500, 1200)] == [1e-3] * 3
     with pytest.raises(GridnavError, match="lr_schedule must be one of linear, constant"):
