@@ -11,8 +11,8 @@
 3. The run is evaluated on the four rooms and the result table printed and saved as
    ``OUT/merlin/evaluation.md`` and ``.json``; a preview of the kitchen is drawn.
 
-The default budget (1,000,000 env steps, 1,000 evaluation episodes) took about 9 minutes on
-2 CPU cores (see the README); ``--quick`` (150,000 steps, 3 views per state, 200 episodes)
+The default budget (1,000,000 env steps, 1,000 evaluation episodes) took about 13 minutes
+on 2 CPU cores (see the README); ``--quick`` (150,000 steps, 3 views per state, 200 episodes)
 under two, too few steps to learn the rooms.
 """
 
