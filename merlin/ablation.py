@@ -91,12 +91,10 @@ def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
 
 def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int = 1000, echo=print) -> dict:
     """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring)."""
-    import shutil
-
     from .evaluate import evaluate
-    from .experiment import _finished
+    from .experiment import trained
     from .models import parameter_count
-    from .trainer import build_model, train
+    from .trainer import build_model
 
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -107,12 +105,7 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
         for seed in range(base.seed, base.seed + seeds):
             run = out / "runs" / f"{_slug(label)}_seed{seed}"
             seeded = replace(config, seed=seed)
-            if not _finished(run, seeded):
-                if run.exists():
-                    shutil.rmtree(run)
-                echo(f"training {label}, seed {seed}: {seeded.steps} steps on {len(files)} environments")
-                train(seeded, run, progress=False, echo=echo)
-            summary = json.loads((run / "summary.json").read_text())
+            summary = trained(run, seeded, label, echo)
             sampled = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
             greedy = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,

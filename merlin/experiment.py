@@ -39,7 +39,6 @@ def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
 def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, echo=print) -> dict:
     """Train, evaluate and tabulate every model (see the module docstring)."""
     from .evaluate import evaluate, random_walk
-    from .trainer import train
 
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -51,14 +50,7 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
         for seed in range(base.seed, base.seed + seeds):
             run = out / "runs" / f"{label.replace(' ', '_').lower()}_seed{seed}"
             config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
-            if not _finished(run, config):
-                if run.exists():
-                    import shutil
-
-                    shutil.rmtree(run)
-                echo(f"training {label}, seed {seed}: {config.steps} steps on {len(data)} environment(s)")
-                train(config, run, progress=False, echo=echo)
-            summary = json.loads((run / "summary.json").read_text())
+            summary = trained(run, config, label, echo)
             report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
     for seed in range(base.seed, base.seed + seeds):  # the reference: the same starts and targets, uniform actions
@@ -69,6 +61,21 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
     _curves(out / "curves.png", results)
     echo((out / "table.md").read_text())
     return table
+
+
+def trained(run: Path, config: TrainConfig, label: str, echo=print) -> dict:
+    """The summary of ``run`` trained with ``config``: a finished run with the same options is
+    reused, anything else in the folder is replaced by a fresh training."""
+    import shutil
+
+    from .trainer import train
+
+    if not _finished(run, config):
+        if run.exists():
+            shutil.rmtree(run)
+        echo(f"training {label}, seed {config.seed}: {config.steps} steps on {len(config.data)} environment(s)")
+        train(config, run, progress=False, echo=echo)
+    return json.loads((run / "summary.json").read_text())
 
 
 def _finished(run: Path, config: TrainConfig) -> bool:
