@@ -31,33 +31,42 @@ class GridnavGroup(click.Group):
     """A click group that is gridnav's one error boundary (see the module docstring)."""
 
     def invoke(self, ctx):
-        from .outputs import Interrupted, handle_signals, interrupted
+        from .outputs import handle_signals, hold_until_exit
 
         with handle_signals():
             try:
-                result = super().invoke(ctx)
-                if interrupted() is not None:  # a signal whose exception a library callback swallowed
-                    raise Interrupted(interrupted())
-                return result
-            except GridnavError as error:
-                raise click.ClickException(str(error)) from None
-            except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+                return self._invoke(ctx)
+            except BaseException as error:  # noqa: B036 -- held, then re-raised unchanged
+                hold_until_exit(error)
                 raise
-            except Interrupted as error:
-                click.echo(f"Error: {error}; temporaries removed, no output was left half-written", err=True)
-                ctx.exit(128 + error.signum)
-            except KeyboardInterrupt:
-                click.echo("Error: interrupted; temporaries removed, no output was left half-written", err=True)
-                ctx.exit(130)
-            except Exception as error:
-                if _debug(ctx):
-                    raise
-                from .errors import describe
 
-                message = describe(error)
-                if message.startswith("unexpected"):
-                    message += " (run with --debug for the traceback)"
-                raise click.ClickException(message) from None
+    def _invoke(self, ctx):
+        from .outputs import Interrupted, interrupted
+
+        try:
+            result = super().invoke(ctx)
+            if interrupted() is not None:  # a signal whose exception a library callback swallowed
+                raise Interrupted(interrupted())
+            return result
+        except GridnavError as error:
+            raise click.ClickException(str(error)) from None
+        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
+        except Interrupted as error:
+            click.echo(f"Error: {error}; temporaries removed, no output was left half-written", err=True)
+            ctx.exit(128 + error.signum)
+        except KeyboardInterrupt:
+            click.echo("Error: interrupted; temporaries removed, no output was left half-written", err=True)
+            ctx.exit(130)
+        except Exception as error:
+            if _debug(ctx):
+                raise
+            from .errors import describe
+
+            message = describe(error)
+            if message.startswith("unexpected"):
+                message += " (run with --debug for the traceback)"
+            raise click.ClickException(message) from None
 
 
 def _or_unknown(value, unit: str) -> str:
@@ -114,6 +123,7 @@ def console():
     otherwise crash the interpreter on the way out."""
     from . import outputs
 
+    outputs._hdf5["console"] = True
     if not _debug_env():
         sys.unraisablehook = outputs.quiet_unraisable
         sys.excepthook = outputs.quiet_excepthook

@@ -238,7 +238,18 @@ def refuse_inputs(output, inputs, option: str = "-o"):
                                f"input: choose another output path")
 
 
-_hdf5 = {"unclosed": False}
+_hdf5 = {"unclosed": False, "console": False, "held": []}
+
+
+def hold_until_exit(error: BaseException):
+    """In the ``gridnav`` script, keep a failed command's exception alive until the process
+    exits. Its traceback holds the frames of the failed write and so the h5py objects they
+    named; freeing them after HDF5 failed to close their file (a full disk) makes HDF5 touch
+    the broken file and crash (SIGSEGV) after the one-line error was printed. The script then
+    leaves through ``os._exit``, so they are never freed (see :func:`hdf5_unclosed`). In a
+    library or test process nothing is held."""
+    if _hdf5["console"]:
+        _hdf5["held"].append(error)
 
 
 def mark_hdf5_unclosed():

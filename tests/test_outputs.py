@@ -217,6 +217,40 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tiny_disk, tmp_path):
     assert export.returncode == 1 and "no space left" in export.stderr and os.listdir(mount) == []
 
 
+# A command whose write meets the full disk while its frames still name the file's datasets:
+# after HDF5 fails to close the file, freeing those datasets (the traceback's frames) crashes
+# HDF5 (SIGSEGV), which the command's own exit must never reach.
+_DATASETS_IN_FRAMES = """
+import click, gc, h5py, numpy as np, os, sys
+leave = os._exit
+os._exit = lambda code: (gc.collect(), leave(code))  # a collection on the way out frees any cycle
+from gridnav.cli import console, main
+from gridnav.outputs import atomic_output
+
+@main.command()
+@click.argument("out")
+def fill(out):
+    with atomic_output(out) as tmp, h5py.File(tmp, "w") as f:
+        views = f.create_dataset("v", shape=(600, 48, 48, 3), dtype=np.uint8, chunks=(1, 48, 48, 3),
+                                 compression="gzip", compression_opts=1)
+        views[:] = np.random.default_rng(0).integers(0, 255, views.shape, dtype=np.uint8)
+        paths = f.create_dataset("p", shape=(1000, 1000), dtype=np.int16, chunks=(100, 1000), compression="gzip")
+        paths[:] = 1
+
+sys.argv[1:] = ["fill", sys.argv[1]]
+console()
+"""
+
+
+def test_a_failed_write_exits_without_freeing_the_broken_files_objects(tiny_disk):
+    mount, _ = tiny_disk
+    out = subprocess.run([sys.executable, "-c", _DATASETS_IN_FRAMES, str(mount / "f.h5")], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 1, (out.returncode, out.stderr)
+    assert "no space left" in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert os.listdir(mount) == []
+
+
 def test_a_read_only_folder_is_refused_before_any_work(tiny_disk, grid_file):
     mount, remount = tiny_disk
     remount("ro")
