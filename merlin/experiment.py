@@ -65,31 +65,60 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
 
 def trained(run: Path, config: TrainConfig, label: str, echo=print) -> dict:
     """The summary of ``run`` trained with ``config``: a finished run with the same options is
-    reused, anything else in the folder is replaced by a fresh training."""
+    reused; a run with the same options stopped before its end (a kill, the end of a session)
+    is resumed from its checkpoint; anything else in the folder is replaced by a fresh training."""
     import shutil
 
     from .trainer import train
 
-    if not _finished(run, config):
-        if run.exists():
-            shutil.rmtree(run)
-        echo(f"training {label}, seed {config.seed}: {config.steps} steps on {len(config.data)} environment(s)")
-        train(config, run, progress=False, echo=echo)
-    return json.loads((run / "summary.json").read_text())
+    state = _state(run, config)
+    if state == "finished":
+        return json.loads((run / "summary.json").read_text())
+    if state == "stopped":
+        echo(f"resuming {label}, seed {config.seed} from its checkpoint: {config.steps} steps")
+        return train(config, run, resume=True, progress=False, echo=echo)
+    if run.exists():
+        shutil.rmtree(run)
+    echo(f"training {label}, seed {config.seed}: {config.steps} steps on {len(config.data)} environment(s)")
+    return train(config, run, progress=False, echo=echo)
 
 
 def _finished(run: Path, config: TrainConfig) -> bool:
+    return _state(run, config) == "finished"
+
+
+def _state(run: Path, config: TrainConfig) -> str:
+    """"finished" (the budget done, or converged when the run stops there), "stopped" (a
+    checkpoint of the same options short of that) or "other"."""
     from gridnav.errors import GridnavError
 
     from .config import saved_config
+    from .trainer import CHECKPOINT, load_checkpoint
 
     try:
         saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
-        summary = json.loads((run / "summary.json").read_text())
     except (OSError, ValueError, GridnavError):
-        return False
+        return "other"
     # an option added since the run was made takes the value it had before it existed
-    return saved.to_dict() == config.to_dict() and summary["steps"] >= config.steps
+    same = {k: v for k, v in saved.to_dict().items() if k != "steps"} == \
+        {k: v for k, v in config.to_dict().items() if k != "steps"}
+    if not same:
+        return "other"
+    try:
+        summary = json.loads((run / "summary.json").read_text())
+    except (OSError, ValueError):
+        summary = None
+    if summary and (summary["steps"] >= config.steps or (config.stop_at_convergence and summary.get("converged"))):
+        return "finished"
+    try:
+        checkpoint = load_checkpoint(run) if (run / CHECKPOINT).exists() else None
+    except GridnavError:
+        return "other"
+    if checkpoint is None:
+        return "other"
+    if checkpoint["step"] >= config.steps:  # killed after its last checkpoint, before its summary
+        return "other"
+    return "stopped"
 
 
 def _tabulate(files, results) -> dict:

@@ -393,8 +393,10 @@ class _Tracker:
                 "converged": self.converged}
 
 
-def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates=0):
-    """The checkpoint, written atomically (the metrics rows after its step are dropped on resume)."""
+def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates=0, seconds=None):
+    """The checkpoint, written atomically (the metrics rows after its step are dropped on resume).
+    ``seconds``: the training time of the run so far, every resumed part together (None when a
+    checkpoint it was resumed from did not record it)."""
     from gridnav.outputs import atomic_output, check_free_space
 
     path = run / CHECKPOINT
@@ -403,7 +405,7 @@ def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates
         try:
             torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(),
                         "config": config.to_dict(), "step": int(step), "updates": int(updates),
-                        "history": tracker.history()}, tmp)
+                        "seconds": seconds, "history": tracker.history()}, tmp)
         except RuntimeError as error:  # torch's writer reports a full disk this way
             raise GridnavError(f"{path}: cannot write the checkpoint ({' '.join(str(error).split())[-160:]}); "
                                f"check the free space of {run}") from None
@@ -591,6 +593,10 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
         restore_model(run / CHECKPOINT, model, checkpoint["model"])
         start_step = int(checkpoint["step"])
         start_updates = int(checkpoint.get("updates", 0))  # checkpoints before updates were counted: 0
+    before = checkpoint.get("seconds") if checkpoint else 0.0  # unknown (None) in checkpoints before it was kept
+
+    def so_far():
+        return None if before is None else round(before + time.perf_counter() - started, 1)
     model.share_memory()
     optimizer = build_optimizer(config, model)
     if checkpoint:
@@ -643,6 +649,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                 tracker.episode(env, data)
                 if tracker.converged and "updates" not in tracker.converged:  # as the main process sees it
                     tracker.converged["updates"] = int(updates.value)
+                    tracker.converged["seconds"] = so_far()
                 if tracker.converged and config.stop_at_convergence:
                     stop.set()
             elif kind == "losses":
@@ -656,7 +663,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                 rate = (step - last_step) / max(1e-9, time.perf_counter() - started)
                 _log(writer, board, tracker.rows(step, rate, done), echo if bar.disable else None)
                 metrics.flush()
-                _save_checkpoint(run, model, optimizer, config, step, tracker, done)
+                _save_checkpoint(run, model, optimizer, config, step, tracker, done, so_far())
                 last_log = step
     finally:
         stop.set()
@@ -671,12 +678,14 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     if step != last_log:
         _log(writer, board, tracker.rows(step, rate, updates.value), None)
     metrics.close()
-    _save_checkpoint(run, model, optimizer, config, step, tracker, updates.value)
+    training_seconds = so_far()
+    _save_checkpoint(run, model, optimizer, config, step, tracker, updates.value, training_seconds)
     summary = {"model": config.model, "environments": names, "steps": int(step), "updates": int(updates.value),
                "episodes": tracker.episodes,
                "rolling_success": [round(tracker.success(e), 4) for e in range(len(names))],
                "rolling_length": [round(tracker.length(e), 2) for e in range(len(names))],
-               "converged": tracker.converged, "seconds": round(seconds, 1), "steps_per_s": round(rate, 1),
+               "converged": tracker.converged, "seconds": round(seconds, 1), "training_seconds": training_seconds,
+               "steps_per_s": round(rate, 1),
                "steps_per_s_after_startup": round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1)
                if first_seen else None,
                "workers": config.workers, "resumed_from_step": start_step if resume else None}

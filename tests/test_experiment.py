@@ -167,3 +167,36 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert result.exit_code == 0, result.output
     assert result.output.count("training ") == 2 and "seed 2" in result.output
     assert json.loads((out / "ablation.json").read_text())["rows"][0]["seeds"] == 3
+
+
+def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
+    """An experiment's run cut short (a kill, a larger budget asked for later) continues from its
+    checkpoint; a run that stopped at convergence is finished, whatever its budget."""
+    from dataclasses import replace
+
+    from merlin.config import TrainConfig
+    from merlin.experiment import _state, trained
+
+    path = tmp_path / "wide.h5"
+    write_grid(path, make_grid(np.ones((2, 3), bool), views=1, size=40, seed=0, name="wide"))
+    config = TrainConfig(data=[str(path)], steps=400, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
+                         hidden=32, max_steps=10, log_every=200, targets=[[1]], seed=0)
+    run = tmp_path / "run"
+    first = trained(run, config, "MERLIN", echo=lambda *_: None)
+    assert first["steps"] >= 400 and first["training_seconds"] > 0 and _state(run, config) == "finished"
+    longer = replace(config, steps=900)
+    assert _state(run, longer) == "stopped"
+    said = []
+    second = trained(run, longer, "MERLIN", echo=said.append)
+    assert "resuming MERLIN, seed 0" in said[0]
+    assert second["resumed_from_step"] == first["steps"] and second["steps"] >= 900
+    assert second["training_seconds"] > first["training_seconds"]  # both parts together
+    assert second["updates"] > first["updates"]
+    assert _state(run, replace(longer, lr=1e-3)) == "other"  # other options: trained afresh
+    # stopping at convergence: a converged run is done even though its budget was larger
+    summary = json.loads((run / "summary.json").read_text())
+    (run / "summary.json").write_text(json.dumps(summary | {"converged": {"step": 500, "episodes": 9}}))
+    stopping = replace(config, steps=10_000, stop_at_convergence=True)
+    (run / "config.json").write_text(json.dumps(stopping.to_dict()))
+    assert _state(run, stopping) == "finished"
+    assert _state(run, replace(stopping, stop_at_convergence=False)) == "other"

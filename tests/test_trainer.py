@@ -1,3 +1,4 @@
+import dataclasses
 import json
 from pathlib import Path
 
@@ -366,6 +367,8 @@ def test_bundled_configs_parse_and_paper_is_the_default_method():
     assert config.shaping == 0 and config.aux_actions == 0 and config.targets is None
     recipe = config_from_dict(read_config_file(root / "random-targets.toml"), "random-targets.toml")
     assert recipe.targets is None and recipe.max_steps == 200  # the paper's task
+    changed = {f.name for f in dataclasses.fields(TrainConfig) if getattr(recipe, f.name) != getattr(defaults, f.name)}
+    assert changed == {"image_size", "shaping", "aux_actions"}, "the recipe is the paper's method plus its two options"
 
 
 def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
