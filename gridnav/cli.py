@@ -556,6 +556,8 @@ def _experiment_base(data, more_data, config_file, options):
               help='Fixed target states per environment [default: a random target every episode, the paper\'s task].')
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
+@click.option("--stop-at-convergence", is_flag=True, default=None,
+              help="End each run when every environment has converged (--steps is then the most a run gets).")
 def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from merlin.ablation import run_ablation

@@ -150,13 +150,14 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     monkeypatch.setattr(ablation, "ROWS", (ablation.ROWS[4], ablation.ROWS[7]))
     out = tmp_path / "ablation"
     args = ["experiment", "ablation", "--data", *files, "--out", str(out), "--steps", "200", "--seeds", "2",
-            "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config", str(tmp_path / "c.json")]
+            "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config", str(tmp_path / "c.json"),
+            "--stop-at-convergence"]
     (tmp_path / "c.json").write_text(json.dumps({"workers": 1, "envs_per_worker": 2, "lr_schedule": "constant"}))
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "ablation.json").read_text())
     assert [row["model"] for row in table["rows"]] == ["Joint Expert", "Zhu2017 + RC"]
-    assert table["task"] == "random targets" and len(table["runs"]) == 4
+    assert table["task"] == "random targets" and len(table["runs"]) == 4 and table["base"]["stop_at_convergence"]
     joint, rc = table["rows"]
     assert joint["success_pct"]["n"] == 2 and joint["greedy_success_pct"]["ci95"] is not None
     assert joint["rc_accuracy_pct"] is None and rc["rc_accuracy_pct"] is not None
