@@ -142,7 +142,7 @@ def _tabulate(results, base: TrainConfig, episodes: int) -> dict:
             "converge_updates": mean_ci(c.get("updates") for c in converged),
             "steps": mean_ci(r["summary"]["steps"] for r in mine),
             "updates": mean_ci(r["summary"]["updates"] for r in mine),
-            "seconds": mean_ci(r["summary"]["seconds"] for r in mine),
+            "seconds": mean_ci(r["summary"].get("training_seconds") or r["summary"]["seconds"] for r in mine),
         })
     task = "random targets" if base.targets is None else "fixed targets"
     return {"files": list(base.data), "task": task, "episodes": episodes, "base": base.to_dict(), "rows": rows}

@@ -6,11 +6,12 @@ and MERLIN (on all). Each is evaluated on every environment, and so is a uniform
 policy ("Random walk", the reference a learnt policy must beat). The table gives, per model,
 the average episode length on each environment and overall, the average reach-goal %
 over the environments, SPL, collisions per episode, the room classifier's accuracy (MERLIN)
-and the convergence step; with several seeds, mean ± std over seeds. Written as
-``table.md``, ``table.csv`` and ``table.json`` (which also holds every run's summary and
-full per-environment evaluation), with the learning curves (rolling success, averaged over
-the environments a model trains on, against env steps) in ``curves.png``. Finished runs
-are kept under ``runs/`` and reused when the table is made again with the same options.
+and the convergence step and updates; with several seeds, mean ± 95% confidence interval
+over the seeds (Student's t). Written as ``table.md``, ``table.csv`` and ``table.json``
+(which also holds every run's summary and full per-environment evaluation), with the
+learning curves (rolling success, averaged over the environments a model trains on, against
+env steps) in ``curves.png``. Finished runs are kept under ``runs/`` and reused when the
+table is made again with the same options; stopped ones are resumed.
 
 With fixed ``targets`` (per environment), every model is evaluated on those targets, and an
 Expert_i trains on its own environment's targets, as in Zhu et al.'s per-scene targets.
@@ -122,19 +123,15 @@ def _state(run: Path, config: TrainConfig) -> str:
 
 
 def _tabulate(files, results) -> dict:
+    from .ablation import mean_ci as stat
+
     names = [r["evaluation"]["environments"][i]["env"] for r in results[:1] for i in range(len(files))]
     rows = []
     for label in dict.fromkeys(r["label"] for r in results):
         mine = [r for r in results if r["label"] == label]
 
-        def stat(values):
-            values = [v for v in values if v is not None]
-            if not values:
-                return None
-            return {"mean": float(np.mean(values)), "std": float(np.std(values)), "n": len(values)}
-
         envs = [stat([r["evaluation"]["environments"][i]["episode_length"] for r in mine]) for i in range(len(files))]
-        converged = [r["summary"]["converged"]["step"] if r["summary"] and r["summary"]["converged"] else None
+        converged = [r["summary"]["converged"] if r["summary"] and r["summary"]["converged"] else None
                      for r in mine]
         rows.append({
             "model": label,
@@ -144,7 +141,8 @@ def _tabulate(files, results) -> dict:
             "spl": stat([r["evaluation"]["overall"]["spl"] for r in mine]),
             "collisions": stat([r["evaluation"]["overall"]["collisions"] for r in mine]),
             "rc_accuracy_pct": stat([r["evaluation"]["overall"]["rc_accuracy_pct"] for r in mine]),
-            "converge_step": stat(converged),
+            "converge_step": stat([c and c["step"] for c in converged]),
+            "converge_updates": stat([c and c.get("updates") for c in converged]),
             "converged_runs": sum(c is not None for c in converged),
             "seeds": len(mine),
         })
@@ -152,10 +150,11 @@ def _tabulate(files, results) -> dict:
 
 
 def _text(value, digits=2) -> str:
+    """mean ± the half-width of its 95% confidence interval (the mean alone for one seed)."""
     if value is None:
         return "–"
-    if value["n"] > 1:
-        return f"{value['mean']:.{digits}f} ± {value['std']:.{digits}f}"
+    if value["ci95"] is not None:
+        return f"{value['mean']:.{digits}f} ± {value['ci95']:.{digits}f}"
     return f"{value['mean']:.{digits}f}"
 
 
@@ -163,7 +162,7 @@ def _write(out: Path, table: dict, results):
     names = table["environments"]
     header = ["model"] + [f"{n} ep. length" for n in names] + ["avg. ep. length", "reach goal %", "SPL",
                                                                "collisions / episode", "RC accuracy %",
-                                                               "converge step"]
+                                                               "converge step", "converge updates"]
     csv_rows = []
     for row in table["rows"]:
         converge = row["converge_step"]
@@ -173,11 +172,13 @@ def _write(out: Path, table: dict, results):
             converge_text = "–" if row["model"] == RANDOM else "not converged"
         cells = ([row["model"]] + [_text(row["episode_length"][n]) for n in names]
                  + [_text(row["overall_episode_length"]), _text(row["success_pct"], 1), _text(row["spl"], 3),
-                    _text(row["collisions"]), _text(row["rc_accuracy_pct"], 1), converge_text])
+                    _text(row["collisions"]), _text(row["rc_accuracy_pct"], 1), converge_text,
+                    _text(row["converge_updates"], 0)])
         csv_rows.append(dict(zip(header, cells)))
     steps = results[0]["summary"]["steps"] if results else 0
     seeds = table["rows"][0]["seeds"] if table["rows"] else 0
-    note = (f"Each model trained for {steps} env steps per run, {seeds} seed(s); evaluated on every environment "
+    note = (f"Each model trained for {steps} env steps per run, {seeds} seed(s), mean ± 95% confidence interval "
+            f"over the seeds (Student's t); evaluated on every environment "
             f"({results[0]['evaluation']['overall']['episodes'] if results else 0} episodes per model and seed, "
             f"sampled actions). Converge step: the first step at which every training environment's rolling "
             f"success over 100 episodes reached 99%. {RANDOM}: uniform random actions on the same starts and "
