@@ -16,6 +16,7 @@ import math
 import os
 import sys
 from pathlib import Path
+from typing import ClassVar
 
 import click
 
@@ -28,7 +29,25 @@ def _debug(ctx) -> bool:
 
 
 class GridnavGroup(click.Group):
-    """A click group that is gridnav's one error boundary (see the module docstring)."""
+    """A click group that is gridnav's one error boundary (see the module docstring), and
+    finds the trainer's commands in :mod:`merlin.cli` only when one is called or listed (so
+    the data toolkit never imports the trainer)."""
+
+    #: command name -> "module:attribute" of the commands that live in the trainer's package
+    LAZY: ClassVar[dict] = {"train": "merlin.cli:train", "evaluate": "merlin.cli:evaluate",
+                            "experiment": "merlin.cli:experiment", "plot-policy": "merlin.cli:plot_policy",
+                            "demo": "merlin.cli:demo"}
+
+    def list_commands(self, ctx):
+        return sorted([*super().list_commands(ctx), *self.LAZY])
+
+    def get_command(self, ctx, name):
+        if name in self.LAZY:
+            import importlib
+
+            module, attribute = self.LAZY[name].split(":")
+            return getattr(importlib.import_module(module), attribute)
+        return super().get_command(ctx, name)
 
     def invoke(self, ctx):
         from .outputs import handle_signals, hold_until_exit
@@ -36,7 +55,7 @@ class GridnavGroup(click.Group):
         with handle_signals():
             try:
                 return self._invoke(ctx)
-            except BaseException as error:  # noqa: B036 -- held, then re-raised unchanged
+            except BaseException as error:
                 hold_until_exit(error)
                 raise
 
@@ -80,7 +99,7 @@ def _invocation() -> dict:
             "gridnav": __version__}
 
 
-def _output_path(ctx, param, value):
+def output_path(ctx, param, value):
     """An output path: its folder must exist, and it must not be a folder itself."""
     if value is None:
         return value
@@ -179,9 +198,8 @@ def info(file, as_json):
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
 def validate(files):
     """Check grid files against schema v1; exit 1 if any problem is found."""
-    from .validate import validate as check
-
     from .errors import describe
+    from .validate import validate as check
 
     failed = 0
     for path in files:
@@ -202,7 +220,7 @@ def validate(files):
 
 @main.command()
 @click.argument("file", type=existing_file)
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
               help="The PNG to write.")
 @click.option("--cell-px", type=click.IntRange(4, 200),
               help="Size of a grid cell on the map, in pixels (default: fit the map in about 420 pixels).")
@@ -222,7 +240,7 @@ def preview(file, output, cell_px, rows, columns):
 @click.argument("file", type=existing_file)
 @click.option("--format", "fmt", type=click.Choice(["zhu2017"]), required=True,
               help="zhu2017: the scene dumps of Zhu et al. 2017 (see data/README.md).")
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)
 def export(file, fmt, output):
     """Write a grid file in another format."""
     from .zhu2017 import export_zhu
@@ -233,7 +251,7 @@ def export(file, fmt, output):
 
 @main.command("import-zhu", short_help="Read a Zhu et al. 2017 scene dump into a grid file.")
 @click.argument("file", type=existing_file)
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)
 @click.option("--env-name", help="Environment name (default: the file's stem).")
 @click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
               help="Grid step in metres (default: the smallest spacing of the locations).")
@@ -280,7 +298,7 @@ def _shard(ctx, param, value):
 
 @main.command("render-scene")
 @click.argument("scene", type=existing_file)
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
               help="The grid file to write (a part file with --shard).")
 @click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
               help="Grid step α in metres [default: the scene's gridnav_grid_step, else 0.5].")
@@ -316,7 +334,8 @@ def _shard(ctx, param, value):
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 def render_scene(scene, output, size, progress, **options):
     """Render a MuJoCo scene into a grid environment file of noisy grid viewpoints."""
-    from .render_scene import RenderConfig, render_scene as run
+    from .render_scene import RenderConfig
+    from .render_scene import render_scene as run
 
     config = RenderConfig(scene=str(scene), output=str(output), width=size[0], height=size[1], **options)
     run(config, progress=progress, echo=click.echo)
@@ -324,7 +343,7 @@ def render_scene(scene, output, size, progress, **options):
 
 @main.command()
 @click.argument("parts", nargs=-1, required=True, type=existing_file)
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)
 def merge(parts, output):
     """Merge the part files of `render-scene --shard` into one grid file."""
     from .render_scene import merge_parts
@@ -346,7 +365,7 @@ def _pair(ctx, param, value):
 
 @main.command("import-real")
 @click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=_output_path,
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
               help="The grid file to write; the coverage report goes beside it as NAME.coverage.json.")
 @click.option("--grid-step", required=True, type=FiniteRange(min=0, min_open=True),
               help="Grid step α in metres at which the photos were taken.")
@@ -379,250 +398,13 @@ def _pair(ctx, param, value):
               help="Refuse photographed cells spread over a larger grid (a pose typo would ask for gigabytes).")
 def import_real(folder, output, size, poses, calibration, blocked, occupancy, **options):
     """Import a folder of robot photos taken at grid positions into a grid file."""
-    from .real import ImportConfig, import_real as run
+    from .real import ImportConfig
+    from .real import import_real as run
 
     config = ImportConfig(folder=str(folder), output=str(output), width=size[0], height=size[1],
                           poses=poses and str(poses), calibration=calibration and str(calibration),
                           blocked=blocked and str(blocked), occupancy=occupancy and str(occupancy), **options)
     run(config, echo=click.echo)
-
-
-def _targets(value):
-    """'0,5,9;*;3' -> [[0, 5, 9], None, [3]]."""
-    if value is None:
-        return None
-    lists = []
-    for part in value.split(";"):
-        part = part.strip()
-        try:
-            lists.append(None if part in ("", "*") else [int(v) for v in part.split(",")])
-        except ValueError:
-            raise click.BadParameter(f"expected state numbers such as '0,5,9;3', got {value!r}") from None
-    return lists
-
-
-@main.command(context_settings={"ignore_unknown_options": False})
-@click.argument("more_data", nargs=-1, type=click.Path(path_type=Path), metavar="[FILES]...")
-@click.option("--data", multiple=True, type=click.Path(path_type=Path),
-              help="Grid files, one environment each: --data A.h5 B.h5 ... (or --data repeated).")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder to create.")
-@click.option("--resume", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="Continue the run in this folder from its last checkpoint.")
-@click.option("--config", "config_file", type=existing_file, help="Options from a TOML, YAML or JSON file.")
-@click.option("--model", type=click.Choice(["merlin", "zhu2017"]), help="[default: merlin]")
-@click.option("--steps", type=click.IntRange(1), help="Environment steps, all workers together [default: 100000].")
-@click.option("--workers", type=click.IntRange(1, 64), help="A3C worker processes [default: 2].")
-@click.option("--envs-per-worker", type=click.IntRange(1, 256), help="Episodes a worker steps in lockstep; 1 is classic A3C [default: 16].")
-@click.option("--seed", type=SEED, help="[default: 0]")
-@click.option("--image-size", type=click.IntRange(36, 512), help="Input size of the views [default: 64].")
-@click.option("--max-steps", type=click.IntRange(1), help="Episode step limit t_lm [default: 200].")
-@click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
-@click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
-@click.option("--lr-schedule", type=click.Choice(["linear", "constant"]),
-              help="constant: independent of the budget; linear: decayed to 0 over --steps [default: constant].")
-@click.option("--loss-reduction", type=click.Choice(["sum", "mean"]),
-              help="The loss over a rollout batch's samples [default: sum].")
-@click.option("--grad-clip", type=FiniteRange(min=0, min_open=True), help="Gradient-norm clip [default: 40].")
-@click.option("--rmsprop-eps", type=FiniteRange(min=0, min_open=True), help="RMSprop's eps [default: 0.1].")
-@click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
-@click.option("--shaping", type=FiniteRange(min=0),
-              help="Potential-based reward shaping from the shortest path, w·(d(s) − γ·d(s')); 0: the paper's "
-                   "reward [default: 0].")
-@click.option("--aux-actions", type=FiniteRange(min=0),
-              help="Weight of an auxiliary next-best-action loss; 0: none, as in the paper [default: 0].")
-@click.option("--experts", type=click.IntRange(0), help="MERLIN experts, 0 for one per environment [default: 0].")
-@click.option("--room-loss", type=click.Choice(["paper", "cross_entropy"]), help="[default: paper]")
-@click.option("--zhu-heads", type=click.Choice(["shared", "per-env"]), help="zhu2017 heads [default: shared].")
-@click.option("--targets", callback=lambda ctx, param, value: _targets(value),
-              help='Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any).')
-@click.option("--stop-at-convergence", is_flag=True, default=None, help="End when every environment has converged.")
-@click.option("--log-every", type=click.IntRange(1), help="Steps between metrics rows and checkpoints [default: 2000].")
-@click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
-def train(more_data, data, out, resume, config_file, progress, **options):
-    """Train MERLIN or the Zhu et al. 2017 baseline with multi-process A3C."""
-    from merlin.config import config_from_dict, read_config_file
-    from merlin.trainer import resolve_resume, train as run
-
-    overrides = {k: v for k, v in options.items() if v is not None}
-    files = [str(p.absolute()) for p in (*data, *more_data)]  # absolute: the run is evaluated from anywhere
-    if files:
-        overrides["data"] = files
-    if resume:
-        if out and out != resume:
-            raise click.UsageError("--resume continues a run in its own folder; leave out --out")
-        config = resolve_resume(resume, overrides)
-        out = resume
-    else:
-        if out is None:
-            raise click.UsageError("pass --out RUN/ (a new run folder), or --resume RUN/")
-        values = read_config_file(config_file) if config_file else {}
-        values.update(overrides)
-        config = config_from_dict(values, str(config_file or "the command line"))
-    run(config, out, resume=bool(resume), progress=progress, echo=click.echo)
-
-
-@main.command()
-@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                metavar="[FILES]...")
-@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Grid files in the training order [default: the run's training files].")
-@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
-@click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
-@click.option("--seed", default=0, show_default=True, type=SEED)
-@click.option("--max-steps", type=click.IntRange(1), help="Episode step limit [default: the run's].")
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
-              help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
-def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
-    """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
-    from merlin.evaluate import evaluate as measure, markdown_table, write_report
-
-    from .outputs import refuse_inputs
-
-    out = out or run / "evaluation"
-    for suffix in (".json", ".md"):
-        refuse_inputs(Path(out).with_suffix(suffix), [*data, *more_data, run / "checkpoint.pt"], "--out")
-    report = measure(run, [str(p) for p in (*data, *more_data)] or None, episodes=episodes, greedy=greedy,
-                     seed=seed, max_steps=max_steps)
-    write_report(report, out)
-    click.echo(markdown_table(report))
-    click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
-
-
-@main.group()
-def experiment():
-    """The paper's experiments on grid files."""
-
-
-@experiment.command("table")
-@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                metavar="[FILES]...")
-@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Grid files, one environment each: --data A.h5 B.h5 ...")
-@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
-@click.option("--config", "config_file", type=existing_file, help="Training options from a TOML, YAML or JSON file.")
-@click.option("--steps", type=click.IntRange(1), help="Env steps per model and seed [default: the trainer's, 100000].")
-@click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
-@click.option("--seed", type=SEED, help="First seed [default: 0].")
-@click.option("--workers", type=click.IntRange(1, 64), help="A3C workers per run [default: 2].")
-@click.option("--envs-per-worker", type=click.IntRange(1, 256))
-@click.option("--image-size", type=click.IntRange(36, 512))
-@click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
-@click.option("--t-max", type=click.IntRange(1), help="n-step return length [default: 5].")
-@click.option("--lr", type=FiniteRange(min=0, min_open=True), help="Learning rate [default: 7e-4].")
-@click.option("--lr-schedule", type=click.Choice(["linear", "constant"]), help="[default: constant]")
-@click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), help="[default: rmsprop]")
-@click.option("--targets", callback=lambda ctx, param, value: _targets(value),
-              help='Fixed target states per environment, in training and evaluation, e.g. "0,5;3;*".')
-@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
-              help="Evaluation episodes per model and seed, split over the environments.")
-def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):
-    """Train Expert_1..n, the Joint Expert and MERLIN, evaluate each everywhere, tabulate."""
-    from merlin.experiment import run_table
-
-    files, base = _experiment_base(data, more_data, config_file, options)
-    run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
-
-
-def _experiment_base(data, more_data, config_file, options):
-    """(files, base TrainConfig) of an experiment: the config file, then the options given."""
-    from merlin.config import config_from_dict, read_config_file
-
-    files = [str(p) for p in (*data, *more_data)]
-    if len(files) < 2:
-        raise click.UsageError("pass at least two grid files: --data A.h5 B.h5 ...")
-    values = read_config_file(config_file) if config_file else {}
-    values.update({k: v for k, v in options.items() if v is not None})
-    values["data"] = files
-    base = config_from_dict(values, str(config_file or "the command line"))
-    base.check()
-    return files, base
-
-
-@experiment.command("ablation")
-@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                metavar="[FILES]...")
-@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Grid files, one environment each: --data A.h5 B.h5 ...")
-@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
-@click.option("--config", "config_file", type=existing_file,
-              help="Training options of every row, from a TOML, YAML or JSON file.")
-@click.option("--steps", type=click.IntRange(1), help="Env steps per row and seed [default: the trainer's, 100000].")
-@click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
-@click.option("--seed", type=SEED, help="First seed [default: 0].")
-@click.option("--image-size", type=click.IntRange(36, 512))
-@click.option("--max-steps", type=click.IntRange(1), help="t_lm, in training and evaluation [default: 200].")
-@click.option("--targets", callback=lambda ctx, param, value: _targets(value),
-              help='Fixed target states per environment [default: a random target every episode, the paper\'s task].')
-@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
-              help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
-@click.option("--stop-at-convergence", is_flag=True, default=None,
-              help="End each run when every environment has converged (--steps is then the most a run gets).")
-def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):
-    """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
-    from merlin.ablation import run_ablation
-
-    files, base = _experiment_base(data, more_data, config_file, options)
-    run_ablation(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
-
-
-@experiment.command("noise")
-@click.argument("scenes", nargs=-1, required=True, type=existing_file)
-@click.option("--merlin", "merlin_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="A MERLIN run trained on these scenes, in this order.")
-@click.option("--joint", "joint_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="A Joint Expert (zhu2017) run trained on these scenes, in this order.")
-@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
-@click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True,
-              help="Noise ratios ρ (fractions of the grid step), comma-separated.")
-@click.option("--samples", default=50, show_default=True, type=click.IntRange(2), help="Views per state.")
-@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
-@click.option("--max-steps", type=click.IntRange(1), help="A tighter time limit [default: the runs'].")
-@click.option("--size", default=64, show_default=True, type=click.IntRange(8, 1024), help="Render size (square).")
-@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Rendering processes.")
-@click.option("--seed", default=0, show_default=True, type=SEED)
-def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episodes, max_steps, size, workers, seed):
-    """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4)."""
-    from merlin.experiment import run_noise
-
-    runs = {label: run for label, run in (("MERLIN", merlin_run), ("Joint Expert", joint_run)) if run}
-    if not runs:
-        raise click.UsageError("pass --merlin RUN and/or --joint RUN (runs trained on the scenes, in order)")
-    try:
-        levels = [float(v) for v in ratios.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"expected numbers such as 0,0.5,1, got {ratios!r}", param_hint="--ratios") from None
-    run_noise(list(scenes), runs, out, ratios=levels, samples=samples, episodes=episodes, max_steps=max_steps,
-              size=size, workers=workers, seed=seed, echo=click.echo)
-    click.echo(f"wrote {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
-
-
-@main.command("plot-policy")
-@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.option("--data", required=True, type=existing_file, help="The grid file to draw.")
-@click.option("--target", required=True, type=click.IntRange(0), help="The target state.")
-@click.option("-o", "--output", type=click.Path(path_type=Path), callback=_output_path,
-              help="The PNG [default: RUN/policy_<target>.png].")
-@click.option("--start", type=click.IntRange(0), help="Start of the example episode [default: farthest state].")
-@click.option("--greedy", is_flag=True, help="Take the most likely action in the example episode.")
-@click.option("--video", type=click.Path(path_type=Path), callback=_output_path,
-              help="Also write the episode as an MP4: current view | target view | map.")
-@click.option("--env-index", type=click.IntRange(0), help="Room label of the file [default: its training position].")
-@click.option("--seed", default=0, show_default=True, type=SEED)
-def plot_policy(run, data, target, output, start, greedy, video, env_index, seed):
-    """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
-    from merlin.plot_policy import policy_map, write_outputs
-
-    from .outputs import refuse_inputs
-
-    output = output or run / f"policy_{target}.png"
-    refuse_inputs(output, [data, run / "checkpoint.pt"])
-    refuse_inputs(video, [data, run / "checkpoint.pt", output], "--video")
-    image, states, frames, reached = policy_map(run, data, target, start=start, greedy=greedy, seed=seed,
-                                                env_index=env_index)
-    write_outputs(image, frames, output, video)
-    click.echo(f"wrote {output}" + (f" and {video}" if video else "") + f": episode of {len(states) - 1} actions, "
-               + ("reached the target" if reached else "did not reach the target"))
 
 
 @main.command()
@@ -639,34 +421,6 @@ def data(out, scenes, size, samples, workers, seed):
 
     render_bundled(out, scenes or PAPER_SCENES, size=size, samples=samples, workers=workers, seed=seed,
                    echo=click.echo)
-
-
-@main.command()
-@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
-              show_default=True, help="Folder for the run (OUT/merlin, replaced each time) and the preview.")
-@click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
-              show_default=True, help="Folder of the rendered scenes (reused when up to date).")
-@click.option("--quick", is_flag=True, help="A smoke test of a minute or two: 150,000 steps, 3 views per state, 200 episodes.")
-@click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
-@click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,000,000; 150,000 with --quick].")
-@click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
-@click.option("--size", type=click.IntRange(8, 1024), help="Render size [default: 64].")
-@click.option("--image-size", type=click.IntRange(36, 512), help="Model input size [default: 48].")
-@click.option("--targets", type=click.Choice(["central", "random"]),
-              help="One fixed target per room, its most central state, or any state [default: central].")
-@click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000; 200 with --quick].")
-@click.option("--workers", type=click.IntRange(1, 64), help="Processes [default: 2].")
-@click.option("--seed", type=SEED, help="[default: 0]")
-def demo(out, data_dir, quick, scenes, **options):
-    """The main job on bundled defaults: render the paper's four rooms, train MERLIN, evaluate."""
-    from .demo import DemoConfig, run_demo
-
-    changes = {k: v for k, v in options.items() if v is not None}
-    changes.update(out=out, data=data_dir)
-    if scenes:
-        changes["scenes"] = list(scenes)
-    config = DemoConfig.quick(**changes) if quick else DemoConfig(**changes)
-    run_demo(config, echo=click.echo)
 
 
 if __name__ == "__main__":

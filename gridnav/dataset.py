@@ -23,8 +23,16 @@ import numpy as np
 from . import __version__
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
-from .outputs import (atomic_output, check_free_space, check_output, deferred_signals,  # noqa: F401 (public)
-                      discard, mark_hdf5_unclosed, partial_path, publish)
+from .outputs import (  # noqa: F401 (public)
+    atomic_output,
+    check_free_space,
+    check_output,
+    deferred_signals,
+    discard,
+    mark_hdf5_unclosed,
+    partial_path,
+    publish,
+)
 from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES, distance_dtype
 
 #: Filters of the image datasets by name. The default, none, was chosen with
@@ -156,7 +164,8 @@ class GridWriter:
         _check_metadata(self.path, source, grid_step_m, camera, noise, n, num_views)
         _check_graph(self.path, cell, rotation, next_state, pose)
         if compression not in IMAGE_COMPRESSION:
-            raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, got {compression!r}")
+            raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, "
+                               f"got {compression!r}")
         self._image_filters = IMAGE_COMPRESSION[compression]
         self.num_states, self.num_views = n, int(num_views)
         self.image_shape = (int(camera.height), int(camera.width))
@@ -421,7 +430,7 @@ class GridFile:
         self.pose = f["states/pose"][()]
         self.next_state = f["graph/next_state"][()]
         self.rgb = f["observations/rgb"]
-        self.depth = f["observations/depth"] if "observations/depth" in f else None
+        self.depth = f.get("observations/depth", None)
         self.shortest_path = f["graph/shortest_path"]
         self.occupancy = None
         if "map/occupancy" in f:

@@ -9,8 +9,9 @@ Spaces
 Episodes
     ``reset`` picks an environment (uniformly, or ``options={"env_index": i}``), a target
     state (uniformly, from ``targets``, or ``options["target"]``) and a start state with a
-    finite shortest path of at least one action to it (or ``options["start"]``). The episode *terminates* when the agent reaches the target
-    state (cell and rotation) and is *truncated* after ``max_steps`` (t_lm) actions.
+    finite shortest path of at least one action to it (or ``options["start"]``). The episode
+    *terminates* when the agent reaches the target state (cell and rotation) and is
+    *truncated* after ``max_steps`` (t_lm) actions.
 
 Reward, as in the paper: R = −p_stp·l − p_cr·n_cr + r_ter − p_ter, paid per step: −p_stp on
 every step, −p_cr more on a blocked move (the agent stays), +r_ter on arrival, −p_ter on
@@ -25,6 +26,7 @@ is an array lookup.
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import gymnasium
 import numpy as np
@@ -132,7 +134,7 @@ class GridNavEnv(gymnasium.Env):
     (the trainer loads them once and shares them between its worker processes)
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, paths=None, *, image_size: int = 64, max_steps: int = 200, rewards: Rewards = Rewards(),
                  targets=None, environments=None):

@@ -54,11 +54,35 @@ def read_text(path, what: str) -> str:
         raise GridnavError(f"{path}: cannot read the {what} ({os_problem(error)})") from None
 
 
+#: A module gridnav imports only where a command needs it -> (what it is, the extra that installs it).
+EXTRAS = {
+    "mujoco": ("MuJoCo", "render"), "simplejpeg": ("simplejpeg (strict JPEG decoding)", "real"),
+    "torch": ("PyTorch", "train"), "matplotlib": ("matplotlib", "train"),
+    "tensorboard": ("TensorBoard", "tensorboard"), "trimesh": ("trimesh", "scenes"),
+}
+
+
+def missing_extra(error: BaseException) -> str | None:
+    """What to install for a ModuleNotFoundError of an optional dependency (None for others)."""
+    if not isinstance(error, ModuleNotFoundError) or not error.name:
+        return None
+    known = EXTRAS.get(error.name.split(".")[0])
+    if known is None:
+        return None
+    what, extra = known
+    return (f"this command needs {what}, which is not installed: pip install 'gridnav[{extra}]' "
+            f"(or 'gridnav[all]' for every command)")
+
+
 def describe(error: BaseException) -> str:
     """One line for an exception gridnav did not foresee: the file when known, the problem,
-    and the fix for the common ones (a full disk, a read-only folder, a locked file)."""
+    and the fix for the common ones (a full disk, a read-only folder, a locked file, a
+    missing optional dependency)."""
     import re
 
+    extra = missing_extra(error)
+    if extra:
+        return extra
     text = " ".join(str(error).split())
     if isinstance(error, OSError):
         name = error.filename

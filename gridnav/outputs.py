@@ -22,10 +22,10 @@ import shutil
 import signal
 import sys
 import threading
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
-from .errors import GridnavError, os_problem  # noqa: F401 (os_problem: re-exported)
+from .errors import GridnavError, os_problem
 
 PARTIAL = re.compile(r"\.(?P<name>.+)\.partial-(?P<pid>\d+)")
 
@@ -174,10 +174,8 @@ def discard(tmp: Path):
     """Remove a temporary: truncate it first, so that its space is freed even while a handle
     (HDF5's, being closed after a failed write) still holds it, then unlink it."""
     tmp = Path(tmp)
-    try:
+    with suppress(OSError):
         os.truncate(tmp, 0)
-    except OSError:
-        pass
     tmp.unlink(missing_ok=True)
 
 

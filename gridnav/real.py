@@ -209,7 +209,7 @@ def _pattern_shots(folder, config, report) -> list[Shot]:
     regex = compile_pattern(config.pattern)
     by_path = "/" in config.pattern
     shots = []
-    for order, path in enumerate(_images(folder)):
+    for _order, path in enumerate(_images(folder)):
         name = path.relative_to(folder).as_posix()
         match = regex.match(name if by_path else path.name)
         if not match:
@@ -324,7 +324,8 @@ def _info_shots(folder, config, report) -> list[Shot]:
         error_m = error_deg = 0.0
         if config.grid_step:
             ox, oy = config.origin
-            error_m = math.hypot(pose[0] - (ox + cell[0] * config.grid_step), pose[1] - (oy + cell[1] * config.grid_step))
+            error_m = math.hypot(pose[0] - (ox + cell[0] * config.grid_step),
+                                 pose[1] - (oy + cell[1] * config.grid_step))
             error_deg = abs((math.degrees(pose[2]) - rotation * 90.0 + 180.0) % 360.0 - 180.0)
         shots.append(Shot(path, path.relative_to(folder).as_posix(), cell, rotation, pose, error_m, error_deg,
                           order=index))
@@ -744,7 +745,7 @@ def _write_report(output, report, config, layout, graph, missing, kept, shots_pe
 
     result = {
         "folder": str(config.folder), "output": str(output), "layout": layout,
-        "cells": 0 if graph is None else int(len(np.unique(graph.cell, axis=0))),
+        "cells": 0 if graph is None else len(np.unique(graph.cell, axis=0)),
         "states": 0 if graph is None else graph.num_states,
         "photos_accepted": len(kept), "photos_used": len(used), "photos_rejected": len(report.rejected),
         "shots_per_state": {str(k): v for k, v in sorted(Counter(shots_per_state).items())},

@@ -131,7 +131,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
         "scene_file": str(scene), "scene_sha256": file_sha256(scene), "mujoco": mujoco.__version__,
         "gl_backend": backend, "grid_step_m": step, "grid_origin": list(found.origin),
         "floor_geom": found.floor_geom, "free_cells": int(found.free.sum()),
-        "blocked_moves": int(len(found.blocked)), "cells_not_connected": graph.dropped_cells,
+        "blocked_moves": len(found.blocked), "cells_not_connected": graph.dropped_cells,
         "camera_height_m": height, "shadow_size": SHADOW_SIZE if config.shadows else 0,
         "mujoco_warnings": sorted(set(MUJOCO_WARNINGS)),
     }
@@ -231,9 +231,8 @@ def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int,
             render.renderer.close()
         return
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     import os
+    from concurrent.futures import ProcessPoolExecutor
 
     # spawned workers: each creates its own GL context; a bounded window keeps memory flat
     context = multiprocessing.get_context("spawn")
@@ -261,9 +260,8 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     from tqdm import tqdm
 
     from .dataset import Camera, Noise
-    from .render import select_gl
-
     from .outputs import check_output, refuse_inputs
+    from .render import select_gl
 
     config.check()
     refuse_inputs(config.output, [config.scene])
@@ -422,7 +420,8 @@ def merge_parts(parts, output, echo=print) -> dict:
         covered = 0
         for start, stop, path in ranges:
             if start != covered:
-                what = f"states {covered}..{start - 1} are missing" if start > covered else f"{path} overlaps another part"
+                what = (f"states {covered}..{start - 1} are missing" if start > covered
+                        else f"{path} overlaps another part")
                 raise GridnavError(f"{output}: the parts do not cover every state once: {what}")
             covered = stop
         if covered != n:
@@ -433,9 +432,11 @@ def merge_parts(parts, output, echo=print) -> dict:
             camera = Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"])
             provenance = dict(header["provenance"], merged_from=[str(p) for _, _, p in ranges])
             noise = Noise(**header["noise"])
-            samples, depth, env_name, step = header["samples"], header["depth"], header["env_name"], header["grid_step_m"]
+            samples, depth = header["samples"], header["depth"]
+            env_name, step = header["env_name"], header["grid_step_m"]
         except (KeyError, TypeError, ValueError) as error:
-            raise GridnavError(f"{first_path}: the part file's header is incomplete ({error!r}); render it again") from None
+            raise GridnavError(f"{first_path}: the part file's header is incomplete ({error!r}); "
+                               f"render it again") from None
         by_path = {path: f for path, f in opened}
         with GridWriter(output, env_name=env_name, source="sim", grid_step_m=step,
                         cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],

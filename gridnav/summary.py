@@ -21,7 +21,7 @@ def summary(path) -> dict:
             "schema_version": grid.schema_version,
             "created_with": grid.created_with,
             "states": grid.num_states,
-            "cells": int(len(np.unique(grid.cell, axis=0))),
+            "cells": len(np.unique(grid.cell, axis=0)),
             "views_per_state": grid.num_views,
             "valid_views": int(valid.sum()),
             "image_width": grid.image_size[1],

@@ -17,9 +17,24 @@ import h5py
 import numpy as np
 
 from .grid import iter_shortest_paths
-from .schema import (ACTION_NAMES, BACKWARD, CAMERA_ATTRS, DATASETS, FORWARD, HEADINGS, NOISE_ATTRS,
-                     NOISE_MODELS, NUM_ROTATIONS, ROOT_ATTRS, SCHEMA, SCHEMA_MAJOR, SOURCES, TURN_LEFT,
-                     TURN_RIGHT, parse_version)
+from .schema import (
+    ACTION_NAMES,
+    BACKWARD,
+    CAMERA_ATTRS,
+    DATASETS,
+    FORWARD,
+    HEADINGS,
+    NOISE_ATTRS,
+    NOISE_MODELS,
+    NUM_ROTATIONS,
+    ROOT_ATTRS,
+    SCHEMA,
+    SCHEMA_MAJOR,
+    SOURCES,
+    TURN_LEFT,
+    TURN_RIGHT,
+    parse_version,
+)
 
 #: Tolerances of the nominal-pose check: float32 positions, yaw in radians.
 POSITION_TOLERANCE_M = 1e-3
@@ -278,7 +293,6 @@ def content_problems(f: h5py.File) -> list[str]:
     rotation = f["states/rotation"][()]
     pose = f["states/pose"][()]
     nxt = f["graph/next_state"][()]
-    n = len(cell)
     problems = index_problems(cell, rotation, nxt)
     if problems:
         return problems  # the checks below index with these values

@@ -13,8 +13,8 @@ import numpy as np
 
 from .dataset import Camera, GridFile, GridWriter, atomic_output, file_sha256, read_rows
 from .errors import GridnavError
-from .outputs import refuse_inputs
 from .grid import iter_shortest_paths
+from .outputs import refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
 from .validate import open_problems, storage_problems
 
@@ -169,7 +169,7 @@ def _rotation_index(source, degrees, cell, next_state):
         delta = np.concatenate(delta)
         if not len(delta):
             continue
-        heading = np.flatnonzero((HEADINGS == np.round(delta.mean(axis=0))).all(axis=1))
+        heading = np.flatnonzero((np.round(delta.mean(axis=0)) == HEADINGS).all(axis=1))
         if len(heading) != 1 or not (delta == HEADINGS[heading[0]]).all():
             raise GridnavError(f"{source}: forward moves at rotation {value:g} do not all go one cell the same way")
         index[value] = int(heading[0])

@@ -15,7 +15,6 @@ finished runs are kept under ``runs/`` and reused, so a table can be completed o
 invocations (``--seeds 1``, then ``--seeds 3`` trains only the new seeds).
 """
 
-import json
 import math
 from dataclasses import fields, replace
 from pathlib import Path

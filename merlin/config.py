@@ -72,8 +72,8 @@ class TrainConfig:
     p_cr: float = 0.1
     r_ter: float = 10.0
     p_ter: float = 1.0
-    shaping: float = 0.0               # potential-based shaping w·(d(s) − γ·d(s')), d the shortest path to the target; 0: the paper's reward
-    aux_actions: float = 0.0           # weight of the auxiliary next-best-action loss (an extra head); 0: none, as in the paper
+    shaping: float = 0.0               # potential-based shaping w·(d(s) − γ·d(s')), d: shortest path; 0: the paper's
+    aux_actions: float = 0.0           # weight of the auxiliary next-best-action loss (its own head); 0: none
     targets: list | None = None        # per environment, a list of target states (or null)
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this

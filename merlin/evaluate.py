@@ -105,7 +105,7 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
             outcomes, rc_right, rc_steps = [], 0, 0
             observations, codes = {}, {}  # per busy slot: its observation, its target's code
 
-            def begin(j):
+            def begin(j, e=e, episode_seeds=episode_seeds, observations=observations, codes=codes):
                 obs, _ = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
                 observations[j] = obs
                 codes[j] = model.encode_target(images(obs["target"][None]))[0]

@@ -9,6 +9,7 @@ Optionally the episode is written as an MP4 video, frame by frame: current view 
 view | map with the agent.
 """
 
+import itertools
 from pathlib import Path
 
 import cv2
@@ -58,8 +59,9 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     # policies of every state toward the target (view 0 as the current view)
     with torch.no_grad():
         code = model.encode_target(images(grid.views[target, 0][None]))
-        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]), env_index=room.expand(len(grid.views[s:s + 64])),
-                                         target_code=code)["policy"] for s in range(0, n, 64)]).numpy()
+        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]), target_code=code,
+                                         env_index=room.expand(len(grid.views[s:s + 64])))["policy"]
+                                   for s in range(0, n, 64)]).numpy()
     move = (probabilities[:, FORWARD, None] - probabilities[:, BACKWARD, None]) * HEADINGS[rotation]
     for c in np.unique(cell, axis=0):
         states = np.flatnonzero((cell == c).all(axis=1))
@@ -93,7 +95,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
                 frames.append((obs["current"], obs["target"]))
                 break
     points = [centre(cell[s]) for s in states]
-    for a, b in zip(points, points[1:]):
+    for a, b in itertools.pairwise(points):
         cv2.line(image, a, b, PATH, max(2, px // 10), cv2.LINE_AA)
     cv2.circle(image, points[0], max(3, px // 6), PATH, -1)
     outcome = "reached" if terminated else "not reached"
@@ -102,7 +104,8 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     canvas = np.full((image.shape[0] + 30, max(image.shape[1], 560), 3), 255, np.uint8)
     canvas[30:, :image.shape[1]] = image
     cv2.putText(canvas, legend, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (30, 30, 30), 1, cv2.LINE_AA)
-    video = [_frame(current, target_view, image, centre(cell[s]), px) for (current, target_view), s in zip(frames, states)]
+    video = [_frame(current, target_view, image, centre(cell[s]), px)
+             for (current, target_view), s in zip(frames, states)]
     return canvas, states, video, bool(terminated)
 
 

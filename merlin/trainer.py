@@ -12,6 +12,7 @@ convergence: the first step at which every environment's success rate over its l
 ``window`` episodes is at least ``converged_at``.
 """
 
+import contextlib
 import csv
 import json
 import math
@@ -377,14 +378,15 @@ class _Tracker:
             loss = self.losses[e]
             samples = loss.get("samples", 0)
 
-            def mean(key):  # per sample, over the interval; NaN where nothing was learnt on it
+            def mean(key, loss=loss, samples=samples):  # per sample, over the interval; NaN where nothing was learnt
                 return loss.get(key, 0.0) / samples if samples else float("nan")
 
             rows.append({"step": step, "updates": updates, "env": e, "env_name": name, "episodes": self.episodes[e],
                          "rolling_success": round(self.success(e), 4), "rolling_length": round(self.length(e), 2),
                          "rc_accuracy": mean("rc_correct"), "policy_loss": mean("policy_loss"),
                          "value_loss": mean("value_loss"), "entropy": mean("entropy"), "rc_loss": mean("rc_loss"),
-                         "action_loss": mean("action_loss"), "lr": loss.get("lr", float("nan")), "steps_per_s": round(rate, 1)})
+                         "action_loss": mean("action_loss"), "lr": loss.get("lr", float("nan")),
+                         "steps_per_s": round(rate, 1)})
         self.losses = [dict() for _ in self.names]
         return rows
 
@@ -499,10 +501,8 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
             for name in (".lock", "config.json", "metrics.csv"):
                 (run / name).unlink(missing_ok=True)
             shutil.rmtree(run / "tensorboard", ignore_errors=True)
-            try:
+            with contextlib.suppress(OSError):
                 run.rmdir()
-            except OSError:
-                pass
         raise
 
 
@@ -615,12 +615,12 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     updates = context.Value("q", start_updates)  # optimiser steps, all workers together
     stop = context.Event()
     queue = context.Queue()
-    processes = [context.Process(target=_worker, args=(rank, config.to_dict(), payload, model, optimizer, counter, updates,
-                                                       stop, queue), daemon=True)
+    processes = [context.Process(target=_worker, daemon=True, args=(rank, config.to_dict(), payload, model, optimizer,
+                                                                    counter, updates, stop, queue))
                  for rank in range(config.workers)]
     metrics_path = run / "metrics.csv"
     new_metrics = not metrics_path.exists() or not resume
-    metrics = open(metrics_path, "w" if new_metrics else "a", newline="")
+    metrics = open(metrics_path, "w" if new_metrics else "a", newline="")  # noqa: SIM115 -- closed after the loop
     writer = csv.DictWriter(metrics, fieldnames=METRICS_COLUMNS)
     if new_metrics:
         writer.writeheader()
@@ -637,7 +637,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                 kind, env, data = queue.get(timeout=1.0)
             except Exception:  # queue.Empty: check that the workers live
                 if not any(p.is_alive() for p in processes):
-                    raise GridnavError("the training workers stopped unexpectedly (see the messages above)")
+                    raise GridnavError("the training workers stopped unexpectedly (see the messages above)") from None
                 continue
             if first_seen is None:
                 first_seen = (time.perf_counter(), counter.value)
@@ -686,8 +686,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                "rolling_length": [round(tracker.length(e), 2) for e in range(len(names))],
                "converged": tracker.converged, "seconds": round(seconds, 1), "training_seconds": training_seconds,
                "steps_per_s": round(rate, 1),
-               "steps_per_s_after_startup": round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1)
-               if first_seen else None,
+               "steps_per_s_after_startup": None if first_seen is None else
+               round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1),
                "workers": config.workers, "resumed_from_step": start_step if resume else None}
     with atomic_output(run / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))

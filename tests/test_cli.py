@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import h5py
@@ -11,7 +12,8 @@ from click.testing import CliRunner
 from gridnav.cli import main
 
 COMMANDS = ["info", "validate", "preview", "export", "import-zhu", "render-scene", "merge", "import-real", "train",
-            "evaluate", "plot-policy", "demo", "data", "experiment"]
+            "evaluate", "plot-policy", "demo", "data", "experiment", "experiment table", "experiment ablation",
+            "experiment noise"]
 
 
 def run(*args):
@@ -20,7 +22,7 @@ def run(*args):
 
 @pytest.mark.parametrize("command", [None] + COMMANDS)
 def test_help(command):
-    result = run(*([command] if command else []), "--help")
+    result = run(*(command.split() if command else []), "--help")
     assert result.exit_code == 0, result.output
     assert "Usage:" in result.output
 
@@ -31,6 +33,29 @@ def test_help_does_not_import_heavy_modules():
             "print(','.join(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_the_data_toolkit_imports_neither_the_trainer_nor_torch_nor_mujoco():
+    code = ("import sys, gridnav.dataset, gridnav.validate, gridnav.env, gridnav.preview, gridnav.zhu2017\n"
+            "import gridnav.cli\n"
+            "print(','.join(m for m in ('torch', 'mujoco', 'merlin', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize(("module", "args", "extra"), [
+    ("torch", ["train", "--data", "x.h5", "--out", "r"], "train"),
+    ("torch", ["evaluate", "."], "train"),
+    ("mujoco", ["render-scene", "scene.xml", "-o", "o.h5"], "render"),
+])
+def test_a_command_whose_extra_is_missing_says_which_to_install(tmp_path, module, args, extra):
+    (tmp_path / "scene.xml").write_text("<mujoco/>")
+    (tmp_path / "x.h5").write_bytes(b"")
+    code = f"import sys; sys.modules[{module!r}] = None\nfrom gridnav.cli import console; console()"
+    out = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 1, out.stderr
+    assert out.stderr.strip().splitlines() == [out.stderr.strip()], out.stderr  # one line, no traceback
+    assert f"pip install 'gridnav[{extra}]'" in out.stderr
 
 
 def test_info(grid_file):
@@ -52,7 +77,7 @@ def test_validate_exit_codes(grid_file, tmp_path):
         f.attrs["source"] = "film"
     result = run("validate", grid_file, broken)
     assert result.exit_code == 1
-    lines = [l for l in result.output.splitlines() if l.startswith(str(broken))]
+    lines = [line for line in result.output.splitlines() if line.startswith(str(broken))]
     assert len(lines) == 1 and "source is 'film'" in lines[0]
     assert f"{grid_file}: valid" in result.output
 
@@ -125,9 +150,23 @@ def test_output_path_errors(grid_file, tmp_path):
     assert result.exit_code == 2 and "is a folder" in result.output
 
 
+@pytest.mark.slow
 def test_console_script_exit_status(grid_file, tmp_path):
     text = tmp_path / "x.h5"
     text.write_text("nope")
     out = subprocess.run([sys.executable, "-m", "gridnav.cli", "info", str(text)], capture_output=True, text=True)
     assert out.returncode == 1
     assert out.stderr.startswith("Error: ") and str(text) in out.stderr and "Traceback" not in out.stderr
+
+
+def test_the_readme_layout_table_names_every_top_level_entry():
+    root = Path(__file__).resolve().parents[1]
+    tracked = subprocess.run(["git", "ls-files"], cwd=root, capture_output=True, text=True)
+    if tracked.returncode:
+        pytest.skip("not a git checkout")
+    entries = {line.split("/")[0] for line in tracked.stdout.splitlines()}
+    readme = (root / "README.md").read_text()
+    table = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    named = {path.strip().strip("`").rstrip("/").split("/")[0] for row in table.splitlines() if row.startswith("| `")
+             for path in row.split("|")[1].split(",")}
+    assert named == entries, f"README's layout table: missing {entries - named}, stale {named - entries}"

@@ -8,8 +8,8 @@ import textwrap
 import h5py
 import numpy as np
 import pytest
-
 from conftest import make_grid
+
 from gridnav import dataset
 from gridnav.dataset import GridFile, GridWriter, load_grid, write_grid
 from gridnav.errors import GridFileError, GridnavError
@@ -98,6 +98,7 @@ def test_bad_views_are_refused(tmp_path):
         w.write_views(0, grid.rgb, grid.view_pose, grid.valid)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("existing", [False, True])
 def test_killed_writer_leaves_nothing_at_target(tmp_path, existing):
     """A writer process killed mid-write (SIGKILL: no cleanup runs) never leaves a file at the target."""

@@ -1,12 +1,14 @@
 import json
 
 import h5py
+import pytest
 from click.testing import CliRunner
 
 from gridnav.cli import main
 from gridnav.validate import validate
 
 
+@pytest.mark.slow
 def test_demo_renders_trains_and_evaluates(tmp_path):
     out, data = tmp_path / "demo", tmp_path / "data"
     args = ["demo", "-o", str(out), "--data", str(data), "--scenes", "tiny_bathroom", "--scenes", "bathroom",
@@ -48,8 +50,8 @@ def test_data_command_and_unknown_scene(tmp_path):
 def test_demo_refuses_unknown_targets_before_any_work(tmp_path):
     import pytest
 
-    from gridnav.demo import DemoConfig, run_demo
     from gridnav.errors import GridnavError
+    from merlin.demo import DemoConfig, run_demo
 
     with pytest.raises(GridnavError, match="central or random"):
         run_demo(DemoConfig(out=tmp_path / "demo", data=tmp_path / "data", targets="corner"))

@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
+from conftest import make_grid
 from gymnasium.utils.env_checker import check_env
 
-from conftest import make_grid
 from gridnav.dataset import write_grid
 from gridnav.env import GridNavEnv, Rewards
 from gridnav.errors import GridnavError
-from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT
+from gridnav.schema import BACKWARD, TURN_LEFT
 
 
 @pytest.fixture
@@ -31,7 +31,7 @@ def test_reward_accounting_on_a_hand_worked_episode(two_files):
     rewards = Rewards(p_stp=0.01, p_cr=0.1, r_ter=10.0, p_ter=1.0)
     env = GridNavEnv(two_files[:1], image_size=8, rewards=rewards, targets=[[1]])
     # the L-room: state 0 is cell (0, 0) facing +x, the target state 1 is the same cell facing +y
-    obs, info = env.reset(seed=3)
+    _obs, info = env.reset(seed=3)
     env._state, env._optimal = 0, 1    # start where the hand-worked episode starts
     _, r, terminated, truncated, info = env.step(BACKWARD)   # a wall behind: collision
     assert r == pytest.approx(-0.01 - 0.1) and not terminated and info["collisions"] == 1 and info["state"] == 0

@@ -3,13 +3,15 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 from click.testing import CliRunner
-
 from conftest import make_grid
+
 from gridnav.cli import main
 from gridnav.dataset import write_grid
 
 
+@pytest.mark.slow
 def test_experiment_table(tmp_path):
     files = []
     for seed, name in ((0, "left"), (1, "right")):
@@ -33,7 +35,7 @@ def test_experiment_table(tmp_path):
     assert table["rows"][0]["rc_accuracy_pct"] is None  # zhu2017 has no room classifier
     markdown = (out / "table.md").read_text()
     assert "| MERLIN |" in markdown and "±" in markdown and "left ep. length" in markdown
-    rows = list(csv.DictReader(open(out / "table.csv")))
+    rows = list(csv.DictReader((out / "table.csv").read_text().splitlines()))
     assert len(rows) == 5 and rows[-2]["model"] == "MERLIN"
     # the random-walk reference: evaluated on the same episodes, never trained, never "converged"
     assert walk["seeds"] == 2 and walk["rc_accuracy_pct"] is None and rows[-1]["converge step"] == "–"
@@ -80,11 +82,11 @@ def test_experiment_table_needs_two_files(tmp_path, grid_file):
     assert result.exit_code == 2 and "at least two" in result.output
 
 
+@pytest.mark.slow
 def test_experiment_noise(tmp_path):
-    from scenes import ROOM, write_scene
-
     from merlin.config import TrainConfig
     from merlin.trainer import train
+    from scenes import ROOM, write_scene
 
     scenes = [write_scene(tmp_path, ROOM, "a.xml"), write_scene(tmp_path, ROOM.replace("1 0 0 1", "0 1 1 1"), "b.xml")]
     files = []
@@ -125,6 +127,7 @@ def test_mean_ci_is_students_t_interval():
     assert mean_ci([5.0])["ci95"] is None and mean_ci([None, None]) is None
 
 
+@pytest.mark.slow
 def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monkeypatch):
     import merlin.ablation as ablation
 
@@ -170,6 +173,7 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert json.loads((out / "ablation.json").read_text())["rows"][0]["seeds"] == 3
 
 
+@pytest.mark.slow
 def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     """An experiment's run cut short (a kill, a larger budget asked for later) continues from its
     checkpoint; a run that stopped at convergence is finished, whatever its budget."""

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
-
 from conftest import make_grid
+
 from gridnav.calibration import load_calibration
 from gridnav.cli import main
 from gridnav.dataset import Camera, GridWriter, Noise, write_grid
@@ -132,11 +132,12 @@ def test_train_names_a_file_whose_content_would_crash_it(grid_file, tmp_path):
         assert not (tmp_path / name.replace(".h5", "")).exists()  # refused before anything was written
 
 
+@pytest.mark.slow
 def test_gridnav_data_renders_a_damaged_file_again(tmp_path):
     options = ["data", "-o", tmp_path, "--scenes", "tiny_bathroom", "--size", "16", "--samples", "1", "--workers", "1"]
     assert run(*options).exit_code == 0
     path = tmp_path / "tiny_bathroom.h5"
-    offset, size = _chunk(path, "observations/rgb", 2)
+    offset, _size = _chunk(path, "observations/rgb", 2)
     _damage(path, offset + 2, b"\x00\xff" * 8)
     result = run(*options)
     assert result.exit_code == 0 and "does not validate" in result.output and validate(path) == []
@@ -280,8 +281,9 @@ def _bad_checkpoints(saved):
 @pytest.mark.parametrize("kind", ["a list", "a tensor", "no config", "a step that is text", "missing model keys",
                                   "a model of another size", "no history", "an empty optimiser state",
                                   "a Python object"])
+@pytest.mark.slow
 def test_checkpoints_are_checked_before_use(trained, tmp_path, kind):
-    source, data = trained
+    source, _data = trained
     saved = torch.load(source / CHECKPOINT, weights_only=True)
     run_folder = tmp_path / "run"
     shutil.copytree(source, run_folder)
@@ -297,6 +299,7 @@ def test_checkpoints_are_checked_before_use(trained, tmp_path, kind):
             assert "not a gridnav checkpoint" in line and "Python objects" in line
 
 
+@pytest.mark.slow
 def test_resume_refuses_other_environments(trained, tmp_path):
     source, data = trained
     run_folder = tmp_path / "run"
@@ -305,6 +308,7 @@ def test_resume_refuses_other_environments(trained, tmp_path):
     assert "trained on 1 environments but 2" in line
 
 
+@pytest.mark.slow
 def test_a_resumed_run_drops_metrics_rows_its_checkpoint_does_not_hold(trained, tmp_path):
     source, _ = trained
     run_folder = tmp_path / "run"
@@ -319,8 +323,9 @@ def test_a_resumed_run_drops_metrics_rows_its_checkpoint_does_not_hold(trained, 
     assert steps == sorted(steps) and step + 500 not in steps
 
 
+@pytest.mark.slow
 def test_a_run_folder_is_locked_while_a_training_writes_it(trained, tmp_path):
-    source, data = trained
+    _source, data = trained
     folder = tmp_path / "busy"
     folder.mkdir()
     with RunLock(folder):
@@ -489,6 +494,7 @@ def test_scene_grids_are_bounded_before_planning(tmp_path, monkeypatch, floor, n
     assert time.perf_counter() - started < 5
 
 
+@pytest.mark.slow
 def test_merge_names_a_damaged_part(tmp_path):
     scene = write_scene(tmp_path)
     parts = []

@@ -84,8 +84,8 @@ def test_too_small_images_are_refused():
 
 
 def test_zhu2017_ablation_variants_keep_the_default_layout_and_route_the_room_loss():
-    from merlin.trainer import a3c_loss
     from merlin.config import TrainConfig
+    from merlin.trainer import a3c_loss
 
     torch.manual_seed(0)
     default = Zhu2017(heads=1, image_size=40, feature_dim=64)

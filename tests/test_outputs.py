@@ -7,20 +7,17 @@ import shutil
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import make_grid
-from gridnav import outputs
+
 from gridnav.cli import main
-from gridnav.dataset import GridWriter, write_grid
-from gridnav.errors import GridnavError, describe
+from gridnav.dataset import write_grid
+from gridnav.errors import describe
 from gridnav.outputs import Interrupted, atomic_outputs, deferred_signals, handle_signals, publish
 from gridnav.validate import validate
 from scenes import write_scene
@@ -202,6 +199,7 @@ def _gridnav(*args, bypass_space_check=False, timeout=120):
                           timeout=timeout, env=env)
 
 
+@pytest.mark.slow
 def test_a_full_disk_is_one_line_and_leaves_nothing(tiny_disk, tmp_path):
     mount, _ = tiny_disk
     source, dump = tmp_path / "big.h5", tmp_path / "dump.h5"
@@ -242,6 +240,7 @@ console()
 """
 
 
+@pytest.mark.slow
 def test_a_failed_write_exits_without_freeing_the_broken_files_objects(tiny_disk):
     mount, _ = tiny_disk
     out = subprocess.run([sys.executable, "-c", _DATASETS_IN_FRAMES, str(mount / "f.h5")], capture_output=True,
@@ -277,6 +276,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL])
 def test_killing_render_scene_with_workers_leaves_no_process_and_no_output(tmp_path, signum):
     scene = ROOT / "scenes" / "kitchen.xml"

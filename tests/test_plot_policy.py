@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from conftest import make_grid
+
 from gridnav.cli import main
 from gridnav.dataset import write_grid
 from merlin.config import TrainConfig
@@ -21,6 +21,7 @@ def trained(tmp_path_factory):
     return run, data
 
 
+@pytest.mark.slow
 def test_plot_policy_with_video(trained, tmp_path):
     run, data = trained
     png, mp4 = tmp_path / "policy.png", tmp_path / "episode.mp4"
@@ -36,6 +37,7 @@ def test_plot_policy_with_video(trained, tmp_path):
     assert 1 <= actions <= 20
 
 
+@pytest.mark.slow
 def test_plot_policy_bad_states(trained, tmp_path):
     run, data = trained
     result = CliRunner().invoke(main, ["plot-policy", str(run), "--data", str(data), "--target", "999"])

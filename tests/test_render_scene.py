@@ -66,6 +66,7 @@ def _free(grid):
     return free
 
 
+@pytest.mark.slow
 def test_same_seed_same_content(tmp_path):
     _, a = render(tmp_path, name="a.h5")
     _, b = render(tmp_path, name="b.h5")
@@ -76,6 +77,7 @@ def test_same_seed_same_content(tmp_path):
     assert not np.array_equal(ga.view_pose, gc.view_pose)
 
 
+@pytest.mark.slow
 def test_shards_and_workers_equal_a_single_run(tmp_path):
     _, whole = render(tmp_path, name="whole.h5")
     parts = []
@@ -123,6 +125,7 @@ def test_size_beyond_the_offscreen_buffer_is_raised(tmp_path):
         assert f["observations/rgb"].shape[2:4] == (120, 160)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["egl", "osmesa"])
 def test_gl_backend(tmp_path, backend):
     reason = probe_gl(backend)
@@ -148,6 +151,7 @@ def test_six_bundled_scenes():
     assert {"kitchen", "living_room", "bathroom", "tiny_bathroom", "office_corridor", "common_room"} <= names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene", BUNDLED, ids=lambda p: p.stem)
 def test_bundled_scene_renders_into_a_connected_grid(tmp_path, scene):
     out = tmp_path / f"{scene.stem}.h5"
@@ -162,6 +166,7 @@ def test_bundled_scene_renders_into_a_connected_grid(tmp_path, scene):
     assert grid.rgb.std() > 10
 
 
+@pytest.mark.slow
 def test_conflicting_pyopengl_platform_is_refused(tmp_path):
     scene = write_scene(tmp_path)
     env = dict(os.environ, PYOPENGL_PLATFORM="osmesa")
@@ -173,6 +178,7 @@ def test_conflicting_pyopengl_platform_is_refused(tmp_path):
     assert not (tmp_path / "x.h5").exists()
 
 
+@pytest.mark.slow
 def test_includes_meshes_and_textures_resolve_relative_to_the_scene(tmp_path, monkeypatch):
     import cv2
     import trimesh

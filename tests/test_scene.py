@@ -35,7 +35,7 @@ def test_bad_scenes(tmp_path):
     with pytest.raises(GridnavError, match="MuJoCo cannot load the scene"):
         scene_grid(write_scene(tmp_path, "<mujoco><worldbody><geom type='box'</worldbody></mujoco>", "bad.xml"))
     missing_mesh = ROOM.replace("<worldbody>", '<asset><mesh name="m" file="nowhere.stl"/></asset><worldbody>')
-    with pytest.raises(GridnavError, match="nowhere.stl"):
+    with pytest.raises(GridnavError, match=r"nowhere\.stl"):
         scene_grid(write_scene(tmp_path, missing_mesh, "mesh.xml"))
     two_planes = ROOM.replace('name="floor" ', "").replace(
         "<worldbody>", '<worldbody><geom type="plane" pos="0 0 2" size="1 1 .1"/>')

@@ -6,15 +6,22 @@ import numpy as np
 import pytest
 import torch
 from click.testing import CliRunner
-
 from conftest import make_grid
+
 from gridnav.cli import main
 from gridnav.dataset import write_grid
 from gridnav.errors import GridnavError
 from merlin.config import TrainConfig, config_from_dict, read_config_file
 from merlin.evaluate import evaluate
-from merlin.trainer import (build_model, build_optimizer, load_checkpoint, n_step_returns, restore_optimizer,
-                            train, worker_environments)
+from merlin.trainer import (
+    build_model,
+    build_optimizer,
+    load_checkpoint,
+    n_step_returns,
+    restore_optimizer,
+    train,
+    worker_environments,
+)
 
 
 def test_n_step_returns_against_a_hand_computed_reference():
@@ -59,6 +66,7 @@ def small(data, **kw):
     return TrainConfig(**values)
 
 
+@pytest.mark.slow
 def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
     run = tmp_path / "run"
     # hogwild updates are not deterministic, so the budget is generous and training stops at convergence
@@ -91,6 +99,7 @@ def two_corridors(tmp_path, corridor):
     return [corridor, other]
 
 
+@pytest.mark.slow
 def test_the_room_classifier_learns_to_tell_two_rooms_apart(tmp_path, two_corridors):
     """RC accuracy with two rooms, where a constant answer scores 50%: trained until both rooms
     converge (hogwild: the step differs run to run, the budget is generous)."""
@@ -103,6 +112,7 @@ def test_the_room_classifier_learns_to_tell_two_rooms_apart(tmp_path, two_corrid
     assert min(accuracy) >= 95.0, accuracy
 
 
+@pytest.mark.slow
 def test_resume_continues_steps_and_optimiser_state(tmp_path, corridor):
     run = tmp_path / "run"
     train(small([corridor], steps=2000, model="zhu2017"), run, progress=False, echo=lambda *_: None)
@@ -147,9 +157,11 @@ def test_bad_input(tmp_path, corridor):
     assert result.exit_code == 2 and "--out" in result.output
 
 
+@pytest.mark.slow
 def test_config_file_and_cli_overrides(tmp_path, corridor):
     config = tmp_path / "train.toml"
-    config.write_text(f'data = ["{corridor}"]\nsteps = 500\nworkers = 1\nenvs_per_worker = 2\nimage_size = 40\nfeature_dim = 32\n'
+    config.write_text(f'data = ["{corridor}"]\nsteps = 500\nworkers = 1\nenvs_per_worker = 2\nimage_size = 40\n'
+                      f'feature_dim = 32\n'
                       f'hidden = 32\nmodel = "zhu2017"\n')
     run = tmp_path / "run"
     result = CliRunner().invoke(main, ["train", "--config", str(config), "--out", str(run), "--steps", "600",
@@ -163,6 +175,7 @@ def test_config_file_and_cli_overrides(tmp_path, corridor):
     assert json.loads((tmp_path / "ev.json").read_text())["overall"]["rc_accuracy_pct"] is None
 
 
+@pytest.mark.slow
 def test_targets_option_and_mismatched_evaluation(tmp_path, corridor):
     run = tmp_path / "run"
     result = CliRunner().invoke(main, ["train", "--data", str(corridor), "--out", str(run), "--steps", "400",
@@ -177,6 +190,7 @@ def test_targets_option_and_mismatched_evaluation(tmp_path, corridor):
     assert result.exit_code == 1 and "trained on 1 environments but 2 files" in result.output
 
 
+@pytest.mark.slow
 def test_batched_evaluation_matches_one_episode_at_a_time(tmp_path, corridor):
     run = tmp_path / "run"
     train(small([corridor], steps=600, model="zhu2017"), run, progress=False, echo=lambda *_: None)
@@ -234,6 +248,7 @@ def _exited(pid: int) -> bool:
         return True
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
 def test_workers_stop_when_the_main_process_is_killed(tmp_path, corridor):
     import signal
@@ -323,14 +338,15 @@ def test_the_loss_mean_is_the_sum_over_the_batch_size():
     torch.manual_seed(0)
     model = build_model(TrainConfig(image_size=40, feature_dim=32, hidden=16), 2)
     g = torch.Generator().manual_seed(2)
-    batch = (torch.rand(5, 3, 40, 40, generator=g), torch.rand(5, 3, 40, 40, generator=g), torch.tensor([0, 1, 2, 3, 0]),
-             torch.tensor([0, 1, 1, 0, 1]), torch.randn(5, generator=g))
+    batch = (torch.rand(5, 3, 40, 40, generator=g), torch.rand(5, 3, 40, 40, generator=g),
+             torch.tensor([0, 1, 2, 3, 0]), torch.tensor([0, 1, 1, 0, 1]), torch.randn(5, generator=g))
     config = TrainConfig()
     total = a3c_loss(model, config, *batch)[0]
     mean = a3c_loss(model, replace(config, loss_reduction="mean"), *batch)[0]
     torch.testing.assert_close(mean, total / 5)
 
 
+@pytest.mark.slow
 def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor):
     run = tmp_path / "run"
     config = small([corridor], steps=1200, model="zhu2017", workers=2, envs_per_worker=4, t_max=5, log_every=400)
@@ -403,6 +419,7 @@ def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
     assert sum(episodes.counts) >= 3
 
 
+@pytest.mark.slow
 def test_one_worker_trains_deterministically(tmp_path, corridor):
     """With one worker nothing interleaves: the same seed gives the same weights, bit for bit
     (hogwild nondeterminism comes only from several workers updating at once)."""

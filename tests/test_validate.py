@@ -3,8 +3,8 @@
 import h5py
 import numpy as np
 import pytest
-
 from conftest import make_grid
+
 from gridnav.dataset import write_grid
 from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
 from gridnav.validate import validate

@@ -1,8 +1,8 @@
 import h5py
 import numpy as np
 import pytest
-
 from conftest import make_grid
+
 from gridnav.dataset import load_grid, write_grid
 from gridnav.errors import GridnavError
 from gridnav.schema import HEADINGS

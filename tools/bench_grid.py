@@ -53,7 +53,8 @@ def main():
     print(f"  build_grid (states, moves, connected part)   {build_s:8.2f} s")
     print(f"  shortest paths, gridnav (axis graph)         {ours_s:8.2f} s")
     print(f"  shortest paths, BFS on the state graph      {mark}{direct_s:8.2f} s   ({direct_s / ours_s:.1f}x slower)")
-    print(f"  shortest paths, scipy Dijkstra, unweighted  {mark}{dijkstra_s:8.2f} s   ({dijkstra_s / ours_s:.1f}x slower)")
+    slower = dijkstra_s / ours_s
+    print(f"  shortest paths, scipy Dijkstra, unweighted  {mark}{dijkstra_s:8.2f} s   ({slower:.1f}x slower)")
 
 
 if __name__ == "__main__":

@@ -109,8 +109,9 @@ def main():
         two = median([views / r["2"] for r in runs])
         print(f"{label}: {result['states']} states, {views} views")
         print(f"  bare mujoco.Renderer loop     {bare:7.0f} views/s")
-        print(f"  render-scene, 1 worker        {one:7.0f} views/s   {median([r['bare'] / r['1'] for r in runs]):.2f}x bare")
-        print(f"  render-scene, 2 workers       {two:7.0f} views/s   {median([r['1'] / r['2'] for r in runs]):.2f}x one worker")
+        versus_bare, versus_one = median([r["bare"] / r["1"] for r in runs]), median([r["1"] / r["2"] for r in runs])
+        print(f"  render-scene, 1 worker        {one:7.0f} views/s   {versus_bare:.2f}x bare")
+        print(f"  render-scene, 2 workers       {two:7.0f} views/s   {versus_one:.2f}x one worker")
 
 
 if __name__ == "__main__":

@@ -46,7 +46,7 @@ def make_views(photos: Path, n: int, k: int, size: int, seed: int) -> np.ndarray
 
 
 def measure(path: Path, views: np.ndarray, per_view: bool, reads: int, seed: int, **options):
-    n, k = views.shape[:2]
+    n, _k = views.shape[:2]
     chunks = (1, 1) + views.shape[2:] if per_view else (1,) + views.shape[1:]
     start = time.perf_counter()
     with h5py.File(path, "w") as f:
@@ -64,7 +64,8 @@ def measure(path: Path, views: np.ndarray, per_view: bool, reads: int, seed: int
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--photos", type=Path, default=Path(__file__).resolve().parents[2] / "shared/fixtures/real/slambook_office")
+    parser.add_argument("--photos", type=Path,
+                        default=Path(__file__).resolve().parents[2] / "shared/fixtures/real/slambook_office")
     parser.add_argument("--states", type=int, default=300)
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--size", type=int, default=128)

@@ -217,9 +217,8 @@ def check(folder, before, result, expected, argv) -> list[str]:
         if not lines or not lines[-1].startswith("Error: ") or any(
                 not line.startswith(("Usage:", "Try ")) for line in lines[:-1]):
             broken.append(f"stderr is not a usage error: {lines[-3:]}")
-    elif result.returncode != 0:
-        if not lines or not lines[-1].startswith("Error: ") or len(lines) != 1:
-            broken.append(f"stderr is not one Error: line: {lines[-3:]}")
+    elif result.returncode != 0 and (not lines or not lines[-1].startswith("Error: ") or len(lines) != 1):
+        broken.append(f"stderr is not one Error: line: {lines[-3:]}")
     if "Traceback" in result.stderr + result.stdout:
         broken.append("traceback")
     after = snapshot(folder)

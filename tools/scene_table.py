@@ -96,7 +96,8 @@ def main():
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, w, d, step, free, connected, blocked in rows:
-        lines.append(f"| `{name}` | {w:g} x {d:g} | {step:g} | {free} | {connected} | {blocked} | {THEMES.get(name, '')} |")
+        theme = THEMES.get(name, "")
+        lines.append(f"| `{name}` | {w:g} x {d:g} | {step:g} | {free} | {connected} | {blocked} | {theme} |")
     lines += ["", "| scene | overhead | robot's view from the central cell, facing +x |", "| --- | --- | --- |"]
     for name, *_ in rows:
         lines.append(f"| `{name}` | ![{name}](thumbnails/{name}.png) | ![{name} view](thumbnails/{name}_view.png) |")

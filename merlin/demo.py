@@ -20,7 +20,7 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .bundled import PAPER_SCENES
+from gridnav.bundled import PAPER_SCENES
 
 
 @dataclass
@@ -46,15 +46,15 @@ class DemoConfig:
 
 def run_demo(config: DemoConfig, echo=print) -> dict:
     """Render, train, evaluate; returns the evaluation report."""
-    from merlin.config import TrainConfig
-    from merlin.evaluate import evaluate, markdown_table, write_report
-    from merlin.trainer import train
+    from gridnav.bundled import render_bundled
+    from gridnav.dataset import GridFile
+    from gridnav.errors import GridnavError
+    from gridnav.grid import central_state
+    from gridnav.preview import write_preview
 
-    from .bundled import render_bundled
-    from .dataset import GridFile
-    from .errors import GridnavError
-    from .grid import central_state
-    from .preview import write_preview
+    from .config import TrainConfig
+    from .evaluate import evaluate, markdown_table, write_report
+    from .trainer import train
 
     if config.targets not in ("central", "random"):
         raise GridnavError(f"targets must be central or random, got {config.targets!r}")

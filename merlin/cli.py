@@ -1,0 +1,311 @@
+"""The trainer's commands of the ``gridnav`` script: train, evaluate, experiment, plot-policy, demo.
+
+:mod:`gridnav.cli` loads this module only when one of these commands is called or listed, so
+the data toolkit never imports the trainer; torch is imported inside each command. The
+training options are declared once, from :class:`merlin.config.TrainConfig` (their types,
+limits and defaults), and shared by ``train`` and ``experiment``.
+"""
+
+from dataclasses import fields
+from pathlib import Path
+
+import click
+
+from gridnav.cli import SEED, FiniteRange, existing_file, output_path
+
+from .config import CHOICES, LIMITS, SWITCHES, TrainConfig
+
+#: The training options on the command line and their help (the default is appended from
+#: TrainConfig). Every other TrainConfig field is set with --config FILE.
+TRAINING_HELP = {
+    "model": "merlin or the Zhu et al. 2017 baseline.",
+    "steps": "Environment steps, all workers together.",
+    "workers": "A3C worker processes.",
+    "envs_per_worker": "Episodes a worker steps in lockstep; 1 is classic A3C.",
+    "seed": "Seed of the run (the first seed of an experiment).",
+    "image_size": "Input size of the views.",
+    "max_steps": "Episode step limit t_lm, in training and evaluation.",
+    "t_max": "n-step return length.",
+    "lr": "Learning rate.",
+    "lr_schedule": "constant: independent of the budget; linear: decayed to 0 over --steps.",
+    "loss_reduction": "The loss over a rollout batch's samples.",
+    "grad_clip": "Gradient-norm clip.",
+    "rmsprop_eps": "RMSprop's eps.",
+    "optimizer": "The optimiser, shared by the workers.",
+    "shaping": "Potential-based reward shaping from the shortest path, w·(d(s) − γ·d(s')); 0: the paper's reward.",
+    "aux_actions": "Weight of an auxiliary next-best-action loss; 0: none, as in the paper.",
+    "experts": "MERLIN experts, 0 for one per environment.",
+    "room_loss": "The room classifier's loss.",
+    "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
+    "targets": 'Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any) '
+               "[default: a random target every episode, the paper's task].",
+    "stop_at_convergence": "End (each run) when every environment has converged.",
+    "log_every": "Steps between metrics rows and checkpoints.",
+}
+_DEFAULTS = {f.name: f.default for f in fields(TrainConfig)}
+
+
+def _option_type(name):
+    if name in CHOICES:
+        return click.Choice(CHOICES[name])
+    if name == "seed":
+        return SEED
+    kind, low, high, open_low = LIMITS[name]
+    if kind is int:
+        return click.IntRange(low, high)
+    return FiniteRange(low, high, min_open=open_low)
+
+
+def training_options(*names):
+    """Click options for these TrainConfig fields: types and limits from the config, help with
+    its default. Each is None unless given, so a config file's value is not overridden."""
+
+    def decorate(command):
+        for name in reversed(names):
+            flag = "--" + name.replace("_", "-")
+            if name == "targets":
+                option = click.option(flag, callback=lambda ctx, param, value: _targets(value),
+                                      help=TRAINING_HELP[name])
+            elif name in SWITCHES:
+                option = click.option(flag, is_flag=True, default=None, help=TRAINING_HELP[name])
+            else:
+                default = _DEFAULTS[name]
+                option = click.option(flag, type=_option_type(name),
+                                      help=f"{TRAINING_HELP[name]} [default: {default:g}]" if isinstance(default, float)
+                                      else f"{TRAINING_HELP[name]} [default: {default}]")
+            command = option(command)
+        return command
+
+    return decorate
+
+
+def _targets(value):
+    """'0,5,9;*;3' -> [[0, 5, 9], None, [3]]."""
+    if value is None:
+        return None
+    lists = []
+    for part in value.split(";"):
+        part = part.strip()
+        try:
+            lists.append(None if part in ("", "*") else [int(v) for v in part.split(",")])
+        except ValueError:
+            raise click.BadParameter(f"expected state numbers such as '0,5,9;3', got {value!r}") from None
+    return lists
+
+
+
+@click.command(context_settings={"ignore_unknown_options": False})
+@click.argument("more_data", nargs=-1, type=click.Path(path_type=Path), metavar="[FILES]...")
+@click.option("--data", multiple=True, type=click.Path(path_type=Path),
+              help="Grid files, one environment each: --data A.h5 B.h5 ... (or --data repeated).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder to create.")
+@click.option("--resume", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Continue the run in this folder from its last checkpoint.")
+@click.option("--config", "config_file", type=existing_file, help="Options from a TOML, YAML or JSON file.")
+@training_options("model", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max", "lr",
+                  "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
+                  "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every")
+@click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
+def train(more_data, data, out, resume, config_file, progress, **options):
+    """Train MERLIN or the baseline of Zhu et al. 2017 with multi-process A3C."""
+    from .config import config_from_dict, read_config_file
+    from .trainer import resolve_resume
+    from .trainer import train as run
+
+    overrides = {k: v for k, v in options.items() if v is not None}
+    files = [str(p.absolute()) for p in (*data, *more_data)]  # absolute: the run is evaluated from anywhere
+    if files:
+        overrides["data"] = files
+    if resume:
+        if out and out != resume:
+            raise click.UsageError("--resume continues a run in its own folder; leave out --out")
+        config = resolve_resume(resume, overrides)
+        out = resume
+    else:
+        if out is None:
+            raise click.UsageError("pass --out RUN/ (a new run folder), or --resume RUN/")
+        values = read_config_file(config_file) if config_file else {}
+        values.update(overrides)
+        config = config_from_dict(values, str(config_file or "the command line"))
+    run(config, out, resume=bool(resume), progress=progress, echo=click.echo)
+
+
+@click.command()
+@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="[FILES]...")
+@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Grid files in the training order [default: the run's training files].")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
+@click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+@click.option("--max-steps", type=click.IntRange(1), help="Episode step limit [default: the run's].")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
+              help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
+def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
+    """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
+    from gridnav.outputs import refuse_inputs
+
+    from .evaluate import evaluate as measure
+    from .evaluate import markdown_table, write_report
+
+    out = out or run / "evaluation"
+    for suffix in (".json", ".md"):
+        refuse_inputs(Path(out).with_suffix(suffix), [*data, *more_data, run / "checkpoint.pt"], "--out")
+    report = measure(run, [str(p) for p in (*data, *more_data)] or None, episodes=episodes, greedy=greedy,
+                     seed=seed, max_steps=max_steps)
+    write_report(report, out)
+    click.echo(markdown_table(report))
+    click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
+
+
+@click.group()
+def experiment():
+    """The paper's experiments on grid files."""
+
+
+def _experiment_inputs(command):
+    """The files, report folder and config file of an experiment."""
+    for option in reversed((
+            click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                           metavar="[FILES]..."),
+            click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                         help="Grid files, one environment each: --data A.h5 B.h5 ..."),
+            click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
+                         help="Report folder."),
+            click.option("--config", "config_file", type=existing_file,
+                         help="Training options of every run, from a TOML, YAML or JSON file."))):
+        command = option(command)
+    return command
+
+
+@experiment.command("table")
+@_experiment_inputs
+@click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
+@training_options("steps", "seed", "workers", "envs_per_worker", "image_size", "max_steps", "t_max", "lr",
+                  "lr_schedule", "optimizer", "targets")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
+              help="Evaluation episodes per model and seed, split over the environments.")
+def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):
+    """Train Expert_1..n, the Joint Expert and MERLIN, evaluate each everywhere, tabulate."""
+    from .experiment import run_table
+
+    files, base = _experiment_base(data, more_data, config_file, options)
+    run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+
+
+def _experiment_base(data, more_data, config_file, options):
+    """(files, base TrainConfig) of an experiment: the config file, then the options given."""
+    from .config import config_from_dict, read_config_file
+
+    files = [str(p) for p in (*data, *more_data)]
+    if len(files) < 2:
+        raise click.UsageError("pass at least two grid files: --data A.h5 B.h5 ...")
+    values = read_config_file(config_file) if config_file else {}
+    values.update({k: v for k, v in options.items() if v is not None})
+    values["data"] = files
+    base = config_from_dict(values, str(config_file or "the command line"))
+    base.check()
+    return files, base
+
+
+@experiment.command("ablation")
+@_experiment_inputs
+@click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
+@training_options("steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
+              help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
+def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):
+    """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
+    from .ablation import run_ablation
+
+    files, base = _experiment_base(data, more_data, config_file, options)
+    run_ablation(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+
+
+@experiment.command("noise")
+@click.argument("scenes", nargs=-1, required=True, type=existing_file)
+@click.option("--merlin", "merlin_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A MERLIN run trained on these scenes, in this order.")
+@click.option("--joint", "joint_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A Joint Expert (zhu2017) run trained on these scenes, in this order.")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
+@click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True,
+              help="Noise ratios ρ (fractions of the grid step), comma-separated.")
+@click.option("--samples", default=50, show_default=True, type=click.IntRange(2), help="Views per state.")
+@click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
+@click.option("--max-steps", type=click.IntRange(1), help="A tighter time limit [default: the runs'].")
+@click.option("--size", default=64, show_default=True, type=click.IntRange(8, 1024), help="Render size (square).")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Rendering processes.")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episodes, max_steps, size, workers, seed):
+    """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4)."""
+    from .experiment import run_noise
+
+    runs = {label: run for label, run in (("MERLIN", merlin_run), ("Joint Expert", joint_run)) if run}
+    if not runs:
+        raise click.UsageError("pass --merlin RUN and/or --joint RUN (runs trained on the scenes, in order)")
+    try:
+        levels = [float(v) for v in ratios.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"expected numbers such as 0,0.5,1, got {ratios!r}", param_hint="--ratios") from None
+    run_noise(list(scenes), runs, out, ratios=levels, samples=samples, episodes=episodes, max_steps=max_steps,
+              size=size, workers=workers, seed=seed, echo=click.echo)
+    click.echo(f"wrote {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
+
+
+@click.command("plot-policy")
+@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--data", required=True, type=existing_file, help="The grid file to draw.")
+@click.option("--target", required=True, type=click.IntRange(0), help="The target state.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), callback=output_path,
+              help="The PNG [default: RUN/policy_<target>.png].")
+@click.option("--start", type=click.IntRange(0), help="Start of the example episode [default: farthest state].")
+@click.option("--greedy", is_flag=True, help="Take the most likely action in the example episode.")
+@click.option("--video", type=click.Path(path_type=Path), callback=output_path,
+              help="Also write the episode as an MP4: current view | target view | map.")
+@click.option("--env-index", type=click.IntRange(0), help="Room label of the file [default: its training position].")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+def plot_policy(run, data, target, output, start, greedy, video, env_index, seed):
+    """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
+    from gridnav.outputs import refuse_inputs
+
+    from .plot_policy import policy_map, write_outputs
+
+    output = output or run / f"policy_{target}.png"
+    refuse_inputs(output, [data, run / "checkpoint.pt"])
+    refuse_inputs(video, [data, run / "checkpoint.pt", output], "--video")
+    image, states, frames, reached = policy_map(run, data, target, start=start, greedy=greedy, seed=seed,
+                                                env_index=env_index)
+    write_outputs(image, frames, output, video)
+    click.echo(f"wrote {output}" + (f" and {video}" if video else "") + f": episode of {len(states) - 1} actions, "
+               + ("reached the target" if reached else "did not reach the target"))
+
+
+@click.command()
+@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("runs/demo"),
+              show_default=True, help="Folder for the run (OUT/merlin, replaced each time) and the preview.")
+@click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
+              show_default=True, help="Folder of the rendered scenes (reused when up to date).")
+@click.option("--quick", is_flag=True,
+              help="A smoke test of a minute or two: 150,000 steps, 3 views per state, 200 episodes.")
+@click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
+@click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,000,000; 150,000 with --quick].")
+@click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
+@click.option("--size", type=click.IntRange(8, 1024), help="Render size [default: 64].")
+@click.option("--image-size", type=click.IntRange(36, 512), help="Model input size [default: 48].")
+@click.option("--targets", type=click.Choice(["central", "random"]),
+              help="One fixed target per room, its most central state, or any state [default: central].")
+@click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000; 200 with --quick].")
+@click.option("--workers", type=click.IntRange(1, 64), help="Processes [default: 2].")
+@click.option("--seed", type=SEED, help="[default: 0]")
+def demo(out, data_dir, quick, scenes, **options):
+    """The main job on bundled defaults: render the paper's four rooms, train MERLIN, evaluate."""
+    from .demo import DemoConfig, run_demo
+
+    changes = {k: v for k, v in options.items() if v is not None}
+    changes.update(out=out, data=data_dir)
+    if scenes:
+        changes["scenes"] = list(scenes)
+    config = DemoConfig.quick(**changes) if quick else DemoConfig(**changes)
+    run_demo(config, echo=click.echo)
