@@ -41,6 +41,10 @@ TRAINING_HELP = {
                "[default: a random target every episode, the paper's task].",
     "stop_at_convergence": "End (each run) when every environment has converged.",
     "log_every": "Steps between metrics rows and checkpoints.",
+    "eval_every": "Steps between frozen evaluations of the weights (RUN/evaluations.csv); 0: none.",
+    "eval_episodes": "Episodes of each frozen evaluation, split over the environments.",
+    "converge_on": "What convergence is judged on: the training episodes' rolling success, or the frozen "
+                   "evaluations (needs --eval-every).",
 }
 _DEFAULTS = {f.name: f.default for f in fields(TrainConfig)}
 
@@ -104,7 +108,8 @@ def _targets(value):
 @click.option("--config", "config_file", type=existing_file, help="Options from a TOML, YAML or JSON file.")
 @training_options("model", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max", "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
-                  "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every")
+                  "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every",
+                  "eval_every", "eval_episodes", "converge_on")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 def train(more_data, data, out, resume, config_file, progress, **options):
     """Train MERLIN or the baseline of Zhu et al. 2017 with multi-process A3C."""
@@ -212,7 +217,8 @@ def _experiment_base(data, more_data, config_file, options):
 @experiment.command("ablation")
 @_experiment_inputs
 @click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
-@training_options("steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence")
+@training_options("steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence", "eval_every",
+                  "eval_episodes", "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
 def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):

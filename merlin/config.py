@@ -15,7 +15,7 @@ from gridnav.errors import GridnavError, read_text
 MODELS = ("merlin", "zhu2017")
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
-           "loss_reduction": ("sum", "mean")}
+           "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -30,7 +30,8 @@ LIMITS = {
     "r_ter": (float, 0.0, 1e6, False), "p_ter": (float, 0.0, 1e6, False), "window": (int, 1, 10**6, False),
     "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
     "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
-    "zhu_width": (int, 1, 8192, False),
+    "zhu_width": (int, 1, 8192, False), "eval_every": (int, 0, 10**12, False),
+    "eval_episodes": (int, 1, 10**6, False),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
@@ -78,6 +79,9 @@ class TrainConfig:
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this
     stop_at_convergence: bool = False
+    eval_every: int = 0                # env steps between frozen evaluations of the weights; 0: none
+    eval_episodes: int = 200           # episodes of each frozen evaluation, split over the environments
+    converge_on: str = "training"      # training: the training episodes' rolling success | evaluation: the frozen
     log_every: int = 2000              # steps between metrics rows and checkpoints
 
     def __post_init__(self):
@@ -101,6 +105,9 @@ class TrainConfig:
             self.targets = [None if t is None else list(t) for t in self.targets]
 
     def check(self):
+        if self.converge_on == "evaluation" and not self.eval_every:
+            raise GridnavError("converge_on evaluation judges convergence on the frozen evaluations: set eval_every "
+                               "(--eval-every STEPS) too")
         if self.model not in MODELS:
             raise GridnavError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
         if not self.data:

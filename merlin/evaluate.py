@@ -79,18 +79,23 @@ def random_walk(data, *, episodes: int = 1000, seed: int = 0, max_steps: int = 2
 
 
 def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=None, targets=None,
-                    episodes: int = 1000, greedy: bool = False, seed: int = 0, batch: int = 64) -> dict:
+                    episodes: int = 1000, greedy: bool = False, seed: int = 0, batch: int = 64,
+                    environments=None) -> dict:
     """Episodes of ``model`` (anything with MERLIN's ``encode_target`` and call interface)
     on the grid files ``data``, split equally over them; the per-environment and overall
-    measures (see :func:`evaluate`)."""
+    measures (see :func:`evaluate`). ``environments``: the files already loaded (with their
+    targets), as :func:`gridnav.env.load_environments` gives them."""
     from gridnav.env import GridNavEnv, Rewards
 
     if targets is not None and len(targets) != len(data):
         raise GridnavError(f"targets lists {len(targets)} environments but {len(data)} files were given")
     torch.manual_seed(seed)
     torch.set_num_threads(1)
-    first = GridNavEnv(data, image_size=image_size, max_steps=max_steps, rewards=rewards or Rewards(),
-                       targets=targets)
+    if environments is not None:
+        first = GridNavEnv(environments=environments, max_steps=max_steps, rewards=rewards or Rewards())
+    else:
+        first = GridNavEnv(data, image_size=image_size, max_steps=max_steps, rewards=rewards or Rewards(),
+                           targets=targets)
     slots = [first] + [GridNavEnv(environments=first.environments, max_steps=first.max_steps, rewards=first.rewards)
                        for _ in range(max(1, batch) - 1)]
     n_envs = len(data)

@@ -337,7 +337,8 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
 class _Tracker:
     """Per-environment rolling episode statistics, losses, and convergence."""
 
-    def __init__(self, names, window, threshold, history=None):
+    def __init__(self, names, window, threshold, history=None, by_episodes=True):
+        self.by_episodes = by_episodes  # convergence from the training episodes (else from frozen evaluations)
         self.names = names
         self.window = window
         self.threshold = threshold
@@ -354,7 +355,7 @@ class _Tracker:
     def episode(self, env, result):
         self.episodes[env] += 1
         self.recent[env].append((int(result["success"]), int(result["length"])))
-        if self.converged is None and all(len(r) >= self.window for r in self.recent) and \
+        if self.converged is None and self.by_episodes and all(len(r) >= self.window for r in self.recent) and \
                 all(self.success(e) >= self.threshold for e in range(len(self.names))):
             self.converged = {"step": int(result["step"]), "episodes": int(sum(self.episodes)),
                               "episodes_per_env": list(self.episodes)}
@@ -548,7 +549,7 @@ def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
                            f"shape); start a new run with --out instead")
 
 
-def _metrics_up_to(path: Path, step: int):
+def _metrics_up_to(path: Path, step: int, columns_now=None):
     """Drop the metrics rows after ``step``: a run killed while saving its checkpoint wrote rows
     the checkpoint does not hold, and the resumed run writes them again (the step column stays
     monotonic). A file of an older gridnav gets today's columns (blank where it had none).
@@ -562,10 +563,11 @@ def _metrics_up_to(path: Path, step: int):
         rows = list(reader)
         columns = tuple(reader.fieldnames or ())
     kept = [row for row in rows if row.get("step", "").isdigit() and int(row["step"]) <= step]
-    if len(kept) == len(rows) and columns == METRICS_COLUMNS:
+    columns_now = columns_now or METRICS_COLUMNS
+    if len(kept) == len(rows) and columns == columns_now:
         return
     with atomic_output(path) as tmp, open(tmp, "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=METRICS_COLUMNS, extrasaction="ignore")
+        writer = csv.DictWriter(stream, fieldnames=columns_now, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(kept)
 
@@ -588,7 +590,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                          (e.views, e.valid, e.next_state, e.shortest_path, e.targets)]) for e in environments]
     model = build_model(config, len(environments))
     start_step = start_updates = 0
-    tracker = _Tracker(names, config.window, config.converged_at, checkpoint and checkpoint["history"])
+    tracker = _Tracker(names, config.window, config.converged_at, checkpoint and checkpoint["history"],
+                       by_episodes=config.converge_on == "training")
     if checkpoint:
         restore_model(run / CHECKPOINT, model, checkpoint["model"])
         start_step = int(checkpoint["step"])
@@ -609,6 +612,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
         tmp.write_text(json.dumps(config.to_dict(), indent=2))
     if resume:
         _metrics_up_to(run / "metrics.csv", start_step)
+        _metrics_up_to(run / EVALUATIONS, start_step, EVALUATION_COLUMNS)
 
     context = mp.get_context("spawn")
     counter = context.Value("q", start_step)
@@ -628,6 +632,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)
     started, last_log, last_step, alive = time.perf_counter(), start_step, start_step, config.workers
+    last_evaluation, evaluation = start_step, None
     first_seen = None  # (time, step) of the first report: the rate after start-up is measured from there
     for p in processes:
         p.start()
@@ -665,6 +670,17 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                 metrics.flush()
                 _save_checkpoint(run, model, optimizer, config, step, tracker, done, so_far())
                 last_log = step
+            if config.eval_every and step - last_evaluation >= config.eval_every:
+                evaluation = _frozen_evaluation(run, model, config, environments, step, done, so_far(), board,
+                                                echo if bar.disable else None)
+                last_evaluation = step
+                if config.converge_on == "evaluation" and tracker.converged is None and \
+                        all(e["success_pct"] >= 100 * config.converged_at for e in evaluation["environments"]):
+                    tracker.converged = {"step": int(step), "episodes": int(sum(tracker.episodes)),
+                                         "episodes_per_env": list(tracker.episodes), "updates": int(done),
+                                         "seconds": so_far(), "on": "frozen evaluation"}
+                    if config.stop_at_convergence:
+                        stop.set()
     finally:
         stop.set()
         for p in processes:
@@ -688,7 +704,9 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                "steps_per_s": round(rate, 1),
                "steps_per_s_after_startup": None if first_seen is None else
                round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1),
-               "workers": config.workers, "resumed_from_step": start_step if resume else None}
+               "workers": config.workers, "resumed_from_step": start_step if resume else None,
+               "last_evaluation": evaluation and {"step": evaluation["step"], "success_pct": [
+                   round(e["success_pct"], 2) for e in evaluation["environments"]]}}
     with atomic_output(run / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     if board:
@@ -698,6 +716,46 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     echo(f"{run}: {config.model}, {step} steps in {seconds:.0f} s ({rate:.0f} steps/s), {converged}; success "
          + ", ".join(f"{n} {tracker.success(e):.0%}" for e, n in enumerate(names)))
     return summary
+
+
+EVALUATIONS = "evaluations.csv"
+EVALUATION_COLUMNS = ("step", "updates", "seconds", "env", "env_name", "episodes", "success_pct", "spl",
+                      "episode_length")
+
+
+def _frozen_evaluation(run: Path, model, config, environments, step, updates, seconds, board, echo) -> dict:
+    """Evaluate a snapshot of the shared weights on fresh episodes, without learning, and
+    append it to ``RUN/evaluations.csv``. Unlike the training episodes' success (their
+    weights are updated every few steps on the very episode they act in), this is what the
+    policy does. Sampled actions, ``eval_episodes`` split over the environments, seeded by
+    the step."""
+    from .evaluate import evaluate_policy
+
+    snapshot = build_model(config, len(environments))
+    snapshot.load_state_dict(model.state_dict())
+    snapshot.eval()
+    threads = torch.get_num_threads()
+    report = evaluate_policy(snapshot, config.data, environments=environments, image_size=config.image_size,
+                             max_steps=config.max_steps, episodes=max(config.eval_episodes, len(environments)),
+                             seed=(config.seed * 1_000_003 + step) % 2**31)
+    torch.set_num_threads(threads)
+    report["step"] = int(step)
+    path = run / EVALUATIONS
+    new = not path.exists()
+    with open(path, "a", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=EVALUATION_COLUMNS, extrasaction="ignore")
+        if new:
+            writer.writeheader()
+        for e, result in enumerate(report["environments"]):
+            writer.writerow(result | {"step": step, "updates": updates, "seconds": seconds, "env": e,
+                                      "env_name": result["env"]})
+    if board:
+        for result in report["environments"]:
+            board.add_scalar(f"{result['env']}/frozen_success", result["success_pct"], step)
+    if echo:
+        echo(f"step {step}: frozen evaluation, success " + ", ".join(
+            f"{r['env']} {r['success_pct']:.0f}%" for r in report["environments"]))
+    return report
 
 
 def _log(writer, board, rows, echo):

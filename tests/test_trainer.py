@@ -1,4 +1,5 @@
 import dataclasses
+import itertools
 import json
 from pathlib import Path
 
@@ -433,3 +434,28 @@ def test_one_worker_trains_deterministically(tmp_path, corridor):
     other = small([corridor], steps=800, workers=1, envs_per_worker=4, aux_actions=0.5, shaping=0.1, seed=1)
     train(other, tmp_path / "c", progress=False, echo=lambda *_: None)
     assert not all(torch.equal(weights[0][k], v) for k, v in load_checkpoint(tmp_path / "c")["model"].items())
+
+
+@pytest.mark.slow
+def test_frozen_evaluations_during_training_and_convergence_judged_on_them(tmp_path, corridor):
+    """eval_every: snapshots of the weights evaluated on fresh episodes without learning, in
+    RUN/evaluations.csv; converge_on evaluation: convergence is the first such evaluation with
+    every environment at the threshold, and it stops the run there."""
+    import csv
+
+    with pytest.raises(GridnavError, match="set eval_every"):
+        small([corridor], converge_on="evaluation").check()
+    run = tmp_path / "run"
+    config = small([corridor], steps=60000, targets=[[13]], eval_every=1500, eval_episodes=20,
+                   converge_on="evaluation", stop_at_convergence=True)
+    summary = train(config, run, progress=False, echo=lambda *_: None)
+    rows = list(csv.DictReader((run / "evaluations.csv").read_text().splitlines()))
+    assert rows and all(0 <= float(r["success_pct"]) <= 100 and r["env_name"] == "corridor" for r in rows)
+    steps = [int(r["step"]) for r in rows]
+    assert steps == sorted(steps) and all(b - a >= 1500 for a, b in itertools.pairwise(steps))
+    converged = summary["converged"]
+    assert converged is not None and converged["on"] == "frozen evaluation", summary
+    at = [r for r in rows if int(r["step"]) == converged["step"]]
+    assert at and float(at[0]["success_pct"]) >= 99  # judged on the evaluation, not the training episodes
+    assert all(float(r["success_pct"]) < 99 for r in rows if int(r["step"]) < converged["step"])
+    assert summary["last_evaluation"]["step"] == converged["step"] and summary["steps"] < 60000
