@@ -98,7 +98,8 @@ def _targets(value):
 
 
 
-@click.command(context_settings={"ignore_unknown_options": False})
+@click.command(context_settings={"ignore_unknown_options": False},
+               short_help="Train MERLIN or the Zhu et al. 2017 baseline with multi-process A3C.")
 @click.argument("more_data", nargs=-1, type=click.Path(path_type=Path), metavar="[FILES]...")
 @click.option("--data", multiple=True, type=click.Path(path_type=Path),
               help="Grid files, one environment each: --data A.h5 B.h5 ... (or --data repeated).")
