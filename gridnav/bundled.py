@@ -9,8 +9,19 @@ from pathlib import Path
 
 import h5py
 
-#: The scenes bundled with a source checkout of gridnav.
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
+def _bundled_folder() -> Path:
+    """The folder of the bundled scenes: the package data ``gridnav.scenes`` of an installed
+    wheel, or ``scenes/`` of a source checkout (which an editable install maps to it)."""
+    from importlib.resources import files
+
+    try:
+        return Path(files("gridnav.scenes"))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[1] / "scenes"
+
+
+#: The scenes bundled with gridnav (installed as package data).
+SCENES = _bundled_folder()
 #: The paper's four simulated rooms (its Table 1).
 PAPER_SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 
