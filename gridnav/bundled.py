@@ -9,6 +9,7 @@ from pathlib import Path
 
 import h5py
 
+
 def _bundled_folder() -> Path:
     """The folder of the bundled scenes: the package data ``gridnav.scenes`` of an installed
     wheel, or ``scenes/`` of a source checkout (which an editable install maps to it)."""
