@@ -20,7 +20,7 @@ from typing import ClassVar
 
 import click
 
-from . import __version__
+from . import __version__, robot
 from .errors import GridnavError
 
 
@@ -301,7 +301,8 @@ def _shard(ctx, param, value):
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
               help="The grid file to write (a part file with --shard).")
 @click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
-              help="Grid step α in metres [default: the scene's gridnav_grid_step, else 0.5].")
+              help=f"Grid step α in metres [default: the scene's gridnav_grid_step, else "
+                   f"{robot.DEFAULT_GRID_STEP_M:g}].")
 @click.option("--size", default="128x128", show_default=True, callback=_size, help="Image size WIDTHxHEIGHT.")
 @click.option("--samples", default=5, show_default=True, type=click.IntRange(1, 1000),
               help="Views per state K: view 0 nominal, the others noisy.")
@@ -311,12 +312,14 @@ def _shard(ctx, param, value):
 @click.option("--yaw-noise", default=0.0, show_default=True, type=FiniteRange(min=0),
               help="Yaw noise in degrees (standard deviation or half-width).")
 @click.option("--camera-height", type=FiniteRange(min=0, min_open=True),
-              help="Camera height in metres [default: the scene's gridnav_camera_height, else 0.3].")
-@click.option("--fovy", default=60.0, show_default=True, type=FiniteRange(1, 179),
+              help=f"Camera height in metres [default: the scene's gridnav_camera_height, else "
+                   f"{robot.DEFAULT_CAMERA_HEIGHT_M:g}].")
+@click.option("--fovy", default=robot.DEFAULT_FOVY_DEG, show_default=True, type=FiniteRange(1, 179),
               help="Vertical field of view in degrees.")
-@click.option("--robot-radius", default=0.18, show_default=True, type=FiniteRange(min=0, min_open=True),
+@click.option("--robot-radius", default=robot.DEFAULT_ROBOT_RADIUS_M, show_default=True,
+              type=FiniteRange(min=0, min_open=True),
               help="Robot radius in metres (free space and clear moves).")
-@click.option("--robot-height", default=0.40, show_default=True, type=FiniteRange(min=0.05),
+@click.option("--robot-height", default=robot.DEFAULT_ROBOT_HEIGHT_M, show_default=True, type=FiniteRange(min=0.05),
               help="Robot height in metres: obstacles above it do not block.")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--gl", type=click.Choice(["auto", "egl", "osmesa"]), default="auto", show_default=True,
@@ -329,7 +332,7 @@ def _shard(ctx, param, value):
 @click.option("--shard", callback=_shard, help="Render only part I of N (1-based) into a part file for `merge`.")
 @click.option("--floor-geom", help="Name of the floor geom [default: the one plane, or the geom named 'floor'].")
 @click.option("--env-name", help="Environment name [default: the scene file's stem].")
-@click.option("--max-states", default=40_000, show_default=True, type=click.IntRange(1),
+@click.option("--max-states", default=robot.DEFAULT_MAX_STATES, show_default=True, type=click.IntRange(1),
               help="Refuse, before planning, a floor whose grid could hold more states (4 per cell).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 def render_scene(scene, output, size, progress, **options):

@@ -33,28 +33,16 @@ import numpy as np
 from gymnasium import spaces
 
 from .errors import GridnavError
+from .rewards import Rewards
 from .schema import ACTION_NAMES
 
 
-@dataclass(frozen=True)
-class Rewards:
-    """Reward terms. r_ter = 10 and p_stp = 0.01 are Zhu et al. 2017's values (a goal is worth
-    a thousand steps); p_cr = 0.1 makes a collision cost ten steps, so bumping into walls is
-    never a cheap way to wait; p_ter = 1 makes running out of time worse than a long detour."""
-
-    p_stp: float = 0.01
-    p_cr: float = 0.1
-    r_ter: float = 10.0
-    p_ter: float = 1.0
-    #: Potential-based shaping (Ng et al. 1999), not in the paper: w·(d(s) − γ·d(s')) more per
-    #: step, d the shortest path to the target. It keeps the optimal policy: over an episode it
-    #: adds w·d(start) minus the discounted potential where the episode ends. 0: none.
-    shaping: float = 0.0
-    gamma: float = 0.99
-
-
 @dataclass
-class _Environment:
+class Environment:
+    """One grid file in memory, as the environment steps it: what :func:`load_environments`
+    returns, and what a process that shares the arrays (the trainer's workers) builds again
+    with keyword arguments."""
+
     name: str
     views: np.ndarray          # (N, K, S, S, 3) uint8
     valid: np.ndarray          # (N, K) bool
@@ -63,7 +51,7 @@ class _Environment:
     targets: np.ndarray        # target states to draw from
 
 
-def load_environments(paths, image_size: int = 64, targets=None) -> list[_Environment]:
+def load_environments(paths, image_size: int = 64, targets=None) -> list[Environment]:
     """Read grid files into memory, resizing every view once to ``image_size``."""
     import cv2
 
@@ -90,7 +78,7 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[_Enviro
         if len(chosen) == 0 or chosen.min() < 0 or chosen.max() >= n:
             raise GridnavError(f"{path}: targets must be states in 0..{n - 1}, got {list(chosen)}")
         chosen = _reachable_targets(path, grid, chosen, fixed)
-        environments.append(_Environment(grid.env_name, views, grid.valid.copy(), grid.next_state.astype(np.int64),
+        environments.append(Environment(grid.env_name, views, grid.valid.copy(), grid.next_state.astype(np.int64),
                                          grid.shortest_path.astype(np.int32), chosen))
     return environments
 
@@ -116,7 +104,7 @@ def _reachable_targets(path, grid, chosen, fixed: bool) -> np.ndarray:
     return chosen[reachable]
 
 
-def optimal_actions(env: _Environment, states, targets) -> np.ndarray:
+def optimal_actions(env: Environment, states, targets) -> np.ndarray:
     """(..., 4) bool: the actions that take each of ``states`` one step closer to its target
     (the next-best actions of a shortest path), from the file's graph and shortest paths."""
     states, targets = np.asarray(states), np.asarray(targets)

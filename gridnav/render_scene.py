@@ -29,9 +29,15 @@ import numpy as np
 
 from .errors import GridnavError
 from .render import GL_CHOICES, SHADOW_SIZE
+from .robot import (
+    DEFAULT_CAMERA_HEIGHT_M,
+    DEFAULT_FOVY_DEG,
+    DEFAULT_MAX_STATES,
+    DEFAULT_ROBOT_HEIGHT_M,
+    DEFAULT_ROBOT_RADIUS_M,
+)
 
 PART_SCHEMA = "gridnav.grid.part"
-DEFAULT_CAMERA_HEIGHT_M = 0.3
 #: States per task sent to a worker process.
 TASK_STATES = 8
 
@@ -50,9 +56,9 @@ class RenderConfig:
     noise_ratio: float = 0.1            # ρ
     yaw_noise: float = 0.0              # degrees
     camera_height: float | None = None  # metres; default: the scene's gridnav_camera_height, else 0.3
-    fovy: float = 60.0
-    robot_radius: float = 0.18
-    robot_height: float = 0.40
+    fovy: float = DEFAULT_FOVY_DEG
+    robot_radius: float = DEFAULT_ROBOT_RADIUS_M
+    robot_height: float = DEFAULT_ROBOT_HEIGHT_M
     seed: int = 0
     gl: str = "auto"
     shadows: bool = False
@@ -61,7 +67,7 @@ class RenderConfig:
     shard: tuple[int, int] | None = None  # (index, count), index from 0
     floor_geom: str | None = None
     env_name: str | None = None         # default: the scene file's stem
-    max_states: int = 40_000            # refuse larger grids before planning (gridnav.scene.DEFAULT_MAX_STATES)
+    max_states: int = DEFAULT_MAX_STATES  # refuse larger grids before planning
 
     def check(self):
         if self.noise not in ("none", "gaussian", "uniform"):

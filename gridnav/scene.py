@@ -20,17 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GridnavError
+from .robot import DEFAULT_GRID_STEP_M, DEFAULT_MAX_STATES, DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
 
 #: Gap between the floor and the bottom of the probe, so that the floor, rugs and
 #: thresholds lower than this never block.
 CLEARANCE_M = 0.02
-DEFAULT_GRID_STEP_M = 0.5
-DEFAULT_ROBOT_RADIUS_M = 0.18   # a TurtleBot 2's base radius is about 0.18 m
-DEFAULT_ROBOT_HEIGHT_M = 0.40
 PROBE_BODY = "gridnav_probe"
-#: Most states a scene's grid may have before planning starts (4 per cell of the floor, the
-#: upper bound): the int16 distance matrix of 40,000 states takes 3.2 GB.
-DEFAULT_MAX_STATES = 40_000
 
 
 @dataclass

@@ -300,7 +300,7 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
 @click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,000,000; 150,000 with --quick].")
 @click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
 @click.option("--size", type=click.IntRange(8, 1024), help="Render size [default: 64].")
-@click.option("--image-size", type=click.IntRange(36, 512), help="Model input size [default: 48].")
+@click.option("--image-size", type=_option_type("image_size"), help="Model input size [default: 48].")
 @click.option("--targets", type=click.Choice(["central", "random"]),
               help="One fixed target per room, its most central state, or any state [default: central].")
 @click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000; 200 with --quick].")

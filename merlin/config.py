@@ -11,8 +11,11 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from gridnav.errors import GridnavError, read_text
+from gridnav.rewards import Rewards
 
 MODELS = ("merlin", "zhu2017")
+#: The smallest input the feature extractor takes (its last feature map is then 1x1).
+MIN_IMAGE_SIZE = 36
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
            "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation")}
@@ -21,7 +24,8 @@ CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("pap
 #: exhausting memory with processes (workers).
 LIMITS = {
     "steps": (int, 1, 10**12, False), "workers": (int, 1, 64, False), "envs_per_worker": (int, 1, 256, False),
-    "seed": (int, 0, 2**31 - 1, False), "image_size": (int, 36, 512, False), "max_steps": (int, 1, 10**6, False),
+    "seed": (int, 0, 2**31 - 1, False), "image_size": (int, MIN_IMAGE_SIZE, 512, False),
+    "max_steps": (int, 1, 10**6, False),
     "t_max": (int, 1, 10**4, False), "gamma": (float, 0.0, 1.0, True), "entropy": (float, 0.0, 1e3, False),
     "value_weight": (float, 0.0, 1e3, False), "grad_clip": (float, 0.0, 1e9, True), "lr": (float, 0.0, 1.0, True),
     "rmsprop_alpha": (float, 0.0, 1.0, True), "rmsprop_eps": (float, 0.0, 1e3, True),
@@ -69,11 +73,11 @@ class TrainConfig:
     zhu_width: int = 512               # zhu2017's layer width (Zhu et al.: 512)
     zhu_norm: bool = False             # zhu2017 + a LayerNorm per siamese branch, as MERLIN normalises F(s)
     zhu_room_classifier: bool = False  # zhu2017 + MERLIN's room classifier and its loss (room_loss, room_weight)
-    p_stp: float = 0.01
-    p_cr: float = 0.1
-    r_ter: float = 10.0
-    p_ter: float = 1.0
-    shaping: float = 0.0               # potential-based shaping w·(d(s) − γ·d(s')), d: shortest path; 0: the paper's
+    p_stp: float = Rewards.p_stp       # the reward's terms: gridnav.rewards.Rewards says why these values
+    p_cr: float = Rewards.p_cr
+    r_ter: float = Rewards.r_ter
+    p_ter: float = Rewards.p_ter
+    shaping: float = Rewards.shaping   # potential-based shaping w·(d(s) − γ·d(s')), d: shortest path; 0: the paper's
     aux_actions: float = 0.0           # weight of the auxiliary next-best-action loss (its own head); 0: none
     targets: list | None = None        # per environment, a list of target states (or null)
     window: int = 100                  # episodes in the rolling success rate
@@ -103,6 +107,11 @@ class TrainConfig:
                 raise GridnavError(f"targets must be a list with, per environment, a list of state numbers or "
                                    f"null, got {self.targets!r}")
             self.targets = [None if t is None else list(t) for t in self.targets]
+
+    def rewards(self, shaped: bool = True) -> Rewards:
+        """The environment's reward for this run; ``shaped=False``: the paper's, without shaping
+        (evaluations report success and SPL, which do not depend on it)."""
+        return Rewards(self.p_stp, self.p_cr, self.r_ter, self.p_ter, self.shaping if shaped else 0.0, self.gamma)
 
     def check(self):
         if self.converge_on == "evaluation" and not self.eval_every:

@@ -53,7 +53,6 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     Up to ``batch`` episodes of one environment are stepped together, one forward pass for
     all of them; the result depends on ``seed`` and ``batch``, not on the machine's speed.
     """
-    from gridnav.env import Rewards
 
     config, model, step = load_run(run)
     data = list(data or config.data)
@@ -64,7 +63,7 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     if targets is None and len(data) == len(config.data):
         targets = config.targets
     report = evaluate_policy(model, data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
-                             rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter), targets=targets,
+                             rewards=config.rewards(shaped=False), targets=targets,
                              episodes=episodes, greedy=greedy, seed=seed, batch=batch)
     return {"run": str(run), "model": config.model, "steps": step, **report}
 

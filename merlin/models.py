@@ -10,6 +10,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .config import MIN_IMAGE_SIZE
+
 
 class FeatureExtractor(nn.Module):
     """E_f: a small CNN applied with the same weights to both images.
@@ -18,7 +20,7 @@ class FeatureExtractor(nn.Module):
     """
 
     #: The smallest input the three convolutions accept.
-    MIN_SIZE = 36
+    MIN_SIZE = MIN_IMAGE_SIZE
 
     def __init__(self, image_size: int = 64, feature_dim: int = 512):
         super().__init__()

@@ -31,7 +31,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
                env_index: int | None = None, cell_px: int | None = None):
     """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
     from gridnav.dataset import GridFile
-    from gridnav.env import GridNavEnv, Rewards
+    from gridnav.env import GridNavEnv
     from gridnav.preview import MAX_MAP_SIDE_PX, _map
 
     config, model, _ = load_run(run)
@@ -40,7 +40,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
         names = [Path(p).resolve() for p in config.data]
         env_index = names.index(data.resolve()) if data.resolve() in names else 0
     env = GridNavEnv([data], image_size=config.image_size, max_steps=config.max_steps,
-                     rewards=Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter))
+                     rewards=config.rewards(shaped=False))
     grid = env.environments[0]
     n = len(grid.next_state)
     if not 0 <= target < n:

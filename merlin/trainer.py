@@ -275,14 +275,13 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
     """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
     this process's own, the weights and the optimiser statistics are shared). It steps
     ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once."""
-    from gridnav.env import GridNavEnv, Rewards, _Environment
+    from gridnav.env import Environment, GridNavEnv
 
     torch.set_num_threads(1)
     config = TrainConfig(**config_dict)
     torch.manual_seed(config.seed * 1009 + rank)
-    environments = [_Environment(name, *(t.numpy() for t in tensors)) for name, tensors in payload]
-    rewards_config = Rewards(config.p_stp, config.p_cr, config.r_ter, config.p_ter, config.shaping, config.gamma)
-    slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=rewards_config)
+    environments = [Environment(name, *(t.numpy() for t in tensors)) for name, tensors in payload]
+    slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=config.rewards())
              for _ in range(config.envs_per_worker)]
     episodes = _Episodes(slots, worker_environments(rank, config.workers, len(environments)),
                          np.random.default_rng([config.seed, rank]))

@@ -54,8 +54,8 @@ def main():
     args = parser.parse_args()
     from gridnav.grid import build_grid
     from gridnav.render import ViewRenderer
-    from gridnav.render_scene import DEFAULT_CAMERA_HEIGHT_M
-    from gridnav.scene import DEFAULT_ROBOT_RADIUS_M, load_model, scene_grid
+    from gridnav.robot import DEFAULT_CAMERA_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
+    from gridnav.scene import load_model, scene_grid
 
     thumbs = args.scenes / "thumbnails"
     thumbs.mkdir(exist_ok=True)
