@@ -70,13 +70,15 @@ def small(data, **kw):
 @pytest.mark.slow
 def test_short_training_run_learns_a_tiny_grid(tmp_path, corridor):
     run = tmp_path / "run"
-    # hogwild updates are not deterministic, so the budget is generous and training stops at convergence
-    summary = train(small([corridor], steps=60000, targets=[[13]], stop_at_convergence=True), run, progress=False,
-                    echo=lambda *_: None)
+    # hogwild updates are not deterministic, so the budget is generous and training stops at convergence,
+    # judged on frozen evaluations: the training episodes' rolling success once passed 99% while the frozen
+    # policy succeeded in 67.5% (their weights learn on the very episode they act in)
+    config = small([corridor], steps=60000, targets=[[13]], stop_at_convergence=True, eval_every=1000,
+                   eval_episodes=50, converge_on="evaluation")
+    summary = train(config, run, progress=False, echo=lambda *_: None)
     assert summary["converged"] is not None, summary
     assert summary["converged"]["step"] <= summary["steps"] < 60000 and summary["episodes"][0] >= 100
-    # a run stopped at the first step of convergence still samples a wrong action now and then (88% of 50
-    # episodes was seen once): 200 episodes, against 42% for a random walk (random_walk, same starts and targets)
+    # 200 fresh episodes with other seeds, against 42% for a random walk (random_walk, same starts and targets)
     report = evaluate(run, episodes=200, seed=1)
     assert report["overall"]["success_pct"] >= 80.0, report
     assert report["environments"][0]["rc_accuracy_pct"] == 100.0
