@@ -473,7 +473,7 @@ class GridFile:
         """Read the whole file into memory, after checking that it fits."""
         names = ["observations/rgb", "graph/shortest_path"] + (["observations/depth"] if depth and self.depth else [])
         need = sum(self._file[name].size * self._file[name].dtype.itemsize for name in names)
-        available = _available_memory()
+        available = available_memory()
         if need > 0.8 * available:
             raise GridFileError(self.path, f"loading it needs {need / 2**30:.1f} GiB of memory but only "
                                 f"{available / 2**30:.1f} GiB is available",
@@ -523,7 +523,7 @@ def file_sha256(path) -> str:
     return digest.hexdigest()
 
 
-def _available_memory() -> int:
+def available_memory() -> int:
     """Bytes of memory available to this process (MemAvailable, else free pages)."""
     try:
         with open("/proc/meminfo") as meminfo:

@@ -55,7 +55,7 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[Environ
     """Read grid files into memory, resizing every view once to ``image_size``."""
     import cv2
 
-    from .dataset import _available_memory, load_grid
+    from .dataset import available_memory, load_grid
     from .errors import GridFileError
 
     if not paths:
@@ -67,7 +67,7 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[Environ
             raise GridnavError(f"{path}: only {grid.num_states} state; navigation needs at least two")
         n, k = grid.valid.shape
         need = n * k * image_size * image_size * 3
-        if need > 0.8 * _available_memory():
+        if need > 0.8 * available_memory():
             raise GridFileError(path, f"its views at {image_size}x{image_size} need {need / 2**30:.1f} GiB of memory, "
                                       f"more than is available", "pass a smaller --image-size")
         views = np.empty((n, k, image_size, image_size, 3), dtype=np.uint8)

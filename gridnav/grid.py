@@ -181,7 +181,7 @@ def iter_shortest_paths(cell, rotation, next_state, block: int = 128):
         graph = transition_matrix(next_state)
         for start in range(0, len(next_state), block):
             sources = np.arange(start, min(start + block, len(next_state)))
-            yield sources, _bfs_levels(graph, sources, len(next_state))
+            yield sources, bfs_levels(graph, sources, len(next_state))
         return
     yield from _iter_axis_paths(rotation, *axis, block=block)
 
@@ -245,7 +245,7 @@ class _AxisSearch:
     def rows(self, c0: int, c1: int):
         """``(states, rows)`` of the states of cells ``c0 .. c1 - 1``, states increasing."""
         n, block_cells = self.n, np.arange(c0, c1)
-        axis_rows = _bfs_levels(self.graph, np.stack([2 * block_cells, 2 * block_cells + 1], 1).ravel(),
+        axis_rows = bfs_levels(self.graph, np.stack([2 * block_cells, 2 * block_cells + 1], 1).ravel(),
                                 2 * self.n_cells)
         # state (c, r) takes the axis row (c, r % 2), and each column the axis node of its state
         if self.canonical:  # columns 4c + r <- axis nodes 2c + r % 2: a tile, cheaper than a gather
@@ -290,7 +290,7 @@ def _straight_runs(axis_next, n_cells, a):
     return src, dst
 
 
-def _bfs_levels(graph: sp.csr_matrix, sources: np.ndarray, n: int) -> np.ndarray:
+def bfs_levels(graph: sp.csr_matrix, sources: np.ndarray, n: int) -> np.ndarray:
     """(S, N) int32 BFS depths for a block of sources, -1 where unreachable.
 
     scipy's breadth_first_order gives each source's visiting order and predecessors; the

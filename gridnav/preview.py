@@ -31,7 +31,7 @@ def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: 
         if cell_px is None:
             span = int((grid.cell.max(axis=0) - grid.cell.min(axis=0)).max()) + 3
             cell_px = max(4, min(int(np.clip(420 // span, 8, 48)), MAX_MAP_SIDE_PX // span))
-        top = _map(grid, cell_px)
+        top = top_down_map(grid, cell_px)
         sheet = _contact_sheet(grid, rows, columns, tile)
         title = (f"{grid.env_name} ({grid.source}): {grid.num_states} states, {grid.num_views} views of "
                  f"{grid.image_size[1]}x{grid.image_size[0]}, step {grid.grid_step_m:g} m")
@@ -55,7 +55,7 @@ def write_preview(path, out, **options):
     return image.shape
 
 
-def _map(grid: GridFile, px: int) -> np.ndarray:
+def top_down_map(grid: GridFile, px: int) -> np.ndarray:
     cell = grid.cell.astype(np.int64)
     lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
     nx, ny = hi - lo + 1

@@ -113,7 +113,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     from . import __version__
     from .dataset import file_sha256
     from .grid import build_grid, nominal_poses
-    from .scene import MUJOCO_WARNINGS, _scalar, load_model, scene_grid, scene_numeric
+    from .scene import MUJOCO_WARNINGS, first_number, load_model, scene_grid, scene_numeric
 
     scene = Path(config.scene)
     MUJOCO_WARNINGS.clear()  # this scene's own
@@ -123,7 +123,8 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
                        max_states=config.max_states)
     graph = build_grid(found.free, blocked=found.blocked)
     step = found.grid_step_m
-    height = config.camera_height or _scalar(scene_numeric(model, "gridnav_camera_height")) or DEFAULT_CAMERA_HEIGHT_M
+    height = (config.camera_height or first_number(scene_numeric(model, "gridnav_camera_height"))
+              or DEFAULT_CAMERA_HEIGHT_M)
     pose = nominal_poses(graph.cell, graph.rotation, step, found.origin)
     view_pose = noisy_view_poses(pose, config.samples, config.noise, step * config.noise_ratio,
                                  config.yaw_noise, config.seed)

@@ -161,7 +161,7 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     if not robot_radius > 0 or not robot_height > CLEARANCE_M:
         raise GridnavError(f"robot radius must be > 0 and height > {CLEARANCE_M} m, got {robot_radius}, {robot_height}")
     base = load_model(path)
-    step = float(grid_step or _scalar(scene_numeric(base, "gridnav_grid_step")) or DEFAULT_GRID_STEP_M)
+    step = float(grid_step or first_number(scene_numeric(base, "gridnav_grid_step")) or DEFAULT_GRID_STEP_M)
     if not (np.isfinite(step) and step > 0):
         raise GridnavError(f"{path}: the grid step must be a finite number of metres > 0, got {step} "
                            f"(gridnav_grid_step in the scene, or --grid-step)")
@@ -238,5 +238,6 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
                      origin=(float(origin[0]), float(origin[1])), grid_step_m=step, floor_geom=floor_name)
 
 
-def _scalar(values):
+def first_number(values):
+    """The first of a scene's numeric values as a float (None when there is none)."""
     return None if values is None or not len(values) else float(values[0])

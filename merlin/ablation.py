@@ -58,8 +58,7 @@ def mean_ci(values) -> dict | None:
 
 def row_configs(base: TrainConfig, n_envs: int) -> list[tuple[str, TrainConfig]]:
     """(label, configuration) of every row: the base with the row's model options."""
-    from .models import parameter_count
-    from .trainer import build_model
+    from .models import build_model, parameter_count
 
     defaults = {f.name: f.default for f in fields(TrainConfig) if f.name in MODEL_OPTIONS}
     rows = []
@@ -74,8 +73,7 @@ def row_configs(base: TrainConfig, n_envs: int) -> list[tuple[str, TrainConfig]]
 
 def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
     """The zhu2017 width whose parameter count is closest to ``parameters``."""
-    from .models import parameter_count
-    from .trainer import build_model
+    from .models import build_model, parameter_count
 
     def count(width):
         return parameter_count(build_model(replace(base, model="zhu2017", zhu_heads="shared", zhu_norm=False,
@@ -92,8 +90,7 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
     """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring)."""
     from .evaluate import evaluate
     from .experiment import trained
-    from .models import parameter_count
-    from .trainer import build_model
+    from .models import build_model, parameter_count
 
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -112,9 +109,9 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
                             "sampled": sampled, "greedy": greedy})
     table = _tabulate(results, base, episodes)
     _write(out, table, results)
-    from .experiment import _curves
+    from .experiment import write_curves
 
-    _curves(out / "curves.png", [dict(r, evaluation=r["sampled"]) for r in results])
+    write_curves(out / "curves.png", [dict(r, evaluation=r["sampled"]) for r in results])
     echo((out / "ablation.md").read_text())
     return table
 

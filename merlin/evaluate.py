@@ -19,7 +19,8 @@ import torch
 
 from gridnav.errors import GridnavError
 
-from .trainer import build_model, images, load_checkpoint, restore_model
+from .checkpoint import load_checkpoint, restore_model
+from .models import build_model, images
 
 
 def load_run(run):

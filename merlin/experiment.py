@@ -59,7 +59,7 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
         results.append({"label": RANDOM, "seed": seed, "run": None, "summary": None, "evaluation": report})
     table = _tabulate(files, results)
     _write(out, table, results)
-    _curves(out / "curves.png", results)
+    write_curves(out / "curves.png", results)
     echo((out / "table.md").read_text())
     return table
 
@@ -93,8 +93,8 @@ def _state(run: Path, config: TrainConfig) -> str:
     checkpoint of the same options short of that) or "other"."""
     from gridnav.errors import GridnavError
 
+    from .checkpoint import CHECKPOINT, load_checkpoint
     from .config import saved_config
-    from .trainer import CHECKPOINT, load_checkpoint
 
     try:
         saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
@@ -204,7 +204,7 @@ def write_tables(stem: Path, note: str, header: list, rows: list, payload: dict)
         json_tmp.write_text(json.dumps(payload, indent=2))
 
 
-def _curves(path: Path, results):
+def write_curves(path: Path, results):
     """Rolling success (mean over a model's training environments) against env steps."""
     import matplotlib
 

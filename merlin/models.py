@@ -6,6 +6,7 @@ ResNet-50 features, which Zhu et al. used, cannot be downloaded here, so the bas
 the same extractor as MERLIN, trained from scratch: a documented deviation from the paper.
 """
 
+import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -179,3 +180,19 @@ class Zhu2017(nn.Module):
 
 def parameter_count(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
+
+
+def build_model(config, n_envs: int) -> torch.nn.Module:
+    """The model a TrainConfig describes, for ``n_envs`` environments."""
+    aux = config.aux_actions > 0
+    if config.model == "merlin":
+        return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
+                      feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux)
+    return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
+                   feature_dim=config.feature_dim, aux_actions=aux, width=config.zhu_width, norm=config.zhu_norm,
+                   n_rooms=n_envs if config.zhu_room_classifier else 0)
+
+
+def images(batch) -> torch.Tensor:
+    """(B, S, S, 3) uint8 -> (B, 3, S, S) float in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(batch)).permute(0, 3, 1, 2).float().div_(255)

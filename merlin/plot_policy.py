@@ -20,7 +20,7 @@ from gridnav.errors import GridnavError
 from gridnav.schema import BACKWARD, FORWARD, HEADINGS
 
 from .evaluate import load_run
-from .trainer import images
+from .models import images
 
 ARROW = (200, 60, 20)
 PATH = (30, 30, 220)
@@ -32,7 +32,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
     from gridnav.dataset import GridFile
     from gridnav.env import GridNavEnv
-    from gridnav.preview import MAX_MAP_SIDE_PX, _map
+    from gridnav.preview import MAX_MAP_SIDE_PX, top_down_map
 
     config, model, _ = load_run(run)
     data = Path(data)
@@ -50,7 +50,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
         cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
         span = int((cell.max(0) - cell.min(0)).max()) + 3
         px = cell_px or max(4, min(int(np.clip(480 // span, 12, 64)), MAX_MAP_SIDE_PX // span))
-        image = _map(f, px)
+        image = top_down_map(f, px)
     lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
 
     def centre(c):

@@ -29,24 +29,15 @@ from torch import multiprocessing as mp
 
 from gridnav.errors import GridnavError
 
+from .checkpoint import CHECKPOINT, checkpoint_bytes, load_checkpoint, restore_model
 from .config import TrainConfig, saved_config
-from .models import Merlin, Zhu2017, action_loss, room_loss
+from .models import action_loss, build_model, images, room_loss
 
-CHECKPOINT = "checkpoint.pt"
 METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
                    "policy_loss", "value_loss", "entropy", "rc_loss", "action_loss", "lr", "steps_per_s")
 
 
 # ---------------------------------------------------------------- pieces
-
-def build_model(config: TrainConfig, n_envs: int) -> torch.nn.Module:
-    aux = config.aux_actions > 0
-    if config.model == "merlin":
-        return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
-                      feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux)
-    return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
-                   feature_dim=config.feature_dim, aux_actions=aux, width=config.zhu_width, norm=config.zhu_norm,
-                   n_rooms=n_envs if config.zhu_room_classifier else 0)
 
 
 def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> np.ndarray:
@@ -107,10 +98,6 @@ def learning_rate(config: TrainConfig, step: int) -> float:
         return config.lr
     return config.lr * max(0.0, 1.0 - step / config.steps)
 
-
-def images(batch) -> torch.Tensor:
-    """(B, S, S, 3) uint8 -> (B, 3, S, S) float in [0, 1]."""
-    return torch.from_numpy(np.ascontiguousarray(batch)).permute(0, 3, 1, 2).float().div_(255)
 
 
 class _SharedStatistics:
@@ -413,70 +400,9 @@ def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates
                                f"check the free space of {run}") from None
 
 
-def checkpoint_bytes(model) -> int:
-    """About the size of a checkpoint: the weights and the optimiser's statistics (up to two per weight)."""
-    return 3 * sum(t.numel() * t.element_size() for t in model.state_dict().values()) + (1 << 20)
 
 
-def load_checkpoint(run) -> dict:
-    """The checkpoint of a run folder, its structure checked: one line naming the file otherwise."""
-    import pickle
 
-    path = Path(run) / CHECKPOINT
-    if not path.is_file():
-        raise GridnavError(f"{path}: no checkpoint (is {run} a gridnav train run folder?)")
-    try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError:  # the restricted unpickler met a Python object: never run it
-        raise GridnavError(f"{path}: not a gridnav checkpoint: it holds Python objects, not only tensors and plain "
-                           f"data, and gridnav does not load those (a file from elsewhere, or tampered with)") from None
-    except Exception as error:  # a truncated or foreign file
-        raise GridnavError(f"{path}: cannot load the checkpoint ({' '.join(str(error).split())[:200]}); it is "
-                           f"probably truncated or not a gridnav checkpoint") from None
-    problem = _checkpoint_problem(checkpoint)
-    if problem:
-        raise GridnavError(f"{path}: not a gridnav checkpoint: {problem}")
-    try:
-        saved_config(checkpoint["config"], str(path))
-    except GridnavError as error:
-        raise GridnavError(f"{error} (in the checkpoint's saved configuration)") from None
-    return checkpoint
-
-
-def _checkpoint_problem(checkpoint) -> str | None:
-    """What is wrong with the structure of a loaded checkpoint, or None."""
-    if not isinstance(checkpoint, dict):
-        return f"expected a mapping, found a {type(checkpoint).__name__}"
-    missing = [k for k in ("model", "optimizer", "config", "step", "history") if k not in checkpoint]
-    if missing:
-        return f"it lacks {', '.join(missing)}"
-    model = checkpoint["model"]
-    if not isinstance(model, dict) or not model or not all(torch.is_tensor(v) for v in model.values()):
-        return "'model' is not a mapping of parameter names to tensors"
-    optimizer = checkpoint["optimizer"]
-    if not (isinstance(optimizer, dict) and isinstance(optimizer.get("state"), dict)
-            and isinstance(optimizer.get("param_groups"), list) and optimizer["param_groups"]):
-        return "'optimizer' is not an optimiser state (state and param_groups)"
-    if not isinstance(checkpoint["config"], dict):
-        return "'config' is not a mapping of options"
-    step = checkpoint["step"]
-    if isinstance(step, bool) or not isinstance(step, int) or step < 0:
-        return f"'step' is {step!r}, expected a whole number >= 0"
-    history = checkpoint["history"]
-    if not (isinstance(history, dict) and isinstance(history.get("episodes"), list)
-            and isinstance(history.get("recent"), list) and len(history["episodes"]) == len(history["recent"])):
-        return "'history' lacks the per-environment episode counts and recent results"
-    return None
-
-
-def restore_model(path, model, state: dict):
-    """Load saved weights into ``model``, or say that they do not fit its configuration."""
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, KeyError, ValueError) as error:
-        text = " ".join(str(error).split())[:240]
-        raise GridnavError(f"{path}: the saved weights do not fit the model its configuration describes "
-                           f"({text})") from None
 
 
 def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | None = None, echo=print) -> dict:

@@ -135,7 +135,7 @@ def test_killed_writer_leaves_nothing_at_target(tmp_path, existing):
 
 
 def test_load_refuses_what_does_not_fit_in_memory(grid_file, monkeypatch):
-    monkeypatch.setattr(dataset, "_available_memory", lambda: 1000)
+    monkeypatch.setattr(dataset, "available_memory", lambda: 1000)
     with pytest.raises(GridFileError, match="GiB of memory"):
         load_grid(grid_file)
     with GridFile(grid_file) as f:  # lazy opening still works

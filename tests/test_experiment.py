@@ -138,8 +138,7 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
         files.append(str(path))
     # every row's configuration, as the command builds it
     from merlin.config import TrainConfig
-    from merlin.models import parameter_count
-    from merlin.trainer import build_model
+    from merlin.models import build_model, parameter_count
 
     configs = dict(ablation.row_configs(TrainConfig(data=files, image_size=40, steps=300, lr_schedule="constant"), 2))
     assert list(configs) == [label for label, _ in ablation.ROWS]

@@ -25,8 +25,9 @@ from gridnav.errors import GridnavError
 from gridnav.real import ImportConfig, decode, import_real, read_blocked, read_occupancy
 from gridnav.scene import scene_grid
 from gridnav.validate import validate
+from merlin.checkpoint import CHECKPOINT
 from merlin.config import TrainConfig, config_from_dict, read_config_file
-from merlin.trainer import CHECKPOINT, RunLock, train
+from merlin.trainer import RunLock, train
 from scenes import ROOM, write_scene
 
 FIXTURES = Path(__file__).resolve().parents[1] / "../shared/fixtures/real"

@@ -12,12 +12,12 @@ from conftest import make_grid
 from gridnav.cli import main
 from gridnav.dataset import write_grid
 from gridnav.errors import GridnavError
+from merlin.checkpoint import load_checkpoint
 from merlin.config import TrainConfig, config_from_dict, read_config_file
 from merlin.evaluate import evaluate
+from merlin.models import build_model
 from merlin.trainer import (
-    build_model,
     build_optimizer,
-    load_checkpoint,
     n_step_returns,
     restore_optimizer,
     train,

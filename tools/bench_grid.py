@@ -2,7 +2,7 @@
 
 gridnav's search (on the axis graph, see gridnav.grid.iter_shortest_paths) is compared in
 the same run with two baselines over the state graph: gridnav's own breadth-first search
-(``_bfs_levels``) and scipy's ``shortest_path(method="D", unweighted=True)``. On large
+(``bfs_levels``) and scipy's ``shortest_path(method="D", unweighted=True)``. On large
 grids the baselines run on ``--baseline-sources`` sources and are scaled to all N (marked ~).
 
     python tools/bench_grid.py [--size 100] [--obstacles 0.15]
@@ -14,7 +14,7 @@ import time
 import numpy as np
 from scipy.sparse.csgraph import shortest_path as scipy_shortest_path
 
-from gridnav.grid import _bfs_levels, build_grid, shortest_paths, transition_matrix
+from gridnav.grid import bfs_levels, build_grid, shortest_paths, transition_matrix
 
 
 def main():
@@ -40,7 +40,7 @@ def main():
     scale = n / len(sources)
     mark = "~" if scale > 1 else " "
     start = time.perf_counter()
-    direct = _bfs_levels(matrix, sources, n)
+    direct = bfs_levels(matrix, sources, n)
     direct_s = (time.perf_counter() - start) * scale
     start = time.perf_counter()
     dijkstra = scipy_shortest_path(matrix, method="D", unweighted=True, indices=sources)

@@ -46,7 +46,8 @@ def flops_per_step(config, n_envs: int) -> float:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
-    from merlin.trainer import a3c_loss, build_model
+    from merlin.models import build_model
+    from merlin.trainer import a3c_loss
 
     model = build_model(config, n_envs)
     s, b = config.image_size, 16
