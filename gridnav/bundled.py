@@ -30,10 +30,8 @@ PAPER_SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5, workers: int = 2, seed: int = 0,
                    echo=print) -> list[Path]:
     """Render the named bundled scenes into ``out/NAME.h5`` unless an up-to-date file is there."""
-    from .dataset import file_sha256
     from .errors import GridnavError
-    from .render_scene import RenderConfig, render_scene
-    from .validate import validate
+    from .render_scene import RenderConfig
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -44,21 +42,35 @@ def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5,
             known = ", ".join(sorted(p.stem for p in SCENES.glob("*.xml"))) or "none (not a source checkout?)"
             raise GridnavError(f"{scene}: no bundled scene {name!r} (bundled: {known})")
         path = out / f"{name}.h5"
-        config = RenderConfig(scene=str(scene), output=str(path), width=size, height=size, samples=samples,
-                              workers=workers, seed=seed)
-        if path.exists() and not path.is_file():
-            raise GridnavError(f"{path}: is not a file, so the rendering of {name!r} cannot go there; "
-                               f"move it away or pass another -o")
-        if _up_to_date(path, config, file_sha256(scene)):
-            problems = validate(path)
-            if not problems:
-                echo(f"{path}: up to date")
-                paths.append(path)
-                continue
-            echo(f"{path}: does not validate ({problems[0]}); rendering it again")
-        render_scene(config, echo=echo)
-        paths.append(path)
+        paths.append(rendered(RenderConfig(scene=str(scene), output=str(path), width=size, height=size,
+                                           samples=samples, workers=workers, seed=seed), echo=echo))
     return paths
+
+
+def rendered(config, *, progress: bool | None = None, echo=print) -> Path:
+    """``config.output`` rendered from ``config`` (a :class:`gridnav.render_scene.RenderConfig`):
+    the file already there when it was made from the same scene bytes (SHA-256) with every
+    option the same and validates, else rendered again. The one render cache of gridnav:
+    ``gridnav data``, ``gridnav demo``, ``experiment noise`` and the benchmarks use it."""
+    from .dataset import file_sha256
+    from .errors import GridnavError
+    from .render_scene import render_scene
+    from .validate import validate
+
+    path = Path(config.output)
+    if path.exists() and not path.is_file():
+        raise GridnavError(f"{path}: is not a file, so the rendering of {config.scene} cannot go there; "
+                           f"move it away or choose another output")
+    if _up_to_date(path, config, file_sha256(config.scene)):
+        problems = validate(path)
+        if not problems:
+            echo(f"{path}: up to date")
+            return path
+        echo(f"{path}: does not validate ({problems[0]}); rendering it again")
+    elif path.is_file():
+        echo(f"{path}: made from another scene or other options; rendering it again")
+    render_scene(config, progress=progress, echo=echo)
+    return path
 
 
 def _up_to_date(path: Path, config, scene_sha256: str) -> bool:
@@ -72,6 +84,6 @@ def _up_to_date(path: Path, config, scene_sha256: str) -> bool:
     except (OSError, RuntimeError, KeyError, ValueError, TypeError):
         return False
     wanted = asdict(config)
-    for key in ("output", "shard", "workers", "max_states"):
+    for key in ("output", "shard", "workers", "max_states"):  # how it was made, not what it holds
         wanted.pop(key)
     return provenance.get("scene_sha256") == scene_sha256 and provenance.get("options") == wanted

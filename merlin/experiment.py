@@ -261,8 +261,9 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
     same order) is evaluated on the renders. Renders are cached under ``REPORT/renders/``.
     Writes ``noise.csv``, ``noise.json`` and ``noise.png``.
     """
+    from gridnav.bundled import rendered
     from gridnav.dataset import atomic_output
-    from gridnav.render_scene import RenderConfig, render_scene
+    from gridnav.render_scene import RenderConfig
 
     from .evaluate import evaluate
 
@@ -274,10 +275,9 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
         files = []
         for scene in scenes:
             path = renders / f"{Path(scene).stem}_uniform{ratio:g}_k{samples}.h5"
-            if not path.exists():
-                render_scene(RenderConfig(scene=str(scene), output=str(path), width=size, height=size,
-                                          samples=samples, noise="uniform", noise_ratio=ratio, seed=seed,
-                                          workers=workers), progress=False, echo=echo)
+            rendered(RenderConfig(scene=str(scene), output=str(path), width=size, height=size, samples=samples,
+                                  noise="uniform", noise_ratio=ratio, seed=seed, workers=workers),
+                     progress=False, echo=echo)
             files.append(str(path))
         for label, run in runs.items():
             report = evaluate(run, files, episodes=episodes, seed=seed, max_steps=max_steps)

@@ -116,6 +116,19 @@ def test_experiment_noise(tmp_path):
     with h5py.File(out / "renders" / "a_uniform1_k3.h5") as f:
         assert f["noise"].attrs["model"] == "uniform" and f["noise"].attrs["ratio"] == 1.0
         assert f["observations/rgb"].shape[1] == 3
+    # made again: the renders are reused; at another size they are not (they were, silently, keyed by name).
+    # (ratio 1 puts some noisy cameras inside this tiny scene's walls: all-black views, which the reuse check's
+    # validation takes for unwritten chunks and renders again)
+    again = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
+                                      "--out", str(out), "--ratios", "0", "--samples", "3", "--episodes", "6",
+                                      "--size", "40", "--workers", "1"])
+    assert again.exit_code == 0 and "a_uniform0_k3.h5: up to date" in again.output, again.output
+    larger = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
+                                       "--out", str(out), "--ratios", "0", "--samples", "3", "--episodes", "6",
+                                       "--size", "48", "--workers", "1"])
+    assert larger.exit_code == 0 and "other options; rendering it again" in larger.output, larger.output
+    with h5py.File(out / "renders" / "a_uniform0_k3.h5") as f:
+        assert f["observations/rgb"].shape[2:4] == (48, 48)
 
 
 def test_mean_ci_is_students_t_interval():

@@ -90,16 +90,16 @@ def main():
     parser.add_argument("--set", choices=["lockstep", "ablation", "all"], default="all")
     parser.add_argument("--data", type=Path, default=ROOT / "runs/bench_train_data")
     args = parser.parse_args()
-    from gridnav.render_scene import RenderConfig, render_scene
+    from gridnav.bundled import rendered
+    from gridnav.render_scene import RenderConfig
     from merlin.trainer import train
 
     args.data.mkdir(parents=True, exist_ok=True)
     files = []
     for name in SCENES:
         path = args.data / f"{name}.h5"
-        if not path.exists():
-            render_scene(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64,
-                                      height=64, samples=5, workers=2), progress=False)
+        rendered(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64, height=64,
+                              samples=5, workers=2), progress=False)
         files.append(str(path))
     peak = matmul_rate()
     print(f"training on {', '.join(SCENES)} (64x64 renders, 5 views per state), {args.steps} steps each; "
