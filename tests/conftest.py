@@ -1,5 +1,7 @@
 """Shared fixtures: tiny hand-made grids written through the schema writer."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -43,3 +45,20 @@ def grid_file(tmp_path):
     path = tmp_path / "tiny.h5"
     write_grid(path, make_grid())
     return path
+
+
+#: The real photos and calibration the importer's tests use (read-only, beside the checkout).
+REAL_FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "real"
+
+
+def pytest_report_header(config):
+    if REAL_FIXTURES.is_dir():
+        return f"real-photo fixtures: {REAL_FIXTURES}"
+    return (f"WARNING: no real-photo fixtures at {REAL_FIXTURES}: the importer's tests on real photos "
+            f"(tests/test_real.py) are skipped, so gridnav.real is not tested by this run")
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not REAL_FIXTURES.is_dir():
+        terminalreporter.write_line(f"WARNING: tests/test_real.py was skipped: no real-photo fixtures at "
+                                    f"{REAL_FIXTURES}", yellow=True, bold=True)

@@ -31,8 +31,8 @@ def test_reward_accounting_on_a_hand_worked_episode(two_files):
     rewards = Rewards(p_stp=0.01, p_cr=0.1, r_ter=10.0, p_ter=1.0)
     env = GridNavEnv(two_files[:1], image_size=8, rewards=rewards, targets=[[1]])
     # the L-room: state 0 is cell (0, 0) facing +x, the target state 1 is the same cell facing +y
-    _obs, info = env.reset(seed=3)
-    env._state, env._optimal = 0, 1    # start where the hand-worked episode starts
+    _obs, info = env.reset(seed=3, options={"start": 0})  # start where the hand-worked episode starts
+    assert info["state"] == 0 and info["target"] == 1 and info["shortest_path"] == 1
     _, r, terminated, truncated, info = env.step(BACKWARD)   # a wall behind: collision
     assert r == pytest.approx(-0.01 - 0.1) and not terminated and info["collisions"] == 1 and info["state"] == 0
     _, r, terminated, truncated, info = env.step(TURN_LEFT)  # faces +y: the target
@@ -41,8 +41,7 @@ def test_reward_accounting_on_a_hand_worked_episode(two_files):
 
 def test_truncation_pays_the_time_penalty(two_files):
     env = GridNavEnv(two_files[:1], image_size=8, max_steps=3, targets=[[1]])
-    env.reset(seed=0)
-    env._state = 0   # (0, 0) facing +x, a wall behind: backing up never moves
+    env.reset(seed=0, options={"start": 0})  # (0, 0) facing +x, a wall behind: backing up never moves
     results = [env.step(BACKWARD) for _ in range(3)]
     assert [r[3] for r in results] == [False, False, True] and not any(r[2] for r in results)
     assert sum(r[1] for r in results) == pytest.approx(-3 * 0.01 - 3 * 0.1 - 1.0)
@@ -51,15 +50,17 @@ def test_truncation_pays_the_time_penalty(two_files):
 
 def test_views_are_drawn_among_valid_ones(two_files):
     env = GridNavEnv(two_files[:1], image_size=12)
-    env.reset(seed=1)
+    _, info = env.reset(seed=1)
     data = env.environments[0]
     seen = set()
     for _ in range(60):
-        obs, *_ = env.step(TURN_LEFT)
-        match = [k for k in range(data.views.shape[1]) if (data.views[env._state, k] == obs["current"]).all()]
-        assert match and data.valid[env._state, match[0]]
+        obs, _, terminated, truncated, info = env.step(TURN_LEFT)
+        if terminated or truncated:
+            break
+        match = [k for k in range(data.views.shape[1]) if (data.views[info["state"], k] == obs["current"]).all()]
+        assert match and data.valid[info["state"], match[0]]
         seen.add(match[0])
-        np.testing.assert_array_equal(obs["target"], data.views[env._target, 0])
+        np.testing.assert_array_equal(obs["target"], data.views[info["target"], 0])
     assert len(seen) >= 2
 
 

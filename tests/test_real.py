@@ -3,7 +3,6 @@
 import json
 import shutil
 import struct
-from pathlib import Path
 
 import cv2
 import h5py
@@ -11,6 +10,7 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from conftest import REAL_FIXTURES
 
 from gridnav.calibration import ImageTransform, load_calibration
 from gridnav.cli import main
@@ -19,7 +19,7 @@ from gridnav.errors import GridnavError
 from gridnav.real import ImportConfig, import_real
 from gridnav.validate import validate
 
-FIXTURES = Path(__file__).resolve().parents[1] / "../shared/fixtures/real"
+FIXTURES = REAL_FIXTURES
 OFFICE = sorted((FIXTURES / "slambook_office").glob("*.png"), key=lambda p: int(p.stem))
 JOINMAP = FIXTURES / "slambook_joinmap"
 TURTLEBOT = FIXTURES / "turtlebot3_camerav2_320x240.yaml"
