@@ -21,7 +21,9 @@ from typing import ClassVar
 import click
 
 from . import __version__, robot
+from .configs import ImportConfig, RenderConfig, default
 from .errors import GridnavError
+from .render import GL_CHOICES
 
 
 def _debug(ctx) -> bool:
@@ -109,6 +111,16 @@ def output_path(ctx, param, value):
     if not path.parent.is_dir():
         raise click.BadParameter(f"the folder {path.parent} does not exist; create it first")
     return path
+
+
+def _rendering(name: str):
+    """A render-scene default, from :class:`gridnav.configs.RenderConfig`."""
+    return default(RenderConfig, name)
+
+
+def _importing(name: str):
+    """An import-real default, from :class:`gridnav.configs.ImportConfig`."""
+    return default(ImportConfig, name)
 
 
 class FiniteRange(click.FloatRange):
@@ -303,36 +315,39 @@ def _shard(ctx, param, value):
 @click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
               help=f"Grid step α in metres [default: the scene's gridnav_grid_step, else "
                    f"{robot.DEFAULT_GRID_STEP_M:g}].")
-@click.option("--size", default="128x128", show_default=True, callback=_size, help="Image size WIDTHxHEIGHT.")
-@click.option("--samples", default=5, show_default=True, type=click.IntRange(1, 1000),
+@click.option("--size", default=f"{_rendering('width')}x{_rendering('height')}", show_default=True,
+              callback=_size, help="Image size WIDTHxHEIGHT.")
+@click.option("--samples", default=_rendering("samples"), show_default=True, type=click.IntRange(1, 1000),
               help="Views per state K: view 0 nominal, the others noisy.")
-@click.option("--noise", type=click.Choice(["none", "gaussian", "uniform"]), default="gaussian", show_default=True,
+@click.option("--noise", type=click.Choice(["none", "gaussian", "uniform"]), default=_rendering("noise"),
+              show_default=True,
               help="gaussian: offsets from N(0, (αρ)²); uniform: from U(-αρ, αρ).")
-@click.option("--noise-ratio", default=0.1, show_default=True, type=FiniteRange(min=0), help="ρ.")
-@click.option("--yaw-noise", default=0.0, show_default=True, type=FiniteRange(min=0),
+@click.option("--noise-ratio", default=_rendering("noise_ratio"), show_default=True, type=FiniteRange(min=0),
+              help="ρ.")
+@click.option("--yaw-noise", default=_rendering("yaw_noise"), show_default=True, type=FiniteRange(min=0),
               help="Yaw noise in degrees (standard deviation or half-width).")
 @click.option("--camera-height", type=FiniteRange(min=0, min_open=True),
               help=f"Camera height in metres [default: the scene's gridnav_camera_height, else "
                    f"{robot.DEFAULT_CAMERA_HEIGHT_M:g}].")
-@click.option("--fovy", default=robot.DEFAULT_FOVY_DEG, show_default=True, type=FiniteRange(1, 179),
+@click.option("--fovy", default=_rendering("fovy"), show_default=True, type=FiniteRange(1, 179),
               help="Vertical field of view in degrees.")
-@click.option("--robot-radius", default=robot.DEFAULT_ROBOT_RADIUS_M, show_default=True,
+@click.option("--robot-radius", default=_rendering("robot_radius"), show_default=True,
               type=FiniteRange(min=0, min_open=True),
               help="Robot radius in metres (free space and clear moves).")
-@click.option("--robot-height", default=robot.DEFAULT_ROBOT_HEIGHT_M, show_default=True, type=FiniteRange(min=0.05),
+@click.option("--robot-height", default=_rendering("robot_height"), show_default=True, type=FiniteRange(min=0.05),
               help="Robot height in metres: obstacles above it do not block.")
-@click.option("--seed", default=0, show_default=True, type=SEED)
-@click.option("--gl", type=click.Choice(["auto", "egl", "osmesa"]), default="auto", show_default=True,
+@click.option("--seed", default=_rendering("seed"), show_default=True, type=SEED)
+@click.option("--gl", type=click.Choice(GL_CHOICES), default=_rendering("gl"), show_default=True,
               help="Headless GL backend; auto tries EGL, then OSMesa (MUJOCO_GL, when set, wins).")
-@click.option("--shadows/--no-shadows", default=False, show_default=True,
+@click.option("--shadows/--no-shadows", default=_rendering("shadows"), show_default=True,
               help="Shadows, with a 256 shadow map (MuJoCo's default 4096 is far slower on software GL).")
 @click.option("--depth", is_flag=True, help="Also store depth images (metres).")
-@click.option("--workers", default=1, show_default=True, type=click.IntRange(1, 256),
+@click.option("--workers", default=_rendering("workers"), show_default=True, type=click.IntRange(1, 256),
               help="Rendering processes.")
 @click.option("--shard", callback=_shard, help="Render only part I of N (1-based) into a part file for `merge`.")
 @click.option("--floor-geom", help="Name of the floor geom [default: the one plane, or the geom named 'floor'].")
 @click.option("--env-name", help="Environment name [default: the scene file's stem].")
-@click.option("--max-states", default=robot.DEFAULT_MAX_STATES, show_default=True, type=click.IntRange(1),
+@click.option("--max-states", default=_rendering("max_states"), show_default=True, type=click.IntRange(1),
               help="Refuse, before planning, a floor whose grid could hold more states (4 per cell).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 def render_scene(scene, output, size, progress, **options):
@@ -374,18 +389,19 @@ def _pair(ctx, param, value):
               help="Grid step α in metres at which the photos were taken.")
 @click.option("--pattern", help='Filename template such as "{x}_{y}_{yaw}.jpg" (also {k}, a shot index).')
 @click.option("--poses", type=existing_file, help="Pose manifest CSV with columns image, x, y, yaw (m, deg).")
-@click.option("--units", type=click.Choice(["cells", "m"]), default="cells", show_default=True,
+@click.option("--units", type=click.Choice(["cells", "m"]), default=_importing("units"), show_default=True,
               help="Pattern x, y: grid indices or metres.")
-@click.option("--yaw-units", type=click.Choice(["deg", "index"]), default="deg", show_default=True,
+@click.option("--yaw-units", type=click.Choice(["deg", "index"]), default=_importing("yaw_units"),
+              show_default=True,
               help="Pattern yaw: degrees or a rotation index 0..3.")
 @click.option("--origin", default="0 0", show_default=True, callback=_pair,
               help="World x, y in metres of cell (0, 0).")
 @click.option("--pos-tolerance", type=FiniteRange(min=0), help="Metres from the cell centre [default: α/4].")
-@click.option("--yaw-tolerance", default=20.0, show_default=True, type=FiniteRange(0, 45),
+@click.option("--yaw-tolerance", default=_importing("yaw_tolerance"), show_default=True, type=FiniteRange(0, 45),
               help="Degrees from the rotation.")
 @click.option("--calibration", type=existing_file, help="ROS camera_info YAML: undistort the photos.")
-@click.option("--size", default="128x128", show_default=True, callback=_size,
-              help="Stored image size WIDTHxHEIGHT (centre crop to its aspect, then resize).")
+@click.option("--size", default=f"{_importing('width')}x{_importing('height')}", show_default=True,
+              callback=_size, help="Stored image size WIDTHxHEIGHT (centre crop to its aspect, then resize).")
 @click.option("--blocked", type=existing_file, help="Blocked moves, one 'i0 j0 i1 j1' per line.")
 @click.option("--occupancy", type=existing_file, help="Occupancy map: a ROS map_server YAML, or an image.")
 @click.option("--occupancy-resolution", type=FiniteRange(min=0, min_open=True),
@@ -394,10 +410,12 @@ def _pair(ctx, param, value):
 @click.option("--require-all-rotations", is_flag=True, help="Fail when a photographed cell lacks a rotation.")
 @click.option("--strict", is_flag=True, help="Fail when any file is rejected.")
 @click.option("--env-name", help="Environment name [default: the folder's name].")
-@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Decoding threads.")
-@click.option("--max-photo-megapixels", default=64.0, show_default=True, type=FiniteRange(min=0, min_open=True),
+@click.option("--workers", default=_importing("workers"), show_default=True, type=click.IntRange(1, 64),
+              help="Decoding threads.")
+@click.option("--max-photo-megapixels", default=_importing("max_photo_megapixels"), show_default=True,
+              type=FiniteRange(min=0, min_open=True),
               help="Reject photos whose header declares more pixels, before decoding them.")
-@click.option("--max-cells", default=1_000_000, show_default=True, type=click.IntRange(1),
+@click.option("--max-cells", default=_importing("max_cells"), show_default=True, type=click.IntRange(1),
               help="Refuse photographed cells spread over a larger grid (a pose typo would ask for gigabytes).")
 def import_real(folder, output, size, poses, calibration, blocked, occupancy, **options):
     """Import a folder of robot photos taken at grid positions into a grid file."""

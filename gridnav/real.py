@@ -36,41 +36,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .configs import ImportConfig
 from .errors import GridnavError, os_problem, read_text
 from .outputs import check_output, refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
 INFO_COLUMNS = ("index", "grid_x", "grid_y", "grid_rot", "odom_x", "odom_y", "odom_yaw", "map_x", "map_y", "map_yaw")
-
-
-@dataclass
-class ImportConfig:
-    """Options of ``gridnav import-real`` (one source of defaults; saved in provenance)."""
-
-    folder: str
-    output: str
-    pattern: str | None = None
-    poses: str | None = None
-    units: str = "cells"                # pattern x, y: "cells" or "m"
-    yaw_units: str = "deg"              # pattern yaw: "deg" or "index"
-    grid_step: float | None = None      # α in metres; required for poses in metres
-    origin: tuple[float, float] = (0.0, 0.0)
-    pos_tolerance: float | None = None  # metres; default α/4
-    yaw_tolerance: float = 20.0         # degrees
-    calibration: str | None = None
-    width: int = 128
-    height: int = 128
-    blocked: str | None = None
-    occupancy: str | None = None        # ROS map_server YAML, or an image with the two options below
-    occupancy_resolution: float | None = None
-    occupancy_origin: tuple[float, float] | None = None
-    require_all_rotations: bool = False
-    strict: bool = False
-    env_name: str | None = None
-    workers: int = 2
-    max_photo_megapixels: float = 64.0  # photos declaring more are rejected before decoding
-    max_cells: int = 1_000_000          # cells the photographed area may span (a typo in a pose asks for more)
 
 
 @dataclass
