@@ -7,8 +7,6 @@ file's provenance records both (the scene's SHA-256 and every option).
 import json
 from pathlib import Path
 
-import h5py
-
 
 def _bundled_folder() -> Path:
     """The folder of the bundled scenes: the package data ``gridnav.scenes`` of an installed
@@ -75,6 +73,8 @@ def rendered(config, *, progress: bool | None = None, echo=print) -> Path:
 
 def _up_to_date(path: Path, config, scene_sha256: str) -> bool:
     from dataclasses import asdict
+
+    import h5py
 
     if not path.is_file():
         return False

@@ -14,6 +14,7 @@ import click
 from gridnav.cli import SEED, FiniteRange, existing_file, output_path
 
 from .config import CHOICES, LIMITS, SWITCHES, TrainConfig
+from .demo import DemoConfig
 
 #: The training options on the command line and their help (the default is appended from
 #: TrainConfig). Every other TrainConfig field is set with --config FILE.
@@ -47,6 +48,14 @@ TRAINING_HELP = {
                    "evaluations (needs --eval-every).",
 }
 _DEFAULTS = {f.name: f.default for f in fields(TrainConfig)}
+
+
+def _demo_default(name: str) -> str:
+    """'[default: X]' (and '; Y with --quick') from :class:`merlin.demo.DemoConfig`."""
+    value = next(f.default for f in fields(DemoConfig) if f.name == name)
+    quick = DemoConfig.QUICK.get(name)
+    shown = f"{value:,}" if isinstance(value, int) else value
+    return f"[default: {shown}" + (f"; {quick:,} with --quick]" if quick is not None else "]")
 
 
 def _option_type(name):
@@ -295,20 +304,21 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
 @click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder of the rendered scenes (reused when up to date).")
 @click.option("--quick", is_flag=True,
-              help="A smoke test of a minute or two: 150,000 steps, 3 views per state, 200 episodes.")
+              help=f"A smoke test of a minute or two: {DemoConfig.QUICK['steps']:,} steps, "
+                   f"{DemoConfig.QUICK['samples']} views per state, {DemoConfig.QUICK['episodes']} episodes.")
 @click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
-@click.option("--steps", type=click.IntRange(1), help="Training steps [default: 1,000,000; 150,000 with --quick].")
-@click.option("--samples", type=click.IntRange(1, 1000), help="Views per state [default: 5; 3 with --quick].")
-@click.option("--size", type=click.IntRange(8, 1024), help="Render size [default: 64].")
-@click.option("--image-size", type=_option_type("image_size"), help="Model input size [default: 48].")
+@click.option("--steps", type=click.IntRange(1), help=f"Training steps {_demo_default('steps')}.")
+@click.option("--samples", type=click.IntRange(1, 1000), help=f"Views per state {_demo_default('samples')}.")
+@click.option("--size", type=click.IntRange(8, 1024), help=f"Render size {_demo_default('size')}.")
+@click.option("--image-size", type=_option_type("image_size"), help=f"Model input size {_demo_default('image_size')}.")
 @click.option("--targets", type=click.Choice(["central", "random"]),
-              help="One fixed target per room, its most central state, or any state [default: central].")
-@click.option("--episodes", type=click.IntRange(1), help="Evaluation episodes [default: 1000; 200 with --quick].")
-@click.option("--workers", type=click.IntRange(1, 64), help="Processes [default: 2].")
-@click.option("--seed", type=SEED, help="[default: 0]")
+              help=f"One fixed target per room, its most central state, or any state {_demo_default('targets')}.")
+@click.option("--episodes", type=click.IntRange(1), help=f"Evaluation episodes {_demo_default('episodes')}.")
+@click.option("--workers", type=click.IntRange(1, 64), help=f"Processes {_demo_default('workers')}.")
+@click.option("--seed", type=SEED, help=_demo_default("seed"))
 def demo(out, data_dir, quick, scenes, **options):
     """The main job on bundled defaults: render the paper's four rooms, train MERLIN, evaluate."""
-    from .demo import DemoConfig, run_demo
+    from .demo import run_demo
 
     changes = {k: v for k, v in options.items() if v is not None}
     changes.update(out=out, data=data_dir)

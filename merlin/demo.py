@@ -19,6 +19,7 @@ under two, too few steps to learn the rooms.
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from gridnav.bundled import PAPER_SCENES
 
@@ -39,9 +40,12 @@ class DemoConfig:
     targets: str = "central"       # central: one fixed target per room | random: any state, every episode
     seed: int = 0
 
+    #: What ``--quick`` changes: a smoke test of a minute or two.
+    QUICK: ClassVar[dict] = {"steps": 150_000, "samples": 3, "episodes": 200}
+
     @classmethod
     def quick(cls, **changes):
-        return cls(**{"steps": 150_000, "samples": 3, "episodes": 200, **changes})
+        return cls(**{**cls.QUICK, **changes})
 
 
 def run_demo(config: DemoConfig, echo=print) -> dict:
