@@ -72,7 +72,7 @@ def trained(run: Path, config: TrainConfig, label: str, echo=print) -> dict:
 
     from .trainer import train
 
-    state = _state(run, config)
+    state = run_state(run, config)
     if state == "finished":
         return json.loads((run / "summary.json").read_text())
     if state == "stopped":
@@ -84,11 +84,7 @@ def trained(run: Path, config: TrainConfig, label: str, echo=print) -> dict:
     return train(config, run, progress=False, echo=echo)
 
 
-def _finished(run: Path, config: TrainConfig) -> bool:
-    return _state(run, config) == "finished"
-
-
-def _state(run: Path, config: TrainConfig) -> str:
+def run_state(run: Path, config: TrainConfig) -> str:
     """"finished" (the budget done, or converged when the run stops there), "stopped" (a
     checkpoint of the same options short of that) or "other"."""
     from gridnav.errors import GridnavError

@@ -199,7 +199,7 @@ class Rollout:
                 self.returns(gamma), torch.from_numpy(self.optimal.reshape(-1, 4)))
 
 
-class _Episodes:
+class Episodes:
     """The ``m`` lockstep episodes of a worker: their environments, current observations and
     infos, and how to start the next episode of a slot."""
 
@@ -214,7 +214,7 @@ class _Episodes:
                                    options={"env_index": self.mine[(j + self.counts[j]) % len(self.mine)]})
 
 
-def collect(model, episodes: _Episodes, rollout: Rollout, environments, with_optimal: bool) -> list:
+def collect(model, episodes: Episodes, rollout: Rollout, environments, with_optimal: bool) -> list:
     """Fill ``rollout`` with ``t_max`` lockstep steps of every episode, without gradients; the
     targets are encoded once a rollout (and for a new episode), with the weights of the
     moment. An episode that ends is restarted in its slot. Returns the finished episodes as
@@ -270,7 +270,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
     environments = [Environment(name, *(t.numpy() for t in tensors)) for name, tensors in payload]
     slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=config.rewards())
              for _ in range(config.envs_per_worker)]
-    episodes = _Episodes(slots, worker_environments(rank, config.workers, len(environments)),
+    episodes = Episodes(slots, worker_environments(rank, config.workers, len(environments)),
                          np.random.default_rng([config.seed, rank]))
     rollout = Rollout(config.t_max, len(slots), episodes.observations[0]["current"].shape)
     stats = _fresh_stats(len(environments))

@@ -61,11 +61,11 @@ def test_experiment_table(tmp_path):
     from dataclasses import replace
 
     from merlin.config import saved_config as read_saved
-    from merlin.experiment import _finished
+    from merlin.experiment import run_state
 
     made = read_saved(json.loads(saved_config.read_text()), "saved")
-    assert _finished(saved_config.parent, made)
-    assert not _finished(saved_config.parent, replace(made, shaping=0.5))  # another option: retrain
+    assert run_state(saved_config.parent, made) == "finished"
+    assert run_state(saved_config.parent, replace(made, shaping=0.5)) == "other"  # another option: retrain
 
 
 def test_a_saved_config_without_an_option_means_the_behaviour_before_it():
@@ -192,7 +192,7 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     from dataclasses import replace
 
     from merlin.config import TrainConfig
-    from merlin.experiment import _state, trained
+    from merlin.experiment import run_state, trained
 
     path = tmp_path / "wide.h5"
     write_grid(path, make_grid(np.ones((2, 3), bool), views=1, size=40, seed=0, name="wide"))
@@ -200,20 +200,20 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
                          hidden=32, max_steps=10, log_every=200, targets=[[1]], seed=0)
     run = tmp_path / "run"
     first = trained(run, config, "MERLIN", echo=lambda *_: None)
-    assert first["steps"] >= 400 and first["training_seconds"] > 0 and _state(run, config) == "finished"
+    assert first["steps"] >= 400 and first["training_seconds"] > 0 and run_state(run, config) == "finished"
     longer = replace(config, steps=900)
-    assert _state(run, longer) == "stopped"
+    assert run_state(run, longer) == "stopped"
     said = []
     second = trained(run, longer, "MERLIN", echo=said.append)
     assert "resuming MERLIN, seed 0" in said[0]
     assert second["resumed_from_step"] == first["steps"] and second["steps"] >= 900
     assert second["training_seconds"] > first["training_seconds"]  # both parts together
     assert second["updates"] > first["updates"]
-    assert _state(run, replace(longer, lr=1e-3)) == "other"  # other options: trained afresh
+    assert run_state(run, replace(longer, lr=1e-3)) == "other"  # other options: trained afresh
     # stopping at convergence: a converged run is done even though its budget was larger
     summary = json.loads((run / "summary.json").read_text())
     (run / "summary.json").write_text(json.dumps(summary | {"converged": {"step": 500, "episodes": 9}}))
     stopping = replace(config, steps=10_000, stop_at_convergence=True)
     (run / "config.json").write_text(json.dumps(stopping.to_dict()))
-    assert _state(run, stopping) == "finished"
-    assert _state(run, replace(stopping, stop_at_convergence=False)) == "other"
+    assert run_state(run, stopping) == "finished"
+    assert run_state(run, replace(stopping, stop_at_convergence=False)) == "other"

@@ -394,13 +394,13 @@ def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
     """The rollout's buffers are allocated once and refilled for every update; every episode
     that ends is reported once and restarted in its slot."""
     from gridnav.env import GridNavEnv, load_environments, optimal_actions
-    from merlin.trainer import Rollout, _Episodes, collect
+    from merlin.trainer import Episodes, Rollout, collect
 
     torch.manual_seed(0)
     config = small([corridor], max_steps=3, t_max=4, aux_actions=1.0)
     environments = load_environments(config.data, config.image_size)
     slots = [GridNavEnv(environments=environments, max_steps=3) for _ in range(3)]
-    episodes = _Episodes(slots, [0], np.random.default_rng(0))
+    episodes = Episodes(slots, [0], np.random.default_rng(0))
     rollout = Rollout(config.t_max, len(slots), (40, 40, 3))
     model = build_model(config, 1)
     buffers = [id(a) for a in vars(rollout).values()]
