@@ -50,8 +50,8 @@ def rendered(config, *, progress: bool | None = None, echo=print) -> Path:
     the file already there when it was made from the same scene bytes (SHA-256) with every
     option the same and validates, else rendered again. The one render cache of gridnav:
     ``gridnav data``, ``gridnav demo``, ``experiment noise`` and the benchmarks use it."""
-    from .dataset import file_sha256
     from .errors import GridnavError
+    from .outputs import file_sha256
     from .render_scene import render_scene
     from .validate import validate
 

@@ -9,7 +9,6 @@ and :mod:`gridnav.validate` its checks. A minimal round trip::
     grid = load_grid("kitchen.h5")          # everything in memory
 """
 
-import hashlib
 import json
 import math
 import os
@@ -512,15 +511,6 @@ def read_rows(dataset: h5py.Dataset, states: np.ndarray) -> np.ndarray:
     if len(states) and states[-1] - states[0] == len(states) - 1:
         return dataset[int(states[0]):int(states[-1]) + 1]
     return dataset[np.asarray(states)]
-
-
-def file_sha256(path) -> str:
-    """Hex SHA-256 of a file's bytes, for provenance."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        for block in iter(lambda: stream.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def available_memory() -> int:

@@ -16,6 +16,7 @@ is still remembered: :func:`publish` refuses to rename after any signal.
 """
 
 import glob
+import hashlib
 import os
 import re
 import shutil
@@ -312,3 +313,12 @@ def atomic_outputs(paths):
                 for rest in temps[i + 1:]:
                     discard(rest)
                 raise
+
+
+def file_sha256(path) -> str:
+    """Hex SHA-256 of a file's bytes, for provenance."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -11,9 +11,9 @@ invalid view is crossed out).
 import cv2
 import numpy as np
 
-from .dataset import GridFile, atomic_output
+from .dataset import GridFile
 from .errors import GridnavError
-from .outputs import refuse_inputs
+from .outputs import atomic_output, refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS
 
 #: Largest side of a drawn map, in pixels: a valid but sparse file (two cells far apart)

@@ -531,8 +531,9 @@ def occupancy_walls(free: np.ndarray, origin_xy, step, raster, raster_origin, re
 def import_real(config: ImportConfig, echo=print) -> dict:
     """Import the photo folder into a grid file and write its coverage report; returns the report."""
     from .calibration import ImageTransform, load_calibration
-    from .dataset import Camera, GridWriter, Noise, Occupancy, file_sha256
+    from .dataset import Camera, GridWriter, Noise, Occupancy
     from .grid import build_grid
+    from .outputs import file_sha256
 
     started = time.perf_counter()
     output = Path(config.output)

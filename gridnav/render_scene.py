@@ -62,8 +62,8 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     import mujoco
 
     from . import __version__
-    from .dataset import file_sha256
     from .grid import build_grid, nominal_poses
+    from .outputs import file_sha256
     from .scene import MUJOCO_WARNINGS, first_number, load_model, scene_grid, scene_numeric
 
     scene = Path(config.scene)

@@ -11,10 +11,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .dataset import Camera, GridFile, GridWriter, atomic_output, file_sha256, read_rows
+from .dataset import Camera, GridFile, GridWriter, read_rows
 from .errors import GridnavError
 from .grid import iter_shortest_paths
-from .outputs import refuse_inputs
+from .outputs import atomic_output, file_sha256, refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
 from .validate import open_problems, storage_problems
 

@@ -207,7 +207,7 @@ def write_curves(path: Path, results):
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    from gridnav.dataset import atomic_output
+    from gridnav.outputs import atomic_output
 
     figure, axes = plt.subplots(figsize=(7, 4.2))
     for label in dict.fromkeys(r["label"] for r in results if r["run"]):
@@ -258,7 +258,7 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
     Writes ``noise.csv``, ``noise.json`` and ``noise.png``.
     """
     from gridnav.bundled import rendered
-    from gridnav.dataset import atomic_output
+    from gridnav.outputs import atomic_output
     from gridnav.render_scene import RenderConfig
 
     from .evaluate import evaluate
@@ -299,7 +299,7 @@ def _noise_plot(path: Path, rows):
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    from gridnav.dataset import atomic_output
+    from gridnav.outputs import atomic_output
 
     figure, axes = plt.subplots(figsize=(6, 4))
     for label in dict.fromkeys(r["model"] for r in rows):

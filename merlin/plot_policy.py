@@ -122,7 +122,7 @@ def _frame(current, target, image, agent, px):
 
 def write_outputs(image, video, out: Path, video_path: Path | None, fps: int = 4):
     """The PNG and, if asked, the MP4, each written atomically."""
-    from gridnav.dataset import atomic_output
+    from gridnav.outputs import atomic_output
 
     ok, data = cv2.imencode(".png", image)
     if not ok:
