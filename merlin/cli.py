@@ -123,7 +123,7 @@ def _targets(value):
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 def train(more_data, data, out, resume, config_file, progress, **options):
     """Train MERLIN or the baseline of Zhu et al. 2017 with multi-process A3C."""
-    from .config import config_from_dict, read_config_file
+    from .config import config_with_options
     from .trainer import resolve_resume
     from .trainer import train as run
 
@@ -139,9 +139,7 @@ def train(more_data, data, out, resume, config_file, progress, **options):
     else:
         if out is None:
             raise click.UsageError("pass --out RUN/ (a new run folder), or --resume RUN/")
-        values = read_config_file(config_file) if config_file else {}
-        values.update(overrides)
-        config = config_from_dict(values, str(config_file or "the command line"))
+        config = config_with_options(config_file, overrides)
     run(config, out, resume=bool(resume), progress=progress, echo=click.echo)
 
 
@@ -211,15 +209,12 @@ def experiment_table(more_data, data, out, config_file, seeds, episodes, **optio
 
 def _experiment_base(data, more_data, config_file, options):
     """(files, base TrainConfig) of an experiment: the config file, then the options given."""
-    from .config import config_from_dict, read_config_file
+    from .config import config_with_options
 
     files = [str(p) for p in (*data, *more_data)]
     if len(files) < 2:
         raise click.UsageError("pass at least two grid files: --data A.h5 B.h5 ...")
-    values = read_config_file(config_file) if config_file else {}
-    values.update({k: v for k, v in options.items() if v is not None})
-    values["data"] = files
-    base = config_from_dict(values, str(config_file or "the command line"))
+    base = config_with_options(config_file, {k: v for k, v in options.items() if v is not None} | {"data": files})
     base.check()
     return files, base
 

@@ -188,6 +188,13 @@ def saved_config(values: dict, source: str) -> TrainConfig:
     return config_from_dict(values, source)
 
 
+def config_with_options(path, options: dict) -> TrainConfig:
+    """The TrainConfig of a config file (or none) with the command line's ``options`` over it."""
+    values = read_config_file(path) if path else {}
+    values.update(options)
+    return config_from_dict(values, str(path or "the command line"))
+
+
 def read_config_file(path) -> dict:
     """The mapping in a TOML (.toml) or YAML (.yaml, .yml) or JSON (.json) file."""
     path = Path(path)
