@@ -6,6 +6,7 @@ each in a short subprocess) unless the user already set it, and sets ``PYOPENGL_
 only to the same value, never to a different one.
 """
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -70,6 +71,20 @@ def select_gl(backend: str = "auto") -> str:
     if backend in GL_BACKENDS:
         os.environ["PYOPENGL_PLATFORM"] = backend
     return backend
+
+
+def import_mujoco():
+    """``mujoco``, imported after a headless GL backend was chosen (:func:`select_gl`), since
+    MuJoCo fixes its backend at import: importing it first to load a scene would otherwise
+    leave it on its default (glfw, which needs a display) and break rendering later in the
+    same process. Where no headless backend works, mujoco is imported all the same (loading
+    and planning a scene need no GL; rendering then says what is missing)."""
+    if "mujoco" not in sys.modules:
+        with contextlib.suppress(GridnavError):
+            select_gl("auto")
+    import mujoco
+
+    return mujoco
 
 
 class ViewRenderer:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import GridnavError
+from .render import import_mujoco
 from .robot import DEFAULT_GRID_STEP_M, DEFAULT_MAX_STATES, DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
 
 #: Gap between the floor and the bottom of the probe, so that the floor, rugs and
@@ -50,7 +51,7 @@ MUJOCO_WARNINGS: list[str] = []
 
 @contextmanager
 def _collect_mujoco_warnings():
-    import mujoco
+    mujoco = import_mujoco()
 
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(lambda text: MUJOCO_WARNINGS.append(" ".join(str(text).split())))
@@ -62,7 +63,7 @@ def _collect_mujoco_warnings():
 
 def load_model(path):
     """Compile the MJCF at ``path`` (includes, meshes and textures relative to it)."""
-    import mujoco
+    mujoco = import_mujoco()
 
     path = Path(path)
     if not path.is_file():
@@ -75,7 +76,7 @@ def load_model(path):
 
 
 def load_spec(path):
-    import mujoco
+    mujoco = import_mujoco()
 
     try:
         with _collect_mujoco_warnings():
@@ -91,7 +92,7 @@ def _first_line(error) -> str:
 
 def scene_numeric(model, name: str):
     """The data of a ``<custom><numeric>`` named ``name``, or None."""
-    import mujoco
+    mujoco = import_mujoco()
 
     index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, name)
     if index < 0:
@@ -102,7 +103,7 @@ def scene_numeric(model, name: str):
 
 def find_floor(model, path, floor_geom: str | None = None) -> int:
     """Geom id of the floor: ``floor_geom`` by name, else the one plane (or a geom named 'floor')."""
-    import mujoco
+    mujoco = import_mujoco()
 
     if floor_geom:
         index = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, floor_geom)
@@ -122,7 +123,7 @@ def find_floor(model, path, floor_geom: str | None = None) -> int:
 
 def floor_extent(model, data, floor: int, path) -> tuple[np.ndarray, np.ndarray]:
     """(xy_min, xy_max) of the floor: a plane's or box's extent, else the obstacles' bounding box."""
-    import mujoco
+    mujoco = import_mujoco()
 
     size = model.geom_size[floor]
     centre = data.geom_xpos[floor][:2]
@@ -140,7 +141,7 @@ def floor_extent(model, data, floor: int, path) -> tuple[np.ndarray, np.ndarray]
 
 def obstacle_geoms(model, floor: int) -> np.ndarray:
     """Geoms that take part in collisions, other than the floor and gridnav's probes."""
-    import mujoco
+    mujoco = import_mujoco()
 
     probe = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, PROBE_BODY)
     collide = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
@@ -155,7 +156,7 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
                max_states: int = DEFAULT_MAX_STATES) -> SceneGrid:
     """Free cells and blocked moves of the scene at ``path`` (see the module docstring); refuses
     a floor whose grid could hold more than ``max_states`` states."""
-    import mujoco
+    mujoco = import_mujoco()
 
     path = Path(path)
     if not robot_radius > 0 or not robot_height > CLEARANCE_M:
