@@ -9,7 +9,10 @@ shared model without locks (hogwild). Workers are split equally across environme
 worker with several environments takes them in turn, an episode each. The main process
 gathers episode results, writes metrics and checkpoints, shows progress, and detects
 convergence: the first step at which every environment's success rate over its last
-``window`` episodes is at least ``converged_at``.
+``window`` episodes is at least ``converged_at``. With ``eval_every`` it also evaluates a
+snapshot of the weights on fresh episodes without learning (``RUN/evaluations.csv``), and
+with ``converge_on = "evaluation"`` convergence is judged on those instead: the training
+episodes' weights learn on the very episode they act in, which overstates the policy.
 """
 
 import contextlib
