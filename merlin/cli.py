@@ -196,7 +196,8 @@ def _experiment_inputs(command):
 @_experiment_inputs
 @click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
 @training_options("steps", "seed", "workers", "envs_per_worker", "image_size", "max_steps", "t_max", "lr",
-                  "lr_schedule", "optimizer", "targets")
+                  "lr_schedule", "optimizer", "targets", "stop_at_convergence", "eval_every", "eval_episodes",
+                  "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per model and seed, split over the environments.")
 def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):
