@@ -151,6 +151,61 @@ def obstacle_geoms(model, floor: int) -> np.ndarray:
     return ids[ids != floor]
 
 
+class CollisionProbe:
+    """Whether a round robot fits at a place in a scene, from the scene's collision geometry
+    (see the module docstring): the probe disc at (x, y), and the box of the robot's width and
+    ``sweep_length`` it sweeps between two points. Built once per scene: :func:`scene_grid`
+    asks it at cell centres; anything that moves the robot continuously can ask anywhere."""
+
+    def __init__(self, path, *, robot_radius: float = DEFAULT_ROBOT_RADIUS_M,
+                 robot_height: float = DEFAULT_ROBOT_HEIGHT_M, sweep_length: float = DEFAULT_GRID_STEP_M,
+                 floor_geom: str | None = None):
+        mujoco = import_mujoco()
+
+        self._mujoco = mujoco
+        spec = load_spec(path)
+        half_height = (robot_height - CLEARANCE_M) / 2
+        body = spec.worldbody.add_body(name=PROBE_BODY, mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
+        body.add_geom(name="gridnav_probe_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      size=[robot_radius, half_height, 0], contype=0, conaffinity=0)
+        sweep = spec.worldbody.add_body(name=PROBE_BODY + "_sweep", mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
+        sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       size=[sweep_length / 2, robot_radius, half_height], contype=0, conaffinity=0)
+        try:
+            with _collect_mujoco_warnings():
+                self.model = spec.compile()
+        except ValueError as error:
+            raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_kinematics(self.model, self.data)
+        self.floor = find_floor(self.model, path, floor_geom)
+        self.obstacles = obstacle_geoms(self.model, self.floor)
+        self._disc = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_disc")
+        self._sweep = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_sweep")
+
+    def disc_clear(self, x: float, y: float) -> bool:
+        """The robot standing at (x, y) touches no obstacle."""
+        return self._clear(self._disc, x, y, (1, 0, 0, 0))
+
+    def sweep_clear(self, x: float, y: float, yaw: float) -> bool:
+        """The box the robot sweeps, centred at (x, y) and long along ``yaw``, touches no obstacle."""
+        return self._clear(self._sweep, x, y, (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)))
+
+    def _clear(self, probe: int, x: float, y: float, quat) -> bool:
+        mujoco, model, data = self._mujoco, self.model, self.data
+        mocap = model.body_mocapid[model.geom_bodyid[probe]]
+        data.mocap_pos[mocap][:2] = (x, y)
+        data.mocap_quat[mocap] = quat
+        mujoco.mj_kinematics(model, data)
+        centre, reach = data.geom_xpos[probe], model.geom_rbound[probe]
+        for g in self.obstacles:  # bounding spheres apart: no contact (planes have rbound 0: always test)
+            if model.geom_rbound[g] > 0 and np.linalg.norm(data.geom_xpos[g] - centre) > model.geom_rbound[g] + reach:
+                continue
+            if mujoco.mj_geomDistance(model, data, probe, int(g), 1e-3, None) < 0:
+                return False
+        return True
+
+
 def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DEFAULT_ROBOT_RADIUS_M,
                robot_height: float = DEFAULT_ROBOT_HEIGHT_M, floor_geom: str | None = None,
                max_states: int = DEFAULT_MAX_STATES) -> SceneGrid:
@@ -166,24 +221,10 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     if not (np.isfinite(step) and step > 0):
         raise GridnavError(f"{path}: the grid step must be a finite number of metres > 0, got {step} "
                            f"(gridnav_grid_step in the scene, or --grid-step)")
-    spec = load_spec(path)
-    half_height = (robot_height - CLEARANCE_M) / 2
-    body = spec.worldbody.add_body(name=PROBE_BODY, mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
-    body.add_geom(name="gridnav_probe_disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                         size=[robot_radius, half_height, 0], contype=0, conaffinity=0)
-    sweep = spec.worldbody.add_body(name=PROBE_BODY + "_sweep", mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
-    sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
-                                size=[step / 2, robot_radius, half_height], contype=0, conaffinity=0)
-    try:
-        with _collect_mujoco_warnings():
-            model = spec.compile()
-    except ValueError as error:
-        raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
-    data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)
-    floor = find_floor(model, path, floor_geom)
+    probe = CollisionProbe(path, robot_radius=robot_radius, robot_height=robot_height, sweep_length=step,
+                           floor_geom=floor_geom)
+    model, data, floor = probe.model, probe.data, probe.floor
     floor_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, floor) or f"geom {floor}"
-    obstacles = obstacle_geoms(model, floor)
     lo, hi = floor_extent(model, data, floor, path)
     origin = scene_numeric(base, "gridnav_origin")
     if origin is not None and (len(origin) < 2 or not np.isfinite(origin[:2]).all()):
@@ -203,37 +244,19 @@ def scene_grid(path, *, grid_step: float | None = None, robot_radius: float = DE
     if (counts < 1).any():
         raise GridnavError(f"{path}: the floor ({hi[0] - lo[0]:.2f} x {hi[1] - lo[1]:.2f} m) is smaller "
                            f"than one grid step of {step} m")
-    disc_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_disc")
-    sweep_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "gridnav_probe_sweep")
-    disc_mocap = model.body_mocapid[model.geom_bodyid[disc_id]]
-    sweep_mocap = model.body_mocapid[model.geom_bodyid[sweep_id]]
-
-    def clear(probe: int, mocap: int, x: float, y: float, quat=(1, 0, 0, 0)) -> bool:
-        data.mocap_pos[mocap][:2] = (x, y)
-        data.mocap_quat[mocap] = quat
-        mujoco.mj_kinematics(model, data)
-        centre, reach = data.geom_xpos[probe], model.geom_rbound[probe]
-        for g in obstacles:  # bounding spheres apart: no contact (planes have rbound 0: always test)
-            if model.geom_rbound[g] > 0 and np.linalg.norm(data.geom_xpos[g] - centre) > model.geom_rbound[g] + reach:
-                continue
-            if mujoco.mj_geomDistance(model, data, probe, int(g), 1e-3, None) < 0:
-                return False
-        return True
-
     free = np.zeros(counts, dtype=bool)
     for i, j in np.ndindex(*counts):
         x, y = origin + np.array([i, j]) * step
-        free[i, j] = clear(disc_id, disc_mocap, x, y)
+        free[i, j] = probe.disc_clear(x, y)
     if not free.any():
         raise GridnavError(f"{path}: no free cell: a robot of radius {robot_radius} m fits nowhere on the "
                            f"{counts[0]} x {counts[1]} grid of step {step} m (try a smaller --robot-radius)")
     blocked = []
-    along_y = (np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4))  # the sweep box turned 90 degrees about z
     for i, j in np.argwhere(free):
         x, y = origin + np.array([i, j]) * step
-        if i + 1 < counts[0] and free[i + 1, j] and not clear(sweep_id, sweep_mocap, x + step / 2, y):
+        if i + 1 < counts[0] and free[i + 1, j] and not probe.sweep_clear(x + step / 2, y, 0.0):
             blocked.append((i, j, i + 1, j))
-        if j + 1 < counts[1] and free[i, j + 1] and not clear(sweep_id, sweep_mocap, x, y + step / 2, along_y):
+        if j + 1 < counts[1] and free[i, j + 1] and not probe.sweep_clear(x, y + step / 2, np.pi / 2):
             blocked.append((i, j, i, j + 1))
     return SceneGrid(free=free, blocked=np.array(blocked, dtype=np.int32).reshape(-1, 4),
                      origin=(float(origin[0]), float(origin[1])), grid_step_m=step, floor_geom=floor_name)

@@ -45,3 +45,16 @@ def test_bad_scenes(tmp_path):
         scene_grid(write_scene(tmp_path), floor_geom="carpet")
     with pytest.raises(GridnavError, match="no such scene file"):
         scene_grid(tmp_path / "absent.xml")
+
+
+def test_the_collision_probe_answers_anywhere_not_only_at_cell_centres(tmp_path):
+    """What scene_grid asks at cell centres, a robot driving the scene continuously can ask at
+    any pose: off-centre spots next to the crate, and sweeps across the rail at any heading."""
+    from gridnav.scene import CollisionProbe
+
+    probe = CollisionProbe(write_scene(tmp_path), robot_radius=0.18, sweep_length=0.5)
+    assert probe.disc_clear(0.25, 0.75) and not probe.disc_clear(1.25, 0.75)  # a free cell; the crate's
+    assert probe.disc_clear(0.9, 0.75) and not probe.disc_clear(1.0, 0.75)  # 7 cm clear of the crate; 3 cm into it
+    assert not probe.sweep_clear(0.5, 0.25, 0.0)  # across the rail, as the blocked grid move
+    assert probe.sweep_clear(0.5, 0.75, 0.0)  # one row up, where the rail does not reach
+    assert not probe.sweep_clear(0.5, 0.25, 0.3)  # across it at another heading too
