@@ -38,7 +38,7 @@ class GridnavGroup(click.Group):
     #: command name -> "module:attribute" of the commands that live in the trainer's package
     LAZY: ClassVar[dict] = {"train": "merlin.cli:train", "evaluate": "merlin.cli:evaluate",
                             "experiment": "merlin.cli:experiment", "plot-policy": "merlin.cli:plot_policy",
-                            "demo": "merlin.cli:demo"}
+                            "demo": "merlin.cli:demo", "drive": "merlin.cli:drive"}
 
     def list_commands(self, ctx):
         return sorted([*super().list_commands(ctx), *self.LAZY])

@@ -322,3 +322,38 @@ def demo(out, data_dir, quick, scenes, **options):
         changes["scenes"] = list(scenes)
     config = DemoConfig.quick(**changes) if quick else DemoConfig(**changes)
     run_demo(config, echo=click.echo)
+
+
+@click.command()
+@click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--scene", required=True, type=existing_file,
+              help="The MuJoCo scene the run's grid file was rendered from.")
+@click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
+              help="Report folder (drive.json, drive.md).")
+@click.option("--episodes", default=20, show_default=True, type=click.IntRange(1))
+@click.option("--drift", default="0,1,2", show_default=True,
+              help="Drift levels, comma-separated: each scales every actuation error (0 exact, 1 the defaults).")
+@click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
+@click.option("--env", "env_index", type=click.IntRange(0),
+              help="The scene's environment in the run [default: by name].")
+@click.option("--start", type=click.IntRange(0), help="Start state [default: a random one that reaches the target].")
+@click.option("--target", type=click.IntRange(0), help="Target state [default: a random one].")
+@click.option("--pos-tolerance", type=FiniteRange(min=0, min_open=True), help="Metres [default: α/2].")
+@click.option("--yaw-tolerance", default=45.0, show_default=True, type=FiniteRange(0, 180), help="Degrees.")
+@click.option("--max-steps", type=click.IntRange(1), help="Action limit [default: the run's t_lm].")
+@click.option("--seed", default=0, show_default=True, type=SEED)
+def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, pos_tolerance, yaw_tolerance,
+          max_steps, seed):
+    """Drive a trained policy in the live MuJoCo scene, with actuation error (the paper's live run)."""
+    from .drive import run_drive
+
+    try:
+        levels = [float(v) for v in drift.split(",")]
+    except ValueError:
+        raise click.BadParameter(f"expected numbers such as 0,1,2, got {drift!r}", param_hint="--drift") from None
+    if any(not (v >= 0) or v != v or v == float("inf") for v in levels):
+        raise click.BadParameter(f"drift levels must be finite numbers >= 0, got {drift!r}", param_hint="--drift")
+    run_drive(run, scene, out, episodes=episodes, drift=levels, seed=seed, greedy=greedy, env=env_index, start=start,
+              target=target, pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, max_steps=max_steps,
+              echo=click.echo)
+    click.echo((out / "drive.md").read_text())

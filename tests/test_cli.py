@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from gridnav.cli import main
 
 COMMANDS = ["info", "validate", "preview", "export", "import-zhu", "render-scene", "merge", "import-real", "train",
-            "evaluate", "plot-policy", "demo", "data", "experiment", "experiment table", "experiment ablation",
+            "evaluate", "plot-policy", "demo", "data", "drive", "experiment", "experiment table", "experiment ablation",
             "experiment noise"]
 
 

@@ -46,3 +46,36 @@ def test_exact_motion_and_greedy_actions_drive_the_grid_episode_action_for_actio
         assert np.allclose(episode.poses[-1][:2], grid.pose[state][:2], atol=1e-6)
     live.close()
     grid.close()
+
+
+@pytest.mark.slow
+def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
+    import json
+
+    from merlin.trainer import train
+
+    scene = write_scene(tmp_path)
+    path = tmp_path / "room.h5"
+    assert CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(path), "--size", "40x40", "--samples",
+                                     "1", "--no-progress"]).exit_code == 0
+    run = tmp_path / "run"
+    train(TrainConfig(data=[str(path)], steps=200, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
+                      hidden=16, max_steps=10), run, progress=False, echo=lambda *_: None)
+    out = tmp_path / "drive"
+    result = CliRunner().invoke(main, ["drive", str(run), "--scene", str(scene), "--out", str(out), "--episodes", "4",
+                                       "--drift", "0,2", "--max-steps", "8"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((out / "drive.json").read_text())
+    assert [level["drift"] for level in report["levels"]] == [0.0, 2.0] and report["env_name"] == "room"
+    exact, rough = report["levels"]
+    assert [(d["start"], d["target"]) for d in exact["drives"]] == [(d["start"], d["target"]) for d in rough["drives"]]
+    for level in report["levels"]:
+        assert 0 <= level["success_pct"] <= 100 and all(len(d["poses"]) == len(d["actions"]) + 1
+                                                        for d in level["drives"])
+    assert "| 2 | 4 |" in (out / "drive.md").read_text()
+    # a scene the run was not trained on, with no --env to say which environment it is
+    other = write_scene(tmp_path, name="elsewhere.xml")
+    refused = CliRunner().invoke(main, ["drive", str(run), "--scene", str(other), "--out", str(tmp_path / "x")])
+    assert refused.exit_code == 1 and "none named like this scene" in refused.output
+    bad = CliRunner().invoke(main, ["drive", str(run), "--scene", str(scene), "--out", str(out), "--drift", "1,x"])
+    assert bad.exit_code == 2 and "--drift" in bad.output
