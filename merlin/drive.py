@@ -190,6 +190,6 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     with atomic_outputs([out / "drive.json", out / "drive.md"]) as (json_tmp, md_tmp):
         import json
 
-        json_tmp.write_text(json.dumps(report, indent=2))
+        json_tmp.write_text(json.dumps(report, separators=(",", ":")))  # compact: every pose of every drive
         md_tmp.write_text(note + "\n\n" + "\n".join(rows) + "\n")
     return report
