@@ -199,13 +199,10 @@ def read_config_file(path) -> dict:
     """The mapping in a TOML (.toml) or YAML (.yaml, .yml) or JSON (.json) file."""
     path = Path(path)
     text = read_text(path, "config")
-    if path.suffix == ".toml":
-        try:
-            import tomllib
-        except ImportError:  # Python 3.10
-            raise GridnavError(f"{path}: TOML configs need Python 3.11 or newer; use a .yaml or .json config") from None
     try:
         if path.suffix == ".toml":
+            import tomllib
+
             values = tomllib.loads(text)
         elif path.suffix in (".yaml", ".yml"):
             import yaml

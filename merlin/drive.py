@@ -40,7 +40,7 @@ class LiveScene:
     the file's camera settings (size, field of view, height, shadows) and robot radius."""
 
     def __init__(self, scene, grid):
-        from gridnav.render import ViewRenderer, select_gl
+        from gridnav.render import GL_BACKENDS, ViewRenderer, select_gl
         from gridnav.robot import DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
         from gridnav.scene import CollisionProbe, load_model
 
@@ -48,7 +48,7 @@ class LiveScene:
         if grid.source != "sim" or not options:
             raise GridnavError(f"{grid.path}: was not rendered by gridnav render-scene, so its scene's camera is "
                                f"unknown; drive needs the grid file of the scene")
-        select_gl(options.get("gl", "auto") if options.get("gl") in ("egl", "osmesa") else "auto")
+        select_gl(options["gl"] if options.get("gl") in GL_BACKENDS else "auto")  # the file's backend, if named
         self.radius = float(options.get("robot_radius", DEFAULT_ROBOT_RADIUS_M))
         self.camera_height = float(grid.camera.height_m)
         self.probe = CollisionProbe(scene, robot_radius=self.radius,
