@@ -8,6 +8,8 @@ towards which a state's forward move is allowed. The contact sheet shows up to
 invalid view is crossed out).
 """
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -55,9 +57,43 @@ def write_preview(path, out, **options):
     return image.shape
 
 
+@dataclass(frozen=True)
+class MapFrame:
+    """Where places fall on a :func:`top_down_map` image: the map spans cells ``lo..hi``
+    (one cell of margin around the file's cells) at ``px`` pixels a cell, y up."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    px: int
+    origin: np.ndarray  # world (x, y) of cell (0, 0)'s centre
+    step: float
+
+    @classmethod
+    def of(cls, grid: GridFile, px: int) -> "MapFrame":
+        cell = grid.cell.astype(np.int64)
+        origin = (grid.pose[:, :2] - grid.cell * grid.grid_step_m).mean(axis=0)
+        return cls(cell.min(axis=0) - 1, cell.max(axis=0) + 1, int(px), origin, float(grid.grid_step_m))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns) of the map image."""
+        nx, ny = self.hi - self.lo + 1
+        return int(ny * self.px), int(nx * self.px)
+
+    def cell_pixel(self, c) -> tuple[int, int]:
+        """(column, row) of a cell's centre."""
+        return int((c[0] - self.lo[0] + 0.5) * self.px), int((self.hi[1] - c[1] + 0.5) * self.px)
+
+    def pixel(self, x: float, y: float) -> tuple[int, int]:
+        """(column, row) of the world point (x, y), in metres."""
+        cx, cy = (x - self.origin[0]) / self.step, (y - self.origin[1]) / self.step
+        return round((cx - self.lo[0] + 0.5) * self.px), round((self.hi[1] - cy + 0.5) * self.px)
+
+
 def top_down_map(grid: GridFile, px: int) -> np.ndarray:
     cell = grid.cell.astype(np.int64)
-    lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
+    frame = MapFrame.of(grid, px)
+    lo, hi = frame.lo, frame.hi
     nx, ny = hi - lo + 1
     if max(nx, ny) * px > MAX_MAP_SIDE_PX:
         fit = MAX_MAP_SIDE_PX // max(nx, ny)
@@ -67,12 +103,10 @@ def top_down_map(grid: GridFile, px: int) -> np.ndarray:
                            f"{nx * px} x {ny * px} pixels at {px} pixels a cell (limit {MAX_MAP_SIDE_PX} a side); "
                            f"{hint}")
     image = np.full((ny * px, nx * px, 3), 255, dtype=np.uint8)
-
-    def centre(c):  # cell index -> pixel (column, row), y up
-        return int((c[0] - lo[0] + 0.5) * px), int((hi[1] - c[1] + 0.5) * px)
+    centre = frame.cell_pixel
 
     if grid.occupancy is not None:
-        _draw_occupancy(image, grid, lo, hi, px)
+        _draw_occupancy(image, grid, frame)
     for c in np.unique(cell, axis=0):
         u, v = centre(c)
         cv2.rectangle(image, (u - px // 2 + 1, v - px // 2 + 1), (u + px // 2 - 1, v + px // 2 - 1), FREE, -1)
@@ -102,13 +136,12 @@ def top_down_map(grid: GridFile, px: int) -> np.ndarray:
     return image
 
 
-def _draw_occupancy(image, grid, lo, hi, px):
+def _draw_occupancy(image, grid, frame: MapFrame):
     """Paint ``map/occupancy`` (255 free, 0 occupied) under the cells, in the same frame."""
     occ = grid.occupancy
-    origin_xy = (grid.pose[:, :2] - grid.cell * grid.grid_step_m).mean(axis=0)
-    scale = px / grid.grid_step_m  # pixels per metre
-    x0 = origin_xy[0] + (lo[0] - 0.5) * grid.grid_step_m  # world x of the image's left edge
-    y1 = origin_xy[1] + (hi[1] + 0.5) * grid.grid_step_m  # world y of the image's top edge
+    scale = frame.px / frame.step  # pixels per metre
+    x0 = frame.origin[0] + (frame.lo[0] - 0.5) * frame.step  # world x of the image's left edge
+    y1 = frame.origin[1] + (frame.hi[1] + 0.5) * frame.step  # world y of the image's top edge
     rows, cols = occ.raster.shape
     width, height = max(1, round(cols * occ.resolution * scale)), max(1, round(rows * occ.resolution * scale))
     raster = cv2.resize(np.flipud(occ.raster), (width, height), interpolation=cv2.INTER_NEAREST)

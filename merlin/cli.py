@@ -329,7 +329,7 @@ def demo(out, data_dir, quick, scenes, **options):
 @click.option("--scene", required=True, type=existing_file,
               help="The MuJoCo scene the run's grid file was rendered from.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
-              help="Report folder (drive.json, drive.md).")
+              help="Report folder (drive.json, drive.md, drive.png; drive.mp4 with --video).")
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(1))
 @click.option("--drift", default="0,1,2", show_default=True,
               help="Drift levels, comma-separated: each scales every actuation error (0 exact, 1 the defaults).")
@@ -342,8 +342,11 @@ def demo(out, data_dir, quick, scenes, **options):
 @click.option("--yaw-tolerance", default=45.0, show_default=True, type=FiniteRange(0, 180), help="Degrees.")
 @click.option("--max-steps", type=click.IntRange(1), help="Action limit [default: the run's t_lm].")
 @click.option("--seed", default=0, show_default=True, type=SEED)
+@click.option("--video", is_flag=True, help="Also write drive.mp4: live view | target view | map, a frame an action.")
+@click.option("--video-drives", default=5, show_default=True, type=click.IntRange(1),
+              help="With --video: the first N drives of every drift level.")
 def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, pos_tolerance, yaw_tolerance,
-          max_steps, seed):
+          max_steps, seed, video, video_drives):
     """Drive a trained policy in the live MuJoCo scene, with actuation error (the paper's live run)."""
     from .drive import run_drive
 
@@ -355,5 +358,5 @@ def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, po
         raise click.BadParameter(f"drift levels must be finite numbers >= 0, got {drift!r}", param_hint="--drift")
     run_drive(run, scene, out, episodes=episodes, drift=levels, seed=seed, greedy=greedy, env=env_index, start=start,
               target=target, pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, max_steps=max_steps,
-              echo=click.echo)
+              video=video_drives if video else 0, echo=click.echo)
     click.echo((out / "drive.md").read_text())

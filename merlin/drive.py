@@ -9,26 +9,40 @@ leaves the robot where it was and counts as a collision. The target is reached w
 ``pos_tolerance`` (default α/2) and ``yaw_tolerance`` degrees (default 45) of its pose.
 
 :func:`run_drive` is ``gridnav drive``: episodes at several drift levels, the same starts and
-targets at each, reported as ``drive.json`` and ``drive.md``.
+targets at each, reported as ``drive.json`` and ``drive.md``, the trajectories drawn over the
+top-down map in ``drive.png`` and, with ``video``, the first episodes of each level as
+``drive.mp4`` (:class:`DriveVideo`). Beside the true pose each drive keeps the *nominal* one:
+the grid state the same actions reach with exact motion (a move the grid blocks leaves it),
+i.e. where the robot would believe it is from its commands alone.
 """
 
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from gridnav.errors import GridnavError
+from gridnav.schema import ACTION_NAMES, FORWARD, TURN_LEFT, TURN_RIGHT
+
+#: Turns in a row that count as looking around: on the grid two turns in a row are never
+#: shorter than one turn the other way, so three or more mean the robot turns on the spot
+#: until it recognises a view (the relocalising the paper's TurtleBot showed).
+TURN_BURST = 3
 
 
 @dataclass
 class Episode:
     """One drive: the actions taken, the poses visited (``poses[0]`` the start), collisions,
-    whether the target was reached, and the final position and heading error."""
+    whether the target was reached, the final position and heading error, and the nominal grid
+    state after each action (``nominal[0]`` the start)."""
 
     start: int
     target: int
     actions: list = field(default_factory=list)
     poses: list = field(default_factory=list)
+    nominal: list = field(default_factory=list)  # grid states the same actions reach with exact motion
     collisions: int = 0
     success: bool = False
     position_error_m: float = float("nan")
@@ -66,32 +80,188 @@ class LiveScene:
 
 
 def drive_episode(policy, live: LiveScene, grid, start: int, target: int, *, actuation, rng, max_steps: int,
-                  pos_tolerance: float | None = None, yaw_tolerance: float = 45.0) -> Episode:
+                  pos_tolerance: float | None = None, yaw_tolerance: float = 45.0, record=None) -> Episode:
     """Drive ``policy`` (a :class:`merlin.policy.Policy`) from state ``start`` toward state
-    ``target`` of ``grid`` in ``live`` for at most ``max_steps`` actions."""
+    ``target`` of ``grid`` in ``live`` for at most ``max_steps`` actions. ``record(view,
+    episode, action)``, when given, sees each live view with the action taken on it (the pose
+    it was seen from is ``episode.poses[-1]``) and the last view with action ``None``."""
     from gridnav.motion import blocked, move, pose_error
 
     tolerance = grid.grid_step_m / 2 if pos_tolerance is None else pos_tolerance
     goal_pose = grid.pose[target].astype(np.float64)
     with grid.reading():
         goal_view = grid.rgb[target, 0]
+    next_state = grid.next_state[()]
     pose = grid.pose[start].astype(np.float64)
-    episode = Episode(start=int(start), target=int(target), poses=[pose.copy()])
+    episode = Episode(start=int(start), target=int(target), poses=[pose.copy()], nominal=[int(start)])
     for _ in range(max_steps):
-        decision = policy.act(live.view(pose), goal_view)
+        view = live.view(pose)
+        decision = policy.act(view, goal_view)
+        if record is not None:
+            record(view, episode, decision.index)
         after = move(pose, decision.index, grid.grid_step_m, actuation, rng)
         if blocked(live.probe, pose, after, live.radius):
             episode.collisions += 1
         else:
             pose = after
+        nominal = int(next_state[episode.nominal[-1], decision.index])
         episode.actions.append(decision.index)
         episode.poses.append(pose.copy())
+        episode.nominal.append(nominal if nominal >= 0 else episode.nominal[-1])
         distance, turn = pose_error(pose, goal_pose)
         if distance <= tolerance and turn <= yaw_tolerance:
             episode.success = True
             break
+    if record is not None:
+        record(live.view(pose), episode, None)
     episode.position_error_m, episode.heading_error_deg = pose_error(pose, goal_pose)
     return episode
+
+
+def behaviour(actions) -> dict:
+    """How a drive moved: the share of turns (%), the bursts of :data:`TURN_BURST` or more
+    turns in a row, and the longest run of forward steps (a straight stride)."""
+    turns = [a in (TURN_LEFT, TURN_RIGHT) for a in actions]
+    bursts, run, stride, longest = 0, 0, 0, 0
+    for a, turning in zip(actions, turns):
+        run = run + 1 if turning else 0
+        bursts += run == TURN_BURST
+        stride = stride + 1 if a == FORWARD else 0
+        longest = max(longest, stride)
+    return {"turns_pct": 100 * float(np.mean(turns)) if actions else 0.0, "turn_bursts": bursts,
+            "longest_stride": longest}
+
+
+TRUE = (200, 90, 20)  # BGR: the true pose and path, blue
+NOMINAL = (20, 140, 240)  # the nominal pose, orange
+GOAL = (190, 40, 190)  # the target, magenta
+FAILED = (40, 40, 210)  # a drive that did not reach its target, red
+INK = (30, 30, 30)
+
+
+def _cell_px(grid, side: int) -> int:
+    """Pixels a cell for a map of about ``side`` pixels on its longer side."""
+    span = int((grid.cell.max(axis=0) - grid.cell.min(axis=0)).max()) + 3
+    return int(np.clip(side // span, 6, 48))
+
+
+def _pose_marker(image, frame, pose, colour, size):
+    import cv2
+
+    u, v = frame.pixel(float(pose[0]), float(pose[1]))
+    tip = (round(u + size * np.cos(pose[2])), round(v - size * np.sin(pose[2])))
+    cv2.circle(image, (u, v), max(2, size // 2), colour, -1, cv2.LINE_AA)
+    cv2.line(image, (u, v), tip, colour, max(1, size // 4), cv2.LINE_AA)
+
+
+def _path(image, frame, poses, colour, thickness=1):
+    import cv2
+
+    points = np.array([frame.pixel(float(p[0]), float(p[1])) for p in poses], dtype=np.int32)
+    cv2.polylines(image, [points.reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA)
+
+
+def trajectory_plot(grid, levels, side: int = 360) -> np.ndarray:
+    """(H, W, 3) BGR: one top-down map per drift level with every drive's true path, blue
+    where it reached its target and red where not; a dot at each start, a magenta ring at
+    each target."""
+    import cv2
+
+    from gridnav.preview import MapFrame, top_down_map
+
+    px = _cell_px(grid, side)
+    frame, base = MapFrame.of(grid, px), top_down_map(grid, px)
+    panels = []
+    for level in levels:
+        image = base.copy()
+        for drive in level["drives"]:
+            poses = np.asarray(drive["poses"])
+            _path(image, frame, poses, TRUE if drive["success"] else FAILED, max(1, px // 12))
+            cv2.circle(image, frame.pixel(*poses[0][:2]), max(2, px // 8), INK, -1, cv2.LINE_AA)
+            goal = grid.pose[drive["target"]]
+            cv2.circle(image, frame.pixel(float(goal[0]), float(goal[1])), max(3, px // 4), GOAL, 2, cv2.LINE_AA)
+        title = np.full((44, image.shape[1], 3), 255, dtype=np.uint8)
+        cv2.putText(title, f"drift {level['drift']:g}: {level['success_pct']:.0f}% reached", (4, 18),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, INK, 1, cv2.LINE_AA)
+        cv2.putText(title, f"{level['collisions']:.1f} collisions per drive", (4, 38), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.45, INK, 1, cv2.LINE_AA)
+        panels.append(np.vstack([title, image, np.full((6, image.shape[1], 3), 255, dtype=np.uint8)]))
+    gap = np.full((panels[0].shape[0], 10, 3), 255, dtype=np.uint8)
+    return np.hstack([part for panel in panels for part in (panel, gap)][:-1])
+
+
+class DriveVideo:
+    """An MP4 of drives, a frame per action: the live view | the target's view | the map with
+    the true path and pose (blue), the nominal grid pose (orange) and the target (magenta), and a
+    caption with the drift level, episode, step, action and collisions. Written to a private
+    temporary folder while driving and moved into the output by :meth:`finish`."""
+
+    def __init__(self, grid, *, view_px: int = 192, fps: float = 4.0):
+        from gridnav.preview import MapFrame, top_down_map
+
+        self.grid, self.view_px, self.fps = grid, view_px, fps
+        rows = int(grid.cell[:, 1].max() - grid.cell[:, 1].min()) + 3
+        px = int(np.clip(view_px // rows, 4, 48))
+        self.frame, self.base = MapFrame.of(grid, px), top_down_map(grid, px)
+        self.folder = tempfile.TemporaryDirectory(prefix="gridnav-drive-")
+        self.path = Path(self.folder.name) / "drive.mp4"
+        self.writer = None
+        self.frames = 0
+        self.caption = ""
+
+    def begin(self, caption: str):
+        """The episode that the next frames show, named in their caption."""
+        self.caption = caption
+
+    def __call__(self, view, episode, action):
+        import cv2
+
+        target = self.grid.rgb[episode.target, 0]
+        size = (self.view_px, round(self.view_px * view.shape[0] / view.shape[1]))
+        live = cv2.resize(cv2.cvtColor(view, cv2.COLOR_RGB2BGR), size, interpolation=cv2.INTER_NEAREST)
+        goal = cv2.resize(cv2.cvtColor(target, cv2.COLOR_RGB2BGR), size, interpolation=cv2.INTER_NEAREST)
+        chart = self.base.copy()
+        px = self.frame.px
+        _pose_marker(chart, self.frame, self.grid.pose[episode.target], GOAL, px // 2)
+        _path(chart, self.frame, episode.poses, TRUE, max(1, px // 10))
+        _pose_marker(chart, self.frame, self.grid.pose[episode.nominal[-1]], NOMINAL, px // 2)
+        _pose_marker(chart, self.frame, episode.poses[-1], TRUE, px // 2)
+        height = max(live.shape[0], chart.shape[0])
+        canvas = np.full((height + 52, live.shape[1] * 2 + chart.shape[1] + 20, 3), 255, dtype=np.uint8)
+        canvas[22:22 + live.shape[0], :live.shape[1]] = live
+        canvas[22:22 + goal.shape[0], live.shape[1] + 10:2 * live.shape[1] + 10] = goal
+        canvas[22:22 + chart.shape[0], 2 * live.shape[1] + 20:] = chart
+        font = cv2.FONT_HERSHEY_SIMPLEX
+        for x, label in ((0, "live view"), (live.shape[1] + 10, "target view"),
+                         (2 * live.shape[1] + 20, "true (blue), nominal (orange), target (magenta)")):
+            cv2.putText(canvas, label, (x + 2, 15), font, 0.42, INK, 1, cv2.LINE_AA)
+        step = len(episode.actions)
+        state = ACTION_NAMES[action] if action is not None else ("reached" if episode.success else "not reached")
+        cv2.putText(canvas, f"{self.caption}  step {step}: {state}  collisions {episode.collisions}",
+                    (4, height + 44), font, 0.45, INK, 1, cv2.LINE_AA)
+        canvas = canvas[:canvas.shape[0] // 2 * 2, :canvas.shape[1] // 2 * 2]  # even sides for the codec
+        if self.writer is None:
+            self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps,
+                                          (canvas.shape[1], canvas.shape[0]))
+            if not self.writer.isOpened():
+                raise GridnavError(f"{self.path}: OpenCV cannot write MP4 video here (no mp4v encoder)")
+        self.writer.write(canvas)
+        self.frames += 1
+
+    def finish(self, tmp: Path):
+        """Close the video and move it to ``tmp`` (the output's temporary)."""
+        if self.writer is not None:
+            self.writer.release()
+            self.writer = None
+        if not self.frames:
+            raise GridnavError("--video: no episode was recorded")
+        shutil.move(str(self.path), str(tmp))
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.release()
+            self.writer = None
+        self.folder.cleanup()
 
 
 def open_grid(path):
@@ -106,12 +276,14 @@ def open_grid(path):
 def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), actuation=None, seed: int = 0,
               greedy: bool = False, env: int | None = None, start: int | None = None, target: int | None = None,
               pos_tolerance: float | None = None, yaw_tolerance: float = 45.0, max_steps: int | None = None,
-              echo=print) -> dict:
+              video: int = 0, echo=print) -> dict:
     """``episodes`` drives of the run's policy in ``scene`` at each drift level (the same starts
-    and targets at every level), written as OUT/drive.json and OUT/drive.md; returns the report."""
+    and targets at every level), written as OUT/drive.json, OUT/drive.md and OUT/drive.png, and
+    with ``video`` > 0 the first ``video`` drives of every level as OUT/drive.mp4; returns the
+    report."""
     from gridnav.dataset import GridFile
     from gridnav.motion import Actuation
-    from gridnav.outputs import atomic_outputs
+    from gridnav.outputs import atomic_outputs, check_output
 
     from .policy import Policy
 
@@ -130,8 +302,14 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     if not 0 <= env < len(files):
         raise GridnavError(f"--env {env}: the run {run} has {len(files)} environments (0..{len(files) - 1})")
     policy.env_index = env
+    out = Path(out)
+    outputs = [out / "drive.json", out / "drive.md", out / "drive.png"] + ([out / "drive.mp4"] if video else [])
+    out.mkdir(parents=True, exist_ok=True)
+    for path in outputs:  # before minutes of driving, not after
+        check_output(path)
     grid = open_grid(files[env])
     live = LiveScene(scene, grid)
+    recorder = DriveVideo(grid) if video else None
     try:
         distances = grid.shortest_path[()]
         rng = np.random.default_rng(seed)
@@ -151,10 +329,17 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
         levels = []
         for level in drift:
             moving = np.random.default_rng([seed, round(1000 * level)])
-            drives = [drive_episode(policy, live, grid, b, g, actuation=actuation.scaled(level), rng=moving,
-                                    max_steps=max_steps or policy.config.max_steps, pos_tolerance=pos_tolerance,
-                                    yaw_tolerance=yaw_tolerance) for b, g in pairs]
+            drives = []
+            for i, (b, g) in enumerate(pairs):
+                record = None
+                if recorder is not None and i < video:
+                    recorder.begin(f"drift {level:g}, drive {i + 1}/{len(pairs)}")
+                    record = recorder
+                drives.append(drive_episode(policy, live, grid, b, g, actuation=actuation.scaled(level), rng=moving,
+                                            max_steps=max_steps or policy.config.max_steps,
+                                            pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, record=record))
             shortest = [int(distances[e.start, e.target]) for e in drives]
+            moved = [behaviour(e.actions) for e in drives]
             levels.append({
                 "drift": level, "episodes": len(drives),
                 "success_pct": 100 * float(np.mean([e.success for e in drives])),
@@ -163,33 +348,55 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
                 "spl": float(np.mean([e.success * d / max(len(e.actions), d) for e, d in zip(drives, shortest)])),
                 "final_position_error_m": float(np.mean([e.position_error_m for e in drives])),
                 "final_heading_error_deg": float(np.mean([e.heading_error_deg for e in drives])),
+                **{key: float(np.mean([m[key] for m in moved])) for key in ("turns_pct", "turn_bursts",
+                                                                             "longest_stride")},
                 "drives": [{"start": e.start, "target": e.target, "actions": e.actions, "collisions": e.collisions,
-                            "success": e.success, "poses": np.round(np.array(e.poses), 4).tolist()}
-                           for e in drives],
+                            "success": e.success, "poses": np.round(np.array(e.poses), 4).tolist(),
+                            "nominal": e.nominal, **m} for e, m in zip(drives, moved)],
             })
             echo(f"drift {level:g}: {levels[-1]['success_pct']:.1f}% success, {levels[-1]['collisions']:.2f} "
                  f"collisions per episode")
+        report = {"run": str(run), "scene": str(scene), "env": env, "env_name": names[env], "greedy": greedy,
+                  "seed": seed, "actuation": {"translation": actuation.translation,
+                                              "heading_deg": actuation.heading_deg, "bias_deg": actuation.bias_deg},
+                  "pos_tolerance_m": pos_tolerance if pos_tolerance is not None else grid.grid_step_m / 2,
+                  "yaw_tolerance_deg": yaw_tolerance, "turn_burst": TURN_BURST, "video_drives": video,
+                  "levels": levels}
+        plot = trajectory_plot(grid, levels)
+        with atomic_outputs(outputs) as temps:
+            write_report(report, plot, *temps[:3])
+            if recorder is not None:
+                recorder.finish(temps[3])
     finally:
+        if recorder is not None:
+            recorder.close()
         live.close()
         grid.close()
-    report = {"run": str(run), "scene": str(scene), "env": env, "env_name": names[env], "greedy": greedy,
-              "seed": seed, "actuation": {"translation": actuation.translation, "heading_deg": actuation.heading_deg,
-                                          "bias_deg": actuation.bias_deg},
-              "pos_tolerance_m": pos_tolerance if pos_tolerance is not None else grid.grid_step_m / 2,
-              "yaw_tolerance_deg": yaw_tolerance, "levels": levels}
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    return report
+
+
+def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path, png_path: Path):
+    """drive.json (compact: every pose of every drive), drive.md (a row per drift level) and
+    drive.png (:func:`trajectory_plot`)."""
+    import json
+
+    import cv2
+
     rows = ["| drift | episodes | success % | avg. episode length | collisions | SPL | final position error (m) | "
-            "final heading error (°) |", "|" + " --- |" * 8]
+            "final heading error (°) | turns % | turn bursts | longest stride |", "|" + " --- |" * 11]
     rows += [f"| {r['drift']:g} | {r['episodes']} | {r['success_pct']:.1f} | {r['episode_length']:.1f} | "
              f"{r['collisions']:.2f} | {r['spl']:.3f} | {r['final_position_error_m']:.3f} | "
-             f"{r['final_heading_error_deg']:.1f} |" for r in levels]
-    note = (f"{run} driving {scene} ({names[env]}) live, {'greedy' if greedy else 'sampled'} actions, seed {seed}; "
-            f"actuation at drift 1: step length ±{100 * actuation.translation:g}% of α, heading ±"
-            f"{actuation.heading_deg:g}° and {actuation.bias_deg:g}° drift per action (every term times the level).")
-    with atomic_outputs([out / "drive.json", out / "drive.md"]) as (json_tmp, md_tmp):
-        import json
-
-        json_tmp.write_text(json.dumps(report, separators=(",", ":")))  # compact: every pose of every drive
-        md_tmp.write_text(note + "\n\n" + "\n".join(rows) + "\n")
-    return report
+             f"{r['final_heading_error_deg']:.1f} | {r['turns_pct']:.1f} | {r['turn_bursts']:.2f} | "
+             f"{r['longest_stride']:.1f} |" for r in report["levels"]]
+    act = report["actuation"]
+    note = (f"{report['run']} driving {report['scene']} ({report['env_name']}) live, "
+            f"{'greedy' if report['greedy'] else 'sampled'} actions, seed {report['seed']}; actuation at drift 1: "
+            f"step length ±{100 * act['translation']:g}% of α, heading ±{act['heading_deg']:g}° and "
+            f"{act['bias_deg']:g}° drift per action (every term times the level). Turn bursts: "
+            f"{report['turn_burst']} or more turns in a row, per drive; longest stride: forward steps in a row.")
+    json_path.write_text(json.dumps(report, separators=(",", ":")))
+    md_path.write_text(note + "\n\n" + "\n".join(rows) + "\n\n![trajectories](drive.png)\n")
+    ok, data = cv2.imencode(".png", plot)
+    if not ok:
+        raise GridnavError(f"{png_path}: OpenCV could not encode the trajectory plot")
+    png_path.write_bytes(data.tobytes())

@@ -42,7 +42,7 @@ def test_exact_motion_and_greedy_actions_drive_the_grid_episode_action_for_actio
             if state == target:
                 break
         assert episode.actions == actions and episode.collisions == collisions
-        assert episode.success == (state == target)
+        assert episode.success == (state == target) and episode.nominal[-1] == state  # exact: nominal is true
         assert np.allclose(episode.poses[-1][:2], grid.pose[state][:2], atol=1e-6)
     live.close()
     grid.close()
@@ -63,8 +63,9 @@ def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
                       hidden=16, max_steps=10), run, progress=False, echo=lambda *_: None)
     out = tmp_path / "drive"
     result = CliRunner().invoke(main, ["drive", str(run), "--scene", str(scene), "--out", str(out), "--episodes", "4",
-                                       "--drift", "0,2", "--max-steps", "8"])
+                                       "--drift", "0,2", "--max-steps", "8", "--video", "--video-drives", "1"])
     assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == ["drive.json", "drive.md", "drive.mp4", "drive.png"]
     report = json.loads((out / "drive.json").read_text())
     assert [level["drift"] for level in report["levels"]] == [0.0, 2.0] and report["env_name"] == "room"
     exact, rough = report["levels"]
@@ -73,9 +74,30 @@ def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
         assert 0 <= level["success_pct"] <= 100 and all(len(d["poses"]) == len(d["actions"]) + 1
                                                         for d in level["drives"])
     assert "| 2 | 4 |" in (out / "drive.md").read_text()
+    import cv2
+
+    # the video: a frame per action and one at the end, for the first drive of each level
+    frames = cv2.VideoCapture(str(out / "drive.mp4")).get(cv2.CAP_PROP_FRAME_COUNT)
+    assert frames == sum(len(level["drives"][0]["actions"]) + 1 for level in report["levels"])
+    plot = cv2.imread(str(out / "drive.png"))
+    assert plot is not None and plot.shape[1] > 2 * plot.shape[0] * 0.5  # a panel per level, side by side
+    for level in report["levels"]:
+        for drive in level["drives"]:
+            assert len(drive["nominal"]) == len(drive["poses"])
+            assert drive["turn_bursts"] <= len(drive["actions"]) // 3 and 0 <= drive["turns_pct"] <= 100
     # a scene the run was not trained on, with no --env to say which environment it is
     other = write_scene(tmp_path, name="elsewhere.xml")
     refused = CliRunner().invoke(main, ["drive", str(run), "--scene", str(other), "--out", str(tmp_path / "x")])
     assert refused.exit_code == 1 and "none named like this scene" in refused.output
     bad = CliRunner().invoke(main, ["drive", str(run), "--scene", str(scene), "--out", str(out), "--drift", "1,x"])
     assert bad.exit_code == 2 and "--drift" in bad.output
+
+
+def test_behaviour_counts_turn_bursts_and_straight_strides():
+    from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
+    from merlin.drive import behaviour
+
+    moves = [FORWARD, FORWARD, TURN_LEFT, TURN_LEFT, TURN_RIGHT, TURN_RIGHT, FORWARD, BACKWARD, TURN_LEFT, TURN_LEFT]
+    assert behaviour(moves) == {"turns_pct": 60.0, "turn_bursts": 1, "longest_stride": 2}
+    assert behaviour([])["turns_pct"] == 0.0
+    assert behaviour([TURN_LEFT] * 7)["turn_bursts"] == 1  # one burst, however long
