@@ -12,6 +12,7 @@ Expert_i on every environment, as in the paper's tables).
 """
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,10 +30,27 @@ def load_run(run):
 
     checkpoint = load_checkpoint(run)
     config = saved_config(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
+    config = replace(config, data=locate_data(config.data, run))
     model = build_model(config, len(config.data))
     restore_model(Path(run) / "checkpoint.pt", model, checkpoint["model"])
     model.eval()
     return config, model, int(checkpoint["step"])
+
+
+def locate_data(paths, run) -> list[str]:
+    """A run's training files as this process can open them. A run stores ``--data`` as given,
+    often relative to where it was trained; a relative path missing from here is looked for
+    from the run folder and each folder above it (a run under ``results/.../runs/`` finds the
+    repository's ``data/``), and kept as stored when found nowhere (the error names it)."""
+    found = []
+    for path in map(Path, paths):
+        if not path.is_absolute() and not path.exists():
+            for folder in [Path(run).resolve(), *Path(run).resolve().parents]:
+                if (folder / path).exists():
+                    path = folder / path
+                    break
+        found.append(str(path))
+    return found
 
 
 class UniformPolicy:

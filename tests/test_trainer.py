@@ -461,3 +461,19 @@ def test_frozen_evaluations_during_training_and_convergence_judged_on_them(tmp_p
     assert at and float(at[0]["success_pct"]) >= 99  # judged on the evaluation, not the training episodes
     assert all(float(r["success_pct"]) < 99 for r in rows if int(r["step"]) < converged["step"])
     assert summary["last_evaluation"]["step"] == converged["step"] and summary["steps"] < 60000
+
+
+def test_a_runs_relative_data_paths_are_found_from_another_folder(tmp_path, monkeypatch):
+    from merlin.evaluate import locate_data
+
+    project = tmp_path / "project"
+    (project / "data").mkdir(parents=True)
+    (project / "data" / "room.h5").write_bytes(b"")
+    run = project / "results" / "runs" / "merlin_seed0"
+    run.mkdir(parents=True)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    assert locate_data(["data/room.h5", "data/gone.h5"], run) == [str(project / "data" / "room.h5"), "data/gone.h5"]
+    monkeypatch.chdir(project)  # from where it was trained, the stored path is kept as it is
+    assert locate_data(["data/room.h5"], run) == ["data/room.h5"]
