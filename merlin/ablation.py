@@ -86,20 +86,24 @@ def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
     return min((low, high), key=lambda w: abs(count(w) - parameters))
 
 
-def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int = 1000, echo=print) -> dict:
-    """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring)."""
+def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int = 1000, runs=None,
+                 echo=print) -> dict:
+    """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring);
+    the run folders go under ``runs`` (default OUT/runs), which another report may share."""
     from .evaluate import evaluate
     from .experiment import trained
     from .models import build_model, parameter_count
 
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    runs = Path(runs) if runs is not None else out / "runs"
+    for folder in (out, runs):
+        folder.mkdir(parents=True, exist_ok=True)
     files = [str(f) for f in files]
     base = replace(base, data=files)
     results = []
     for label, config in row_configs(base, len(files)):
         for seed in range(base.seed, base.seed + seeds):
-            run = out / "runs" / f"{_slug(label)}_seed{seed}"
+            run = runs / f"{_slug(label)}_seed{seed}"
             seeded = replace(config, seed=seed)
             summary = trained(run, seeded, label, echo)
             sampled = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)

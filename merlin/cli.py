@@ -187,7 +187,10 @@ def _experiment_inputs(command):
             click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
                          help="Report folder."),
             click.option("--config", "config_file", type=existing_file,
-                         help="Training options of every run, from a TOML, YAML or JSON file."))):
+                         help="Training options of every run, from a TOML, YAML or JSON file."),
+            click.option("--runs", "runs_dir", type=click.Path(file_okay=False, path_type=Path),
+                         help="Folder of the run folders [default: OUT/runs]; reports that name the same "
+                              "folder share the runs they have in common (same options and seed)."))):
         command = option(command)
     return command
 
@@ -200,12 +203,12 @@ def _experiment_inputs(command):
                   "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per model and seed, split over the environments.")
-def experiment_table(more_data, data, out, config_file, seeds, episodes, **options):
+def experiment_table(more_data, data, out, config_file, runs_dir, seeds, episodes, **options):
     """Train Expert_1..n, the Joint Expert and MERLIN, evaluate each everywhere, tabulate."""
     from .experiment import run_table
 
     files, base = _experiment_base(data, more_data, config_file, options)
-    run_table(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+    run_table(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, echo=click.echo)
 
 
 def _experiment_base(data, more_data, config_file, options):
@@ -227,12 +230,12 @@ def _experiment_base(data, more_data, config_file, options):
                   "eval_episodes", "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
-def experiment_ablation(more_data, data, out, config_file, seeds, episodes, **options):
+def experiment_ablation(more_data, data, out, config_file, runs_dir, seeds, episodes, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from .ablation import run_ablation
 
     files, base = _experiment_base(data, more_data, config_file, options)
-    run_ablation(files, out, base, seeds=seeds, episodes=episodes, echo=click.echo)
+    run_ablation(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, echo=click.echo)
 
 
 @experiment.command("noise")

@@ -37,19 +37,23 @@ def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
     return rows
 
 
-def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, echo=print) -> dict:
-    """Train, evaluate and tabulate every model (see the module docstring)."""
+def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, runs=None,
+              echo=print) -> dict:
+    """Train, evaluate and tabulate every model (see the module docstring); the run folders
+    go under ``runs`` (default OUT/runs), which another report may share."""
     from .evaluate import evaluate, random_walk
 
     out = Path(out)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    runs = Path(runs) if runs is not None else out / "runs"
+    for folder in (out, runs):
+        folder.mkdir(parents=True, exist_ok=True)
     files = [str(f) for f in files]
     results = []
     for label, model, own in models_for(len(files)):
         data = [files[i] for i in own]
         targets = None if base.targets is None else [base.targets[i] for i in own]  # an Expert_i: its own
         for seed in range(base.seed, base.seed + seeds):
-            run = out / "runs" / f"{label.replace(' ', '_').lower()}_seed{seed}"
+            run = runs / f"{label.replace(' ', '_').lower()}_seed{seed}"
             config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
             summary = trained(run, config, label, echo)
             report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)

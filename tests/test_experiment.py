@@ -183,6 +183,15 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert result.exit_code == 0, result.output
     assert result.output.count("training ") == 2 and "seed 2" in result.output
     assert json.loads((out / "ablation.json").read_text())["rows"][0]["seeds"] == 3
+    # a table sharing the ablation's runs: its Joint Expert is the ablation's, only the rest train
+    table_args = ["experiment", "table", "--data", *files, "--out", str(tmp_path / "table"), "--runs",
+                  str(out / "runs"), *args[args.index("--steps"):args.index("--seeds")], "--seeds", "1",
+                  *args[args.index("--seeds") + 2:]]
+    result = CliRunner().invoke(main, table_args)
+    assert result.exit_code == 0, result.output
+    trainings = [line for line in result.output.splitlines() if line.startswith("training ")]
+    assert len(trainings) == 3 and not any("Joint Expert" in line for line in trainings)
+    assert not (tmp_path / "table" / "runs").exists() and (out / "runs" / "expert_1_seed0").is_dir()
 
 
 @pytest.mark.slow
