@@ -30,6 +30,8 @@ from gridnav.schema import ACTION_NAMES, FORWARD, TURN_LEFT, TURN_RIGHT
 #: shorter than one turn the other way, so three or more mean the robot turns on the spot
 #: until it recognises a view (the relocalising the paper's TurtleBot showed).
 TURN_BURST = 3
+#: The per-drive counts of :func:`behaviour`, averaged per drift level.
+BEHAVIOURS = ("turns_pct", "turn_bursts", "longest_stride", "longest_push")
 
 
 @dataclass
@@ -118,18 +120,23 @@ def drive_episode(policy, live: LiveScene, grid, start: int, target: int, *, act
     return episode
 
 
-def behaviour(actions) -> dict:
-    """How a drive moved: the share of turns (%), the bursts of :data:`TURN_BURST` or more
-    turns in a row, and the longest run of forward steps (a straight stride)."""
+def behaviour(actions, poses) -> dict:
+    """How a drive moved (``poses[i + 1]`` the pose after ``actions[i]``): the share of turns
+    (%), the bursts of :data:`TURN_BURST` or more turns in a row, the longest straight stride
+    (forward steps in a row that moved the robot) and the longest push (moves in a row that
+    the scene blocked)."""
+    xy = np.asarray(poses, dtype=float)[:, :2]
+    moved = np.any(xy[1:] != xy[:-1], axis=1) if len(actions) else np.zeros(0, bool)
+    bursts = turning = stride = push = longest_stride = longest_push = 0
+    for a, went in zip(actions, moved):
+        turning = turning + 1 if a in (TURN_LEFT, TURN_RIGHT) else 0
+        bursts += turning == TURN_BURST
+        stride = stride + 1 if a == FORWARD and went else 0
+        push = push + 1 if a not in (TURN_LEFT, TURN_RIGHT) and not went else 0
+        longest_stride, longest_push = max(longest_stride, stride), max(longest_push, push)
     turns = [a in (TURN_LEFT, TURN_RIGHT) for a in actions]
-    bursts, run, stride, longest = 0, 0, 0, 0
-    for a, turning in zip(actions, turns):
-        run = run + 1 if turning else 0
-        bursts += run == TURN_BURST
-        stride = stride + 1 if a == FORWARD else 0
-        longest = max(longest, stride)
     return {"turns_pct": 100 * float(np.mean(turns)) if actions else 0.0, "turn_bursts": bursts,
-            "longest_stride": longest}
+            "longest_stride": longest_stride, "longest_push": longest_push}
 
 
 TRUE = (200, 90, 20)  # BGR: the true pose and path, blue
@@ -339,7 +346,7 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
                                             max_steps=max_steps or policy.config.max_steps,
                                             pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, record=record))
             shortest = [int(distances[e.start, e.target]) for e in drives]
-            moved = [behaviour(e.actions) for e in drives]
+            moved = [behaviour(e.actions, e.poses) for e in drives]
             levels.append({
                 "drift": level, "episodes": len(drives),
                 "success_pct": 100 * float(np.mean([e.success for e in drives])),
@@ -348,8 +355,7 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
                 "spl": float(np.mean([e.success * d / max(len(e.actions), d) for e, d in zip(drives, shortest)])),
                 "final_position_error_m": float(np.mean([e.position_error_m for e in drives])),
                 "final_heading_error_deg": float(np.mean([e.heading_error_deg for e in drives])),
-                **{key: float(np.mean([m[key] for m in moved])) for key in ("turns_pct", "turn_bursts",
-                                                                             "longest_stride")},
+                **{key: float(np.mean([m[key] for m in moved])) for key in BEHAVIOURS},
                 "drives": [{"start": e.start, "target": e.target, "actions": e.actions, "collisions": e.collisions,
                             "success": e.success, "poses": np.round(np.array(e.poses), 4).tolist(),
                             "nominal": e.nominal, **m} for e, m in zip(drives, moved)],
@@ -383,17 +389,18 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
     import cv2
 
     rows = ["| drift | episodes | success % | avg. episode length | collisions | SPL | final position error (m) | "
-            "final heading error (°) | turns % | turn bursts | longest stride |", "|" + " --- |" * 11]
+            "final heading error (°) | turns % | turn bursts | longest stride | longest push |", "|" + " --- |" * 12]
     rows += [f"| {r['drift']:g} | {r['episodes']} | {r['success_pct']:.1f} | {r['episode_length']:.1f} | "
              f"{r['collisions']:.2f} | {r['spl']:.3f} | {r['final_position_error_m']:.3f} | "
              f"{r['final_heading_error_deg']:.1f} | {r['turns_pct']:.1f} | {r['turn_bursts']:.2f} | "
-             f"{r['longest_stride']:.1f} |" for r in report["levels"]]
+             f"{r['longest_stride']:.1f} | {r['longest_push']:.1f} |" for r in report["levels"]]
     act = report["actuation"]
     note = (f"{report['run']} driving {report['scene']} ({report['env_name']}) live, "
             f"{'greedy' if report['greedy'] else 'sampled'} actions, seed {report['seed']}; actuation at drift 1: "
             f"step length ±{100 * act['translation']:g}% of α, heading ±{act['heading_deg']:g}° and "
             f"{act['bias_deg']:g}° drift per action (every term times the level). Turn bursts: "
-            f"{report['turn_burst']} or more turns in a row, per drive; longest stride: forward steps in a row.")
+            f"{report['turn_burst']} or more turns in a row, per drive; longest stride: forward steps in a row "
+            f"that moved the robot; longest push: moves in a row that the scene blocked (means over drives).")
     json_path.write_text(json.dumps(report, separators=(",", ":")))
     md_path.write_text(note + "\n\n" + "\n".join(rows) + "\n\n![trajectories](drive.png)\n")
     ok, data = cv2.imencode(".png", plot)

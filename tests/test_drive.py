@@ -93,11 +93,13 @@ def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
     assert bad.exit_code == 2 and "--drift" in bad.output
 
 
-def test_behaviour_counts_turn_bursts_and_straight_strides():
+def test_behaviour_counts_turn_bursts_straight_strides_and_pushes():
     from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
     from merlin.drive import behaviour
 
-    moves = [FORWARD, FORWARD, TURN_LEFT, TURN_LEFT, TURN_RIGHT, TURN_RIGHT, FORWARD, BACKWARD, TURN_LEFT, TURN_LEFT]
-    assert behaviour(moves) == {"turns_pct": 60.0, "turn_bursts": 1, "longest_stride": 2}
-    assert behaviour([])["turns_pct"] == 0.0
-    assert behaviour([TURN_LEFT] * 7)["turn_bursts"] == 1  # one burst, however long
+    moves = [FORWARD, FORWARD, TURN_LEFT, TURN_LEFT, TURN_RIGHT, FORWARD, FORWARD, BACKWARD, TURN_LEFT, TURN_LEFT]
+    x = [0, 1, 2, 2, 2, 2, 2, 2, 2, 2, 2]  # the robot's x after each action: the last forwards and backward blocked
+    poses = [(v, 0.0, 0.0) for v in x]
+    assert behaviour(moves, poses) == {"turns_pct": 50.0, "turn_bursts": 1, "longest_stride": 2, "longest_push": 3}
+    assert behaviour([], [(0.0, 0.0, 0.0)])["turns_pct"] == 0.0
+    assert behaviour([TURN_LEFT] * 7, [(0.0, 0.0, 0.0)] * 8)["turn_bursts"] == 1  # one burst, however long
