@@ -90,10 +90,6 @@ class GridnavGroup(click.Group):
             raise click.ClickException(message) from None
 
 
-def _or_unknown(value, unit: str) -> str:
-    return "unknown" if value is None else f"{value:g} {unit}"
-
-
 def _invocation() -> dict:
     """The command and its resolved options, for a file's provenance."""
     ctx = click.get_current_context()
@@ -136,6 +132,55 @@ class FiniteRange(click.FloatRange):
 existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
 #: Seeds: what numpy, torch and the file format all take.
 SEED = click.IntRange(0, 2**31 - 1)
+#: The options of the dataset card (gridnav.card), as (option, parameter, help).
+CARD_OPTIONS = (
+    ("--title", "title", "Dataset card: the dataset's title."),
+    ("--description", "description", "Dataset card: what the data is, a sentence or a paragraph."),
+    ("--license", "license", "Dataset card: an SPDX licence expression such as CC-BY-4.0 or MIT."),
+    ("--citation", "citation", "Dataset card: a BibTeX file (.bib) with the reference to cite."),
+    ("--author", "authors", "Dataset card: an author; repeat for several."),
+    ("--url", "url", "Dataset card: where the dataset is published (http:// or https://)."),
+)
+
+
+def card_options(command):
+    """Add the dataset card's options; the command receives them as one ``card``
+    (:class:`gridnav.card.Card`), checked before any work (a bad value exits 2)."""
+    import functools
+
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        kwargs["card"] = card_from_options({name: kwargs.pop(name) for _, name, _ in CARD_OPTIONS})
+        return command(*args, **kwargs)
+
+    for option, name, text in reversed(CARD_OPTIONS):
+        if name == "citation":
+            wrapper = click.option(option, name, type=existing_file, help=text)(wrapper)
+        else:
+            wrapper = click.option(option, name, multiple=name == "authors", help=text)(wrapper)
+    return wrapper
+
+
+def card_from_options(values: dict):
+    """The :class:`gridnav.card.Card` of the card options given (a citation read from its file)."""
+    from .card import Card
+
+    values = dict(values)
+    citation = values.get("citation")
+    if citation is not None:
+        try:
+            values["citation"] = Path(citation).read_text(encoding="utf-8")
+        except UnicodeDecodeError as error:
+            raise click.BadParameter(f"{citation}: not UTF-8 text (byte {error.start}); save it as UTF-8",
+                                     param_hint="--citation") from None
+    values["authors"] = tuple(values.get("authors") or ())
+    card = Card(**values)
+    problems = card.problems()
+    if problems:
+        option = next((o for o, name, _ in CARD_OPTIONS if problems[0].startswith(name)), "--license")
+        raise click.BadParameter(problems[0] + (f" (in {citation})" if option == "--citation" else ""),
+                                 param_hint=option)
+    return card
 
 
 @click.group(cls=GridnavGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -179,30 +224,14 @@ def _debug_env() -> bool:
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(file, as_json):
     """Summarise a grid file: environment, states, views, grid step, noise, size."""
-    from .summary import summary
+    from .summary import card_rows, rows, summary
 
     facts = summary(file)
     if as_json:
         click.echo(json.dumps(facts, indent=2))
         return
-    noise = facts["noise"]
-    noise_text = noise["model"] if noise["model"] == "none" else (
-        f"{noise['model']}, ratio {noise['ratio']:g} of the step, yaw {noise['yaw_deg']:g} deg, seed {noise['seed']}")
-    camera = facts["camera"]
-    rows = [
-        ("environment", f"{facts['env_name']} ({facts['source']})"),
-        ("schema", f"{facts['schema']} {facts['schema_version']}, written by gridnav {facts['created_with']}"),
-        ("states", f"{facts['states']} ({facts['cells']} cells x 4 rotations)"),
-        ("views", f"{facts['views_per_state']} per state, {facts['valid_views']} valid, "
-                  f"{facts['image_width']}x{facts['image_height']} RGB{', depth' if facts['depth'] else ''}"),
-        ("grid step", f"{facts['grid_step_m']:g} m"),
-        ("noise", noise_text),
-        ("camera", f"fovy {_or_unknown(camera['fovy_deg'], 'deg')}, height {_or_unknown(camera['height_m'], 'm')}, "
-                   f"{'undistorted' if camera['undistorted'] else 'distorted'}"),
-        ("file size", f"{facts['file_size_bytes'] / 2**20:.2f} MiB"),
-    ]
     click.echo(str(file))
-    for name, value in rows:
+    for name, value in rows(facts) + card_rows(facts):
         click.echo(f"  {name:<13} {value}")
 
 
@@ -228,6 +257,38 @@ def validate(files):
     if failed:
         click.echo(f"{failed} of {len(files)} files have problems", err=True)
         sys.exit(1)
+
+
+@main.command()
+@click.argument("file", type=existing_file)
+@card_options
+@click.option("--clear", multiple=True, type=click.Choice(["title", "description", "license", "citation", "authors",
+                                                            "url"]),
+              help="Remove a field of the card; repeat for several.")
+def annotate(file, card, clear):
+    """Set or change the dataset card of a grid file (licence, citation, ...), data untouched."""
+    from .card import annotate as change
+    from .summary import card_rows
+
+    if not card.attrs() and not clear:
+        raise click.UsageError("nothing to change: give card options (--license, --citation, ...) or --clear FIELD")
+    after = change(file, card, clear=clear)
+    click.echo(f"{file}: card updated")
+    for name, value in card_rows({"card": {k: list(v) if k == "authors" else v for k, v in vars(after).items()}}):
+        click.echo(f"  {name:<13} {value}")
+
+
+@main.command("card")
+@click.argument("file", type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
+              help="The Markdown card to write, e.g. README.md; its preview image goes beside it as "
+                   "NAME-preview.png.")
+def card_command(file, output):
+    """Write a Markdown dataset card: contents, provenance, preview, licence, citation, loading."""
+    from .card import write_card
+
+    image = write_card(file, output)
+    click.echo(f"wrote {output} and {image}")
 
 
 @main.command()
@@ -271,14 +332,15 @@ def export(file, fmt, output):
 @click.option("--fovy", type=FiniteRange(1, 179), help="Vertical field of view in degrees [default: unknown].")
 @click.option("--camera-height", type=FiniteRange(min=0, min_open=True),
               help="Camera height in metres [default: unknown].")
-def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_height):
+@card_options
+def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_height, card):
     """Read a Zhu et al. 2017 scene dump into a schema v1 grid file."""
     from .zhu2017 import import_zhu as convert
 
     fovy = float("nan") if fovy is None else fovy  # NaN: unknown, as the schema says
     camera_height = float("nan") if camera_height is None else camera_height
     result = convert(file, output, env_name=env_name, grid_step=grid_step, source_kind=source_kind,
-                     fovy_deg=fovy, camera_height_m=camera_height, invocation=_invocation())
+                     fovy_deg=fovy, camera_height_m=camera_height, invocation=_invocation(), card=card)
     note = ""
     if result["distance_mismatches"]:
         note = (f"; warning: the dump's shortest_path_distance differs from a breadth-first search of its graph "
@@ -350,23 +412,25 @@ def _shard(ctx, param, value):
 @click.option("--max-states", default=_rendering("max_states"), show_default=True, type=click.IntRange(1),
               help="Refuse, before planning, a floor whose grid could hold more states (4 per cell).")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
-def render_scene(scene, output, size, progress, **options):
+@card_options
+def render_scene(scene, output, size, progress, card, **options):
     """Render a MuJoCo scene into a grid environment file of noisy grid viewpoints."""
     from .render_scene import RenderConfig
     from .render_scene import render_scene as run
 
     config = RenderConfig(scene=str(scene), output=str(output), width=size[0], height=size[1], **options)
-    run(config, progress=progress, echo=click.echo)
+    run(config, progress=progress, echo=click.echo, card=card)
 
 
 @main.command()
 @click.argument("parts", nargs=-1, required=True, type=existing_file)
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)
-def merge(parts, output):
+@card_options
+def merge(parts, output, card):
     """Merge the part files of `render-scene --shard` into one grid file."""
     from .render_scene import merge_parts
 
-    merge_parts(parts, output, echo=click.echo)
+    merge_parts(parts, output, echo=click.echo, card=card)
 
 
 def _pair(ctx, param, value):
@@ -417,7 +481,8 @@ def _pair(ctx, param, value):
               help="Reject photos whose header declares more pixels, before decoding them.")
 @click.option("--max-cells", default=_importing("max_cells"), show_default=True, type=click.IntRange(1),
               help="Refuse photographed cells spread over a larger grid (a pose typo would ask for gigabytes).")
-def import_real(folder, output, size, poses, calibration, blocked, occupancy, **options):
+@card_options
+def import_real(folder, output, size, poses, calibration, blocked, occupancy, card, **options):
     """Import a folder of robot photos taken at grid positions into a grid file."""
     from .real import ImportConfig
     from .real import import_real as run
@@ -425,7 +490,7 @@ def import_real(folder, output, size, poses, calibration, blocked, occupancy, **
     config = ImportConfig(folder=str(folder), output=str(output), width=size[0], height=size[1],
                           poses=poses and str(poses), calibration=calibration and str(calibration),
                           blocked=blocked and str(blocked), occupancy=occupancy and str(occupancy), **options)
-    run(config, echo=click.echo)
+    run(config, echo=click.echo, card=card)
 
 
 @main.command()

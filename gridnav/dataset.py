@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .card import Card, read_card
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
 from .outputs import (  # noqa: F401 (public)
@@ -129,6 +130,7 @@ class Grid:
     occupancy: Occupancy | None = None
     created_with: str = __version__
     schema_version: str = SCHEMA_VERSION
+    card: Card = field(default_factory=Card)
 
     @property
     def num_states(self) -> int:
@@ -155,8 +157,9 @@ class GridWriter:
     def __init__(self, path, *, env_name: str, source: str, grid_step_m: float, cell, rotation, pose,
                  next_state, camera: Camera, num_views: int, noise: Noise | None = None,
                  provenance: dict | None = None, shortest_path=None, depth: bool = False,
-                 occupancy: Occupancy | None = None, compression: str = "none"):
+                 occupancy: Occupancy | None = None, compression: str = "none", card: Card | None = None):
         self.path = Path(path)
+        self.card = (card or Card()).checked(str(self.path))
         cell = np.asarray(cell, dtype=np.int32)
         n = len(cell)
         noise = noise or Noise()
@@ -197,6 +200,7 @@ class GridWriter:
             "action_names": list(ACTION_NAMES),
             "created_with": __version__,
             "provenance": json.dumps(provenance, sort_keys=True, default=str),
+            **self.card.attrs(),
         })
         rotation = np.asarray(rotation, dtype=np.uint8)
         next_state = np.asarray(next_state, dtype=np.int32)
@@ -357,7 +361,7 @@ def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):
                     cell=grid.cell, rotation=grid.rotation, pose=grid.pose, next_state=grid.next_state,
                     camera=grid.camera, num_views=grid.num_views, noise=grid.noise, provenance=grid.provenance,
                     shortest_path=grid.shortest_path, depth=grid.depth is not None,
-                    occupancy=grid.occupancy, compression=compression) as writer:
+                    occupancy=grid.occupancy, compression=compression, card=grid.card) as writer:
         for start in range(0, grid.num_states, block):
             stop = start + block
             writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],
@@ -418,6 +422,7 @@ class GridFile:
         self.grid_step_m = float(a["grid_step_m"])
         self.created_with = str(a["created_with"])
         self.provenance = json.loads(a["provenance"])
+        self.card = read_card(a)
         c = f["camera"].attrs
         self.camera = Camera(int(c["width"]), int(c["height"]), float(c["fovy_deg"]),
                              np.asarray(c["intrinsics"], dtype=np.float64), float(c["height_m"]),
@@ -484,7 +489,7 @@ class GridFile:
                 shortest_path=self.shortest_path[()], rgb=self.rgb[()], view_pose=self.view_poses(),
                 valid=self.valid(), camera=self.camera, noise=self.noise, provenance=self.provenance,
                 depth=self.depth[()] if depth and self.depth is not None else None, occupancy=self.occupancy,
-                created_with=self.created_with, schema_version=self.schema_version,
+                created_with=self.created_with, schema_version=self.schema_version, card=self.card,
             )
 
     def close(self):

@@ -528,8 +528,9 @@ def occupancy_walls(free: np.ndarray, origin_xy, step, raster, raster_origin, re
 
 # ---------------------------------------------------------------- the import
 
-def import_real(config: ImportConfig, echo=print) -> dict:
-    """Import the photo folder into a grid file and write its coverage report; returns the report."""
+def import_real(config: ImportConfig, echo=print, card=None) -> dict:
+    """Import the photo folder into a grid file, with the dataset card ``card``, and write its
+    coverage report; returns the report."""
     from .calibration import ImageTransform, load_calibration
     from .dataset import Camera, GridWriter, Noise, Occupancy
     from .grid import build_grid
@@ -664,7 +665,7 @@ def import_real(config: ImportConfig, echo=print) -> dict:
     with GridWriter(output, env_name=config.env_name or Path(config.folder).resolve().name, source="real",
                     grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
                     next_state=graph.next_state, camera=camera, num_views=k, noise=Noise("none"),
-                    provenance=provenance, occupancy=occupancy) as writer:
+                    provenance=provenance, occupancy=occupancy, card=card) as writer:
         for s in range(n):
             views = np.zeros((1, k, config.height, config.width, 3), dtype=np.uint8)
             view_pose = np.repeat(pose[s:s + 1, None], k, axis=1)

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .card import Card
 from .configs import RenderConfig
 from .errors import GridnavError
 from .render import SHADOW_SIZE
@@ -213,8 +214,9 @@ def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int,
     pool.shutdown(wait=True)
 
 
-def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=print) -> dict:
-    """Render the scene into a grid file (or a part file with ``config.shard``); returns a summary."""
+def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=print, card=None) -> dict:
+    """Render the scene into a grid file (or a part file with ``config.shard``), with the
+    dataset card ``card`` (a :class:`gridnav.card.Card`); returns a summary."""
     from tqdm import tqdm
 
     from .dataset import Camera, Noise
@@ -222,6 +224,7 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     from .render import select_gl
 
     config.check()
+    card = (card or Card()).checked(str(config.output))
     refuse_inputs(config.output, [config.scene])
     check_output(config.output)
     backend = select_gl(config.gl)
@@ -231,8 +234,8 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     start, stop = (0, n) if config.shard is None else _shard_range(n, *config.shard)
     camera = Camera.pinhole(config.width, config.height, config.fovy, plan.camera_height_m)
     noise = Noise(config.noise if k > 1 else "none", config.noise_ratio, config.yaw_noise, config.seed)
-    writer = (_open_part(config, plan, camera, noise, start, stop) if config.shard is not None
-              else _open_grid(config, plan, camera, noise))
+    writer = (_open_part(config, plan, camera, noise, start, stop, card) if config.shard is not None
+              else _open_grid(config, plan, camera, noise, card))
     bar = tqdm(total=(stop - start) * k, unit="view", desc=plan.env_name, file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)  # None: only on a terminal
     blocks = _rendered_blocks(config, plan, backend, start, stop)
@@ -256,13 +259,13 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
             "free_cells": plan.provenance["free_cells"]}
 
 
-def _open_grid(config, plan, camera, noise):
+def _open_grid(config, plan, camera, noise, card):
     from .dataset import GridWriter
 
     return GridWriter(config.output, env_name=plan.env_name, source="sim", grid_step_m=plan.grid_step_m,
                       cell=plan.cell, rotation=plan.rotation, pose=plan.pose, next_state=plan.next_state,
                       camera=camera, num_views=config.samples, noise=noise, provenance=plan.provenance,
-                      depth=config.depth)
+                      depth=config.depth, card=card)
 
 
 def _shard_range(n: int, index: int, count: int) -> tuple[int, int]:
@@ -330,19 +333,20 @@ class _PartWriter:
             raise
 
 
-def _open_part(config, plan, camera, noise, start, stop):
+def _open_part(config, plan, camera, noise, start, stop, card):
     header = {"env_name": plan.env_name, "grid_step_m": plan.grid_step_m, "provenance": plan.provenance,
               "camera": {"width": camera.width, "height": camera.height, "fovy_deg": camera.fovy_deg,
                          "height_m": camera.height_m},
               "noise": asdict(noise), "samples": config.samples, "depth": config.depth,
-              "shard_count": config.shard[1]}
+              "shard_count": config.shard[1], "card": card.attrs()}
     arrays = {"cell": plan.cell, "rotation": plan.rotation, "pose": plan.pose, "next_state": plan.next_state}
     return _PartWriter(config.output, header, arrays, start, stop, config.samples, config.height, config.width,
                        config.depth)
 
 
-def merge_parts(parts, output, echo=print) -> dict:
-    """Write the grid file of a complete set of part files (see the module docstring)."""
+def merge_parts(parts, output, echo=print, card=None) -> dict:
+    """Write the grid file of a complete set of part files (see the module docstring); its
+    dataset card is the parts' with the fields ``card`` sets replaced."""
     import h5py
 
     from .dataset import Camera, GridWriter, Noise
@@ -392,6 +396,8 @@ def merge_parts(parts, output, echo=print) -> dict:
             noise = Noise(**header["noise"])
             samples, depth = header["samples"], header["depth"]
             env_name, step = header["env_name"], header["grid_step_m"]
+            stored = header.get("card", {})
+            card = Card(**{k: tuple(v) if k == "authors" else v for k, v in stored.items()}).merged(card or Card())
         except (KeyError, TypeError, ValueError) as error:
             raise GridnavError(f"{first_path}: the part file's header is incomplete ({error!r}); "
                                f"render it again") from None
@@ -399,7 +405,7 @@ def merge_parts(parts, output, echo=print) -> dict:
         with GridWriter(output, env_name=env_name, source="sim", grid_step_m=step,
                         cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],
                         next_state=arrays["next_state"], camera=camera, num_views=samples,
-                        noise=noise, provenance=provenance, depth=depth) as writer:
+                        noise=noise, provenance=provenance, depth=depth, card=card) as writer:
             for start, stop, path in ranges:
                 f = by_path[path]
                 for offset in range(0, stop - start, 64):

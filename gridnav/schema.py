@@ -3,7 +3,7 @@
 import numpy as np
 
 SCHEMA = "gridnav.grid"
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"  # 1.1: the optional dataset card (gridnav.card); 1.0 files stay valid
 SCHEMA_MAJOR = 1
 
 #: The action order everywhere in gridnav: columns of ``graph/next_state``.

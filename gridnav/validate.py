@@ -5,7 +5,9 @@ in three stages, each only when the one before found nothing, since later checks
 earlier ones to hold: the file opens as HDF5 with a supported schema version; the layout
 (keys, attributes, dtypes, shapes, fully written datasets); then the content (indices in
 range, turn and move consistency, nominal poses, view 0 valid, shortest paths equal to a
-breadth-first search over ``next_state``). Optional keys are checked only when present.
+breadth-first search over ``next_state``). Optional keys are checked only when present, the
+dataset card's attributes (schema 1.1) among them: with the layout, its licence's SPDX form
+and its citation's BibTeX syntax.
 """
 
 import errno
@@ -16,6 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .card import card_problems
 from .grid import iter_shortest_paths
 from .schema import (
     ACTION_NAMES,
@@ -58,7 +61,7 @@ def validate(path) -> list[str]:
             problems = layout_problems(f)
             if problems:
                 return problems
-            return content_problems(f) or integrity_problems(f)
+            return card_problems(f.attrs) + (content_problems(f) or integrity_problems(f))
     except READ_ERRORS as error:
         return [unreadable(error)]
 

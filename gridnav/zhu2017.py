@@ -59,7 +59,7 @@ def export_zhu(source, out):
 
 def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | None = None,
                source_kind: str = "sim", fovy_deg: float = float("nan"), camera_height_m: float = float("nan"),
-               invocation: dict | None = None) -> dict:
+               invocation: dict | None = None, card=None) -> dict:
     """Read a Zhu et al. 2017 scene dump into a schema v1 grid file at ``out``.
 
     The grid step is ``grid_step`` or, by default, the smallest spacing of the locations.
@@ -135,7 +135,7 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
         name = env_name or source.stem
         with GridWriter(out, env_name=name, source=source_kind, grid_step_m=step, cell=cell,
                         rotation=rotation, pose=pose, next_state=next_state, camera=camera, num_views=1,
-                        provenance=provenance) as writer:
+                        provenance=provenance, card=card) as writer:
             for start in range(0, n, BLOCK):
                 views = observation[start:start + BLOCK][:, None]
                 writer.write_views(start, views, pose[start:start + len(views), None])

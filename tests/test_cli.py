@@ -11,9 +11,9 @@ from click.testing import CliRunner
 
 from gridnav.cli import main
 
-COMMANDS = ["info", "validate", "preview", "export", "import-zhu", "render-scene", "merge", "import-real", "train",
-            "evaluate", "plot-policy", "demo", "data", "drive", "experiment", "experiment table", "experiment ablation",
-            "experiment noise"]
+COMMANDS = ["info", "validate", "annotate", "card", "preview", "export", "import-zhu", "render-scene", "merge",
+            "import-real", "train", "evaluate", "plot-policy", "demo", "data", "drive", "experiment",
+            "experiment table", "experiment ablation", "experiment noise"]
 
 
 def run(*args):
@@ -64,7 +64,7 @@ def test_info(grid_file):
     assert "tiny (sim)" in result.output and "gaussian, ratio 0.1" in result.output
     facts = json.loads(run("info", grid_file, "--json").output)
     assert facts["states"] == 28 and facts["cells"] == 7 and facts["views_per_state"] == 2
-    assert facts["image_width"] == 8 and facts["schema_version"] == "1.0"
+    assert facts["image_width"] == 8 and facts["schema_version"] == "1.1"
     assert facts["file_size_bytes"] == grid_file.stat().st_size
 
 
@@ -94,7 +94,7 @@ def test_export_import(grid_file, tmp_path):
     zhu = tmp_path / "zhu.h5"
     assert run("export", "--format", "zhu2017", grid_file, "-o", zhu).exit_code == 0
     back = tmp_path / "back.h5"
-    result = run("import-zhu", zhu, "-o", back, "--fovy", 60)
+    result = run("import-zhu", zhu, "-o", back, "--fovy", 60, "--license", "MIT", "--url", "https://example.org/z")
     assert result.exit_code == 0, result.output
     assert "28 states, grid step 0.5 m" in result.output
     assert run("validate", back).exit_code == 0
@@ -102,6 +102,8 @@ def test_export_import(grid_file, tmp_path):
         provenance = json.loads(f.attrs["provenance"])
     assert provenance["command"].endswith("import-zhu") and provenance["options"]["fovy"] == "60.0"
     assert len(provenance["input_sha256"]) == 64
+    with h5py.File(back) as f:  # the dataset card given to the converter
+        assert (f.attrs["license"], f.attrs["url"]) == ("MIT", "https://example.org/z")
 
 
 def _bad_files(tmp_path, grid_file):

@@ -328,11 +328,12 @@ def test_cli_import_info_preview(tmp_path):
     out = tmp_path / "office.h5"
     runner = CliRunner()
     result = runner.invoke(main, ["import-real", str(folder), "-o", str(out), "--grid-step", "0.5",
-                                  "--pattern", "{x}_{y}_{yaw}.png", "--size", "64x48"])
+                                  "--pattern", "{x}_{y}_{yaw}.png", "--size", "64x48", "--license", "CC-BY-4.0"])
     assert result.exit_code == 0, result.output
     assert "8 states (2 cells), 10 photos, 0 rejected" in result.output
     result = runner.invoke(main, ["info", str(out)])
     assert result.exit_code == 0 and "photos (real)" in result.output and "64x48" in result.output
+    assert "CC-BY-4.0" in result.output  # the dataset card given to the importer
     result = runner.invoke(main, ["preview", str(out), "-o", str(tmp_path / "p.png")])
     assert result.exit_code == 0 and cv2.imread(str(tmp_path / "p.png")) is not None
     result = runner.invoke(main, ["import-real", str(folder), "-o", str(tmp_path / "x.h5"), "--grid-step", "0.5"])

@@ -8,7 +8,7 @@ import pytest
 from click.testing import CliRunner
 
 from gridnav.cli import main
-from gridnav.dataset import load_grid
+from gridnav.dataset import GridFile, load_grid
 from gridnav.render import probe_gl
 from gridnav.render_scene import noisy_view_poses
 from gridnav.validate import validate
@@ -82,13 +82,16 @@ def test_shards_and_workers_equal_a_single_run(tmp_path):
     _, whole = render(tmp_path, name="whole.h5")
     parts = []
     for i, workers in ((1, 1), (2, 2), (3, 1)):
-        result, part = render(tmp_path, "--shard", f"{i}/3", "--workers", workers, name=f"part{i}.h5")
+        result, part = render(tmp_path, "--shard", f"{i}/3", "--workers", workers, "--license", "CC-BY-4.0",
+                              "--author", "Ada", name=f"part{i}.h5")
         assert result.exit_code == 0, result.output
         parts.append(part)
     merged = tmp_path / "merged.h5"
-    result = CliRunner().invoke(main, ["merge", *map(str, parts[::-1]), "-o", str(merged)])
+    result = CliRunner().invoke(main, ["merge", *map(str, parts[::-1]), "-o", str(merged), "--title", "Room"])
     assert result.exit_code == 0, result.output
     assert validate(merged) == []
+    with GridFile(merged) as f:  # the parts' card, with what merge adds
+        assert (f.card.license, f.card.authors, f.card.title) == ("CC-BY-4.0", ("Ada",), "Room")
     a, b = load_grid(whole), load_grid(merged)
     for name in ("rgb", "view_pose", "valid", "next_state", "shortest_path", "pose"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
