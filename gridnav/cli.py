@@ -237,21 +237,34 @@ def info(file, as_json):
 
 @main.command()
 @click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
-def validate(files):
+@click.option("--verify", is_flag=True,
+              help="Also recompute every dataset's SHA-256 and compare it with the one recorded at writing.")
+def validate(files, verify):
     """Check grid files against schema v1; exit 1 if any problem is found."""
+    from .checksums import verify as verify_bytes
     from .errors import describe
     from .validate import validate as check
 
     failed = 0
     for path in files:
+        unverified = checked = None
         try:
             problems = check(path)
+            if verify and not problems:
+                problems, unverified = verify_bytes(path)
+                checked = True
         except Exception as error:  # anything else: reported for this file, and the next files still checked
             problems = [describe(error)]
         if problems:
             failed += 1
             for problem in problems:
                 click.echo(f"{path}: {problem}")
+        elif checked and unverified:
+            click.echo(f"{path}: valid, but {len(unverified)} datasets have no checksum, so their bytes cannot be "
+                       f"verified ({', '.join(unverified[:4])}{' ...' if len(unverified) > 4 else ''}): the file "
+                       f"was written before gridnav recorded checksums, or by another tool")
+        elif checked:
+            click.echo(f"{path}: valid, every dataset's bytes as written")
         else:
             click.echo(f"{path}: valid")
     if failed:

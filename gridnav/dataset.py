@@ -19,7 +19,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, checksums
 from .card import Card, read_card
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
@@ -300,6 +300,8 @@ class GridWriter:
             with deferred_signals():
                 self._file["observations/pose"][...] = self._view_pose
                 self._file["observations/valid"][...] = self._valid
+                self._file.flush()
+                checksums.record(self._file, self._tmp)  # of the bytes as stored (gridnav.checksums)
                 self._file.flush()
                 self._file.close()
                 self._file = None
