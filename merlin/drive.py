@@ -32,6 +32,8 @@ from gridnav.schema import ACTION_NAMES, FORWARD, TURN_LEFT, TURN_RIGHT
 TURN_BURST = 3
 #: The per-drive counts of :func:`behaviour`, averaged per drift level.
 BEHAVIOURS = ("turns_pct", "turn_bursts", "longest_stride", "longest_push")
+#: Blocked moves in a row that count a drive as pinned against an obstacle.
+PINNED = 20
 
 
 @dataclass
@@ -356,6 +358,10 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
                 "final_position_error_m": float(np.mean([e.position_error_m for e in drives])),
                 "final_heading_error_deg": float(np.mean([e.heading_error_deg for e in drives])),
                 **{key: float(np.mean([m[key] for m in moved])) for key in BEHAVIOURS},
+                "pinned_pct": 100 * float(np.mean([m["longest_push"] >= PINNED for m in moved])),
+                "failed_pinned_pct": (100 * float(np.mean([m["longest_push"] >= PINNED for m, e in zip(moved, drives)
+                                                           if not e.success]))
+                                      if not all(e.success for e in drives) else None),
                 "drives": [{"start": e.start, "target": e.target, "actions": e.actions, "collisions": e.collisions,
                             "success": e.success, "poses": np.round(np.array(e.poses), 4).tolist(),
                             "nominal": e.nominal, **m} for e, m in zip(drives, moved)],
@@ -366,7 +372,7 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
                   "seed": seed, "actuation": {"translation": actuation.translation,
                                               "heading_deg": actuation.heading_deg, "bias_deg": actuation.bias_deg},
                   "pos_tolerance_m": pos_tolerance if pos_tolerance is not None else grid.grid_step_m / 2,
-                  "yaw_tolerance_deg": yaw_tolerance, "turn_burst": TURN_BURST, "video_drives": video,
+                  "yaw_tolerance_deg": yaw_tolerance, "turn_burst": TURN_BURST, "pinned": PINNED, "video_drives": video,
                   "levels": levels}
         plot = trajectory_plot(grid, levels)
         with atomic_outputs(outputs) as temps:
@@ -389,18 +395,22 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
     import cv2
 
     rows = ["| drift | episodes | success % | avg. episode length | collisions | SPL | final position error (m) | "
-            "final heading error (°) | turns % | turn bursts | longest stride | longest push |", "|" + " --- |" * 12]
+            "final heading error (°) | turns % | turn bursts | longest stride | longest push | pinned % | "
+            "failed drives pinned % |", "|" + " --- |" * 14]
     rows += [f"| {r['drift']:g} | {r['episodes']} | {r['success_pct']:.1f} | {r['episode_length']:.1f} | "
              f"{r['collisions']:.2f} | {r['spl']:.3f} | {r['final_position_error_m']:.3f} | "
              f"{r['final_heading_error_deg']:.1f} | {r['turns_pct']:.1f} | {r['turn_bursts']:.2f} | "
-             f"{r['longest_stride']:.1f} | {r['longest_push']:.1f} |" for r in report["levels"]]
+             f"{r['longest_stride']:.1f} | {r['longest_push']:.1f} | {r['pinned_pct']:.0f} | "
+             f"{'–' if r['failed_pinned_pct'] is None else format(r['failed_pinned_pct'], '.0f')} |"
+             for r in report["levels"]]
     act = report["actuation"]
     note = (f"{report['run']} driving {report['scene']} ({report['env_name']}) live, "
             f"{'greedy' if report['greedy'] else 'sampled'} actions, seed {report['seed']}; actuation at drift 1: "
             f"step length ±{100 * act['translation']:g}% of α, heading ±{act['heading_deg']:g}° and "
             f"{act['bias_deg']:g}° drift per action (every term times the level). Turn bursts: "
             f"{report['turn_burst']} or more turns in a row, per drive; longest stride: forward steps in a row "
-            f"that moved the robot; longest push: moves in a row that the scene blocked (means over drives).")
+            f"that moved the robot; longest push: moves in a row that the scene blocked (means over drives); "
+            f"pinned: a drive with {PINNED} or more blocked moves in a row.")
     json_path.write_text(json.dumps(report, separators=(",", ":")))
     md_path.write_text(note + "\n\n" + "\n".join(rows) + "\n\n![trajectories](drive.png)\n")
     ok, data = cv2.imencode(".png", plot)
