@@ -243,15 +243,18 @@ def write_card(path, out):
     from .dataset import GridFile
     from .outputs import atomic_outputs, file_sha256, refuse_inputs
     from .preview import render_preview
+    from .remote import is_url, source_name
     from .summary import rows, summary
 
-    path, out = Path(path), Path(out)
+    path, out = source_name(path), Path(out)
     image_path = out.with_name(f"{out.stem}-preview.png")
     refuse_inputs(out, [path])
     refuse_inputs(image_path, [path], "the preview beside -o")
     facts = summary(path)
     card = facts["card"]
-    with_data = {"file": path.name, "sha256": file_sha256(path)}
+    name = PurePath(urllib_path(path)).name if is_url(path) else path.name
+    digest = "not computed for a file read over HTTP" if is_url(path) else f"`{file_sha256(path)}`"
+    with_data = {"file": name, "sha256": digest}
     image = render_preview(path)
     ok, png = cv2.imencode(".png", image)
     if not ok:
@@ -264,7 +267,7 @@ def write_card(path, out):
     lines = [f"# {title}", ""]
     if card.get("description"):
         lines += [card["description"], ""]
-    lines += ["| | |", "| --- | --- |", f"| file | `{with_data['file']}`, SHA-256 `{with_data['sha256']}` |"]
+    lines += ["| | |", "| --- | --- |", f"| file | `{with_data['file']}`, SHA-256 {with_data['sha256']} |"]
     lines += [f"| {name} | {value} |" for name, value in rows(facts)]
     if card.get("authors"):
         lines.append(f"| authors | {'; '.join(card['authors'])} |")
@@ -300,6 +303,13 @@ def write_card(path, out):
         text_tmp.write_text("\n".join(lines), encoding="utf-8")
         image_tmp.write_bytes(png.tobytes())
     return image_path
+
+
+def urllib_path(url: str) -> str:
+    """The path part of a URL."""
+    from urllib.parse import urlsplit
+
+    return urlsplit(url).path
 
 
 def _provenance_lines(provenance: dict) -> list[str]:

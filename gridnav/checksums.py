@@ -83,12 +83,18 @@ def verify(path) -> tuple[list[str], list[str]]:
     """(problems, unverified) of the grid file at ``path``: each dataset whose stored bytes
     differ from its recorded checksum (or cannot be read), and the datasets that have no
     checksum to check."""
-    import h5py
+    from contextlib import ExitStack
 
+    from .remote import is_url, open_hdf5
     from .validate import READ_ERRORS
 
     problems, unverified = [], []
-    with h5py.File(path, "r") as f, open(path, "rb") as raw:
+    with ExitStack() as stack:
+        remote = []
+        f = stack.enter_context(open_hdf5(path, remote))
+        for handle in remote:
+            stack.callback(handle.close)
+        fd = None if is_url(path) else stack.enter_context(open(path, "rb")).fileno()  # over HTTP: through h5py
         for dset in datasets(f):
             recorded = dset.attrs.get(ATTR)
             if recorded is None:
@@ -100,7 +106,7 @@ def verify(path) -> tuple[list[str], list[str]]:
                 problems.append(f"{name}: its sha256 attribute {recorded[:80]!r} is not 64 hex digits")
                 continue
             try:
-                actual = stored_sha256(dset, raw.fileno())
+                actual = stored_sha256(dset, fd)
             except READ_ERRORS as error:
                 problems.append(f"{name}: its stored bytes cannot be read ({' '.join(str(error).split())[:120]}); "
                                 f"the file is truncated or damaged: fetch or write it again")

@@ -130,6 +130,29 @@ class FiniteRange(click.FloatRange):
 
 
 existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
+
+
+class GridSource(click.ParamType):
+    """A grid file: a local path (that exists, unless ``must_exist`` is False) or an http(s)
+    URL, read lazily with range requests (gridnav.remote)."""
+
+    name = "FILE|URL"
+
+    def __init__(self, must_exist: bool = True):
+        self.must_exist = must_exist
+
+    def convert(self, value, param, ctx):
+        from .remote import is_url
+
+        if isinstance(value, str) and is_url(value):
+            return value
+        if not self.must_exist:
+            return Path(value)
+        return existing_file.convert(value, param, ctx)
+
+
+#: A grid file or URL that must exist.
+GRID_SOURCE = GridSource()
 #: Seeds: what numpy, torch and the file format all take.
 SEED = click.IntRange(0, 2**31 - 1)
 #: The options of the dataset card (gridnav.card), as (option, parameter, help).
@@ -220,7 +243,7 @@ def _debug_env() -> bool:
 
 
 @main.command()
-@click.argument("file", type=existing_file)
+@click.argument("file", type=GRID_SOURCE)
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(file, as_json):
     """Summarise a grid file: environment, states, views, grid step, noise, size."""
@@ -236,7 +259,7 @@ def info(file, as_json):
 
 
 @main.command()
-@click.argument("files", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("files", nargs=-1, required=True, type=GridSource(must_exist=False))
 @click.option("--verify", is_flag=True,
               help="Also recompute every dataset's SHA-256 and compare it with the one recorded at writing.")
 def validate(files, verify):
@@ -292,7 +315,7 @@ def annotate(file, card, clear):
 
 
 @main.command("card")
-@click.argument("file", type=existing_file)
+@click.argument("file", type=GRID_SOURCE)
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
               help="The Markdown card to write, e.g. README.md; its preview image goes beside it as "
                    "NAME-preview.png.")
@@ -305,7 +328,7 @@ def card_command(file, output):
 
 
 @main.command()
-@click.argument("file", type=existing_file)
+@click.argument("file", type=GRID_SOURCE)
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
               help="The PNG to write.")
 @click.option("--cell-px", type=click.IntRange(4, 200),
@@ -323,7 +346,7 @@ def preview(file, output, cell_px, rows, columns):
 
 
 @main.command()
-@click.argument("file", type=existing_file)
+@click.argument("file", type=GRID_SOURCE)
 @click.option("--format", "fmt", type=click.Choice(["zhu2017"]), required=True,
               help="zhu2017: the scene dumps of Zhu et al. 2017 (see data/README.md).")
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)

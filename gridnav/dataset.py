@@ -380,13 +380,18 @@ class GridFile:
     """
 
     def __init__(self, path):
+        from .remote import is_url, open_hdf5, source_name
         from .validate import index_problems, layout_problems, open_problems
 
-        self.path = Path(path)
-        problem = open_problems(self.path)
-        if problem:
-            raise GridFileError(self.path, problem)
-        self._file = h5py.File(self.path, "r")
+        self.path = source_name(path)  # a URL stays a string
+        self._remote = []
+        if is_url(path):  # over HTTP(S), read lazily with range requests (gridnav.remote)
+            self._file = open_hdf5(path, self._remote)
+        else:
+            problem = open_problems(self.path)
+            if problem:
+                raise GridFileError(self.path, problem)
+            self._file = h5py.File(self.path, "r")
         try:
             with self.reading():
                 problems = layout_problems(self._file)
@@ -494,11 +499,23 @@ class GridFile:
                 created_with=self.created_with, schema_version=self.schema_version, card=self.card,
             )
 
+    @property
+    def size_bytes(self) -> int:
+        """The file's size in bytes (over HTTP: as the server reports it)."""
+        return self._remote[0].size if self._remote else self.path.stat().st_size
+
+    @property
+    def transferred_bytes(self) -> int | None:
+        """Bytes received over HTTP so far (None for a local file)."""
+        return self._remote[0].transferred if self._remote else None
+
     def close(self):
         """Close the file. Idempotent."""
         if getattr(self, "_file", None) is not None:
             self._file.close()
             self._file = None
+        for handle in getattr(self, "_remote", ()):
+            handle.close()
 
     def __enter__(self):
         return self

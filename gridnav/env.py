@@ -57,12 +57,13 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[Environ
 
     from .dataset import available_memory, load_grid
     from .errors import GridFileError
+    from .remote import local_copy
 
     if not paths:
         raise GridnavError("no grid file given: pass at least one file written by render-scene or import-real")
     environments = []
     for index, path in enumerate(paths):
-        grid = load_grid(path, depth=False)
+        grid = load_grid(local_copy(path), depth=False)  # a URL: its cached copy, or read over HTTP
         if grid.num_states < 2:
             raise GridnavError(f"{path}: only {grid.num_states} state; navigation needs at least two")
         n, k = grid.valid.shape

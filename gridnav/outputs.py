@@ -232,6 +232,8 @@ def refuse_inputs(output, inputs, option: str = "-o"):
     if output is None:
         return
     for item in inputs:
+        if isinstance(item, str) and item.lower().startswith(("http://", "https://")):
+            continue  # a file on a server is never overwritten here
         if item is not None and same_file(output, item):
             raise GridnavError(f"{output}: {option} is the input file {item}; writing it would destroy the "
                                f"input: choose another output path")

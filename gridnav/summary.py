@@ -1,6 +1,5 @@
 """``gridnav info``: the facts about a grid file a user checks first."""
 
-from pathlib import Path
 
 import numpy as np
 
@@ -8,9 +7,10 @@ from .dataset import GridFile
 
 
 def summary(path) -> dict:
-    """JSON-safe summary of the grid file at ``path``: names, counts, sizes, noise, camera."""
-    path = Path(path)
+    """JSON-safe summary of the grid file at ``path`` (or an http(s) URL): names, counts,
+    sizes, noise, camera, dataset card."""
     with GridFile(path) as grid:
+        path = grid.path
         valid = grid.valid()
         camera = grid.camera
         return {
@@ -33,7 +33,7 @@ def summary(path) -> dict:
             "camera": {"fovy_deg": _json_number(camera.fovy_deg), "height_m": _json_number(camera.height_m),
                        "undistorted": camera.undistorted},
             "occupancy_map": grid.occupancy is not None,
-            "file_size_bytes": path.stat().st_size,
+            "file_size_bytes": grid.size_bytes,
             "card": {k: list(v) if k == "authors" else v for k, v in vars(grid.card).items()},
         }
 

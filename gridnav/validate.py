@@ -52,18 +52,25 @@ READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
 
 
 def validate(path) -> list[str]:
-    """Every problem found in the grid file at ``path``; an empty list when it is valid."""
-    problem = open_problems(path)
+    """Every problem found in the grid file at ``path`` (or an http(s) URL); an empty list
+    when it is valid."""
+    from .remote import is_url, open_hdf5
+
+    problem = None if is_url(path) else open_problems(path)
     if problem:
         return [problem]
+    remote = []
     try:
-        with h5py.File(path, "r") as f:
+        with open_hdf5(path, remote) as f:
             problems = layout_problems(f)
             if problems:
                 return problems
             return card_problems(f.attrs) + (content_problems(f) or integrity_problems(f))
     except READ_ERRORS as error:
         return [unreadable(error)]
+    finally:
+        for handle in remote:
+            handle.close()
 
 
 def unreadable(error) -> str:

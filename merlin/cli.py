@@ -6,12 +6,13 @@ training options are declared once, from :class:`merlin.config.TrainConfig` (the
 limits and defaults), and shared by ``train`` and ``experiment``.
 """
 
+import os
 from dataclasses import fields
 from pathlib import Path
 
 import click
 
-from gridnav.cli import SEED, FiniteRange, existing_file, output_path
+from gridnav.cli import GRID_SOURCE, SEED, FiniteRange, GridSource, existing_file, output_path
 
 from .config import CHOICES, LIMITS, SWITCHES, TrainConfig
 from .demo import DemoConfig
@@ -107,10 +108,23 @@ def _targets(value):
 
 
 
+CACHE_HELP = ("Folder for whole copies of --data URLs, each downloaded once and verified against its checksums "
+              "[default: $GRIDNAV_CACHE; unset: read over HTTP with range requests].")
+
+
+def _cache(ctx, param, value):
+    """--cache DIR: where gridnav.remote keeps whole copies of grid files named by URL."""
+    if value is not None:
+        from gridnav.remote import CACHE_ENV
+
+        os.environ[CACHE_ENV] = str(value)
+    return value
+
+
 @click.command(context_settings={"ignore_unknown_options": False},
                short_help="Train MERLIN or the Zhu et al. 2017 baseline with multi-process A3C.")
-@click.argument("more_data", nargs=-1, type=click.Path(path_type=Path), metavar="[FILES]...")
-@click.option("--data", multiple=True, type=click.Path(path_type=Path),
+@click.argument("more_data", nargs=-1, type=GridSource(must_exist=False), metavar="[FILES]...")
+@click.option("--data", multiple=True, type=GridSource(must_exist=False),
               help="Grid files, one environment each: --data A.h5 B.h5 ... (or --data repeated).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder to create.")
 @click.option("--resume", type=click.Path(exists=True, file_okay=False, path_type=Path),
@@ -121,14 +135,17 @@ def _targets(value):
                   "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every",
                   "eval_every", "eval_episodes", "converge_on")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
-def train(more_data, data, out, resume, config_file, progress, **options):
+@click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache,
+              help=CACHE_HELP)
+def train(more_data, data, out, resume, config_file, progress, cache, **options):
     """Train MERLIN or the baseline of Zhu et al. 2017 with multi-process A3C."""
     from .config import config_with_options
     from .trainer import resolve_resume
     from .trainer import train as run
 
     overrides = {k: v for k, v in options.items() if v is not None}
-    files = [str(p.absolute()) for p in (*data, *more_data)]  # absolute: the run is evaluated from anywhere
+    files = [p if isinstance(p, str) else str(p.absolute())  # absolute: the run is evaluated from anywhere
+             for p in (*data, *more_data)]
     if files:
         overrides["data"] = files
     if resume:
@@ -145,9 +162,9 @@ def train(more_data, data, out, resume, config_file, progress, **options):
 
 @click.command()
 @click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.argument("more_data", nargs=-1, type=GRID_SOURCE,
                 metavar="[FILES]...")
-@click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+@click.option("--data", multiple=True, type=GRID_SOURCE,
               help="Grid files in the training order [default: the run's training files].")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
 @click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
@@ -155,7 +172,8 @@ def train(more_data, data, out, resume, config_file, progress, **options):
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit [default: the run's].")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
               help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
-def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out):
+@click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache, help=CACHE_HELP)
+def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out, cache):
     """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
     from gridnav.outputs import refuse_inputs
 
@@ -180,9 +198,9 @@ def experiment():
 def _experiment_inputs(command):
     """The files, report folder and config file of an experiment."""
     for option in reversed((
-            click.argument("more_data", nargs=-1, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            click.argument("more_data", nargs=-1, type=GRID_SOURCE,
                            metavar="[FILES]..."),
-            click.option("--data", multiple=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+            click.option("--data", multiple=True, type=GRID_SOURCE,
                          help="Grid files, one environment each: --data A.h5 B.h5 ..."),
             click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
                          help="Report folder."),

@@ -11,6 +11,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from gridnav.errors import GridnavError, read_text
+from gridnav.remote import is_url
 from gridnav.rewards import Rewards
 
 MODELS = ("merlin", "zhu2017")
@@ -130,7 +131,7 @@ class TrainConfig:
         for name in ("steps", "workers", "envs_per_worker", "t_max", "max_steps", "window", "log_every", "image_size"):
             if getattr(self, name) < 1:
                 raise GridnavError(f"{name} must be at least 1, got {getattr(self, name)}")
-        missing = [str(p) for p in self.data if not Path(p).is_file()]
+        missing = [str(p) for p in self.data if not is_url(p) and not Path(p).is_file()]
         if missing:
             raise GridnavError(f"{missing[0]}: no such grid file (--data)")
         if self.targets is not None and len(self.targets) != len(self.data):

@@ -42,8 +42,14 @@ def locate_data(paths, run) -> list[str]:
     often relative to where it was trained; a relative path missing from here is looked for
     from the run folder and each folder above it (a run under ``results/.../runs/`` finds the
     repository's ``data/``), and kept as stored when found nowhere (the error names it)."""
+    from gridnav.remote import is_url
+
     found = []
-    for path in map(Path, paths):
+    for path in paths:
+        if is_url(path):
+            found.append(path)
+            continue
+        path = Path(path)
         if not path.is_absolute() and not path.exists():
             for folder in [Path(run).resolve(), *Path(run).resolve().parents]:
                 if (folder / path).exists():
