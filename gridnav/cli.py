@@ -384,6 +384,40 @@ def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_heig
     click.echo(f"wrote {output}: {result['states']} states, grid step {result['grid_step_m']:g} m{note}")
 
 
+@main.command("import-kulhanek", short_help="Read a compiled dataset of Kulhánek et al. 2021 into a grid file.")
+@click.argument("file", type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)
+@click.option("--size", "image_group", help="Image size group HxW, e.g. 84x84 [default: the file's only one].")
+@click.option("--images", type=click.Choice(["images", "augmented_images"]), default="images", show_default=True,
+              help="The photos, or their augmented renderings.")
+@click.option("--renders", default=1, show_default=True, type=click.IntRange(1, 1000),
+              help="With augmented_images: renderings of each photo to keep (K = photos x renders).")
+@click.option("--depth", is_flag=True, help="Also store their depth images, in metres.")
+@click.option("--depth-scale", default=0.001, show_default=True, type=FiniteRange(min=0, min_open=True),
+              help="Metres per unit of their uint16 depth (0.001: millimetres).")
+@click.option("--grid-step", type=FiniteRange(min=0, min_open=True),
+              help="Grid step in metres [default: measured from the images' positions].")
+@click.option("--env-name", help="Environment name [default: the file's stem without _compiled].")
+@click.option("--fovy", type=FiniteRange(1, 179), help="Vertical field of view in degrees [default: unknown].")
+@click.option("--camera-height", type=FiniteRange(min=0, min_open=True),
+              help="Camera height in metres [default: unknown].")
+@card_options
+def import_kulhanek(file, output, image_group, images, renders, depth, depth_scale, grid_step, env_name, fovy,
+                    camera_height, card):
+    """Read a compiled grid dataset of Kulhánek et al. 2021 (real TurtleBot photos) into a grid file."""
+    from .kulhanek import import_kulhanek as convert
+
+    result = convert(file, output, size=image_group, images=images, renders=renders, depth=depth,
+                     depth_scale=depth_scale, grid_step=grid_step, env_name=env_name,
+                     fovy_deg=float("nan") if fovy is None else fovy,
+                     camera_height_m=float("nan") if camera_height is None else camera_height,
+                     invocation=_invocation(), card=card)
+    dropped = (f"; {result['dropped_cells']} cells lacked a heading and were left out" if result["dropped_cells"]
+               else "")
+    click.echo(f"wrote {output}: {result['states']} states, {result['views']} views per state, "
+               f"{result['images']} photos, grid step {result['grid_step_m']:g} m{dropped}")
+
+
 def _size(ctx, param, value):
     try:
         width, height = (int(v) for v in value.lower().split("x"))
