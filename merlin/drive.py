@@ -58,6 +58,7 @@ class LiveScene:
     the file's camera settings (size, field of view, height, shadows) and robot radius."""
 
     def __init__(self, scene, grid):
+        from gridnav.outputs import file_sha256
         from gridnav.render import GL_BACKENDS, ViewRenderer, select_gl
         from gridnav.robot import DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
         from gridnav.scene import CollisionProbe, load_model
@@ -66,6 +67,11 @@ class LiveScene:
         if grid.source != "sim" or not options:
             raise GridnavError(f"{grid.path}: was not rendered by gridnav render-scene, so its scene's camera is "
                                f"unknown; drive needs the grid file of the scene")
+        recorded = grid.provenance.get("scene_sha256")
+        if recorded and file_sha256(scene) != recorded:
+            raise GridnavError(f"{scene}: not the scene {grid.path} was rendered from (its SHA-256 differs from the "
+                               f"one in the file's provenance, of {grid.provenance.get('scene_file', 'the scene')}); "
+                               f"pass that scene, or render the grid file again from this one")
         select_gl(options["gl"] if options.get("gl") in GL_BACKENDS else "auto")  # the file's backend, if named
         self.radius = float(options.get("robot_radius", DEFAULT_ROBOT_RADIUS_M))
         self.camera_height = float(grid.camera.height_m)

@@ -89,6 +89,12 @@ def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
     other = write_scene(tmp_path, name="elsewhere.xml")
     refused = CliRunner().invoke(main, ["drive", str(run), "--scene", str(other), "--out", str(tmp_path / "x")])
     assert refused.exit_code == 1 and "none named like this scene" in refused.output
+    # a scene of the right name that is not the one the file was rendered from
+    changed = tmp_path / "changed"
+    changed.mkdir()
+    edited = write_scene(changed, scene.read_text().replace("<worldbody>", "<worldbody><!-- edited -->"))
+    refused = CliRunner().invoke(main, ["drive", str(run), "--scene", str(edited), "--out", str(tmp_path / "y")])
+    assert refused.exit_code == 1 and "not the scene" in refused.output, refused.output
     bad = CliRunner().invoke(main, ["drive", str(run), "--scene", str(scene), "--out", str(out), "--drift", "1,x"])
     assert bad.exit_code == 2 and "--drift" in bad.output
 
