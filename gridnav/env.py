@@ -202,3 +202,13 @@ class GridNavEnv(gymnasium.Env):
     def _info(self):
         return {"env_index": self._index, "env_name": self._env.name, "collisions": self._collisions,
                 "steps": self._steps, "shortest_path": self._optimal, "state": self._state, "target": self._target}
+
+
+def __getattr__(name):
+    """``GridVectorEnv`` (and ``resolve_device``) from :mod:`gridnav.vector_env`, imported on
+    first use: it needs torch, which the data toolkit does not."""
+    if name in ("GridVectorEnv", "resolve_device"):
+        from . import vector_env
+
+        return getattr(vector_env, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
