@@ -191,6 +191,16 @@ class GridVectorEnv(gymnasium.vector.VectorEnv):
         return {"current": current.to(self.device, non_blocking=True).view(shape),
                 "target": target.to(self.device, non_blocking=True).view(shape)}
 
+    def optimal_actions(self):
+        """(B, 4) bool: the actions that take each episode one step closer to its target (the
+        next-best actions, as :func:`gridnav.env.optimal_actions`)."""
+        following = self._next[self._state]
+        env, goal = self._env[:, None].expand(-1, 4), self._goal[:, None].expand(-1, 4)
+        stay = torch.where(following >= 0, following, self._state[:, None])  # a blocked move: any state of the room
+        distance = self._distance(env, stay, goal)
+        now = self._distance(self._env, self._state, self._goal)[:, None]
+        return (following >= 0) & (distance >= 0) & (distance == now - 1)
+
     def _info(self):
         off = self._offset[self._env]
         return {"env_index": self._env.clone(), "collisions": self._collisions.clone(), "steps": self._steps.clone(),

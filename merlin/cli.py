@@ -21,6 +21,8 @@ from .demo import DemoConfig
 #: TrainConfig). Every other TrainConfig field is set with --config FILE.
 TRAINING_HELP = {
     "model": "merlin or the Zhu et al. 2017 baseline.",
+    "algo": "a3c: hogwild worker processes (the paper's); a2c: one synchronous learner on a GridVectorEnv of "
+            "workers x envs-per-worker episodes, on any --device.",
     "steps": "Environment steps, all workers together.",
     "workers": "A3C worker processes.",
     "envs_per_worker": "Episodes a worker steps in lockstep; 1 is classic A3C.",
@@ -108,6 +110,7 @@ def _targets(value):
 
 
 
+DEVICE_HELP = "cpu, cuda (cuda:N) or auto (CUDA when there is one); A3C runs on the CPU, --algo a2c anywhere."
 CACHE_HELP = ("Folder for whole copies of --data URLs, each downloaded once and verified against its checksums "
               "[default: $GRIDNAV_CACHE; unset: read over HTTP with range requests].")
 
@@ -130,14 +133,16 @@ def _cache(ctx, param, value):
 @click.option("--resume", type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="Continue the run in this folder from its last checkpoint.")
 @click.option("--config", "config_file", type=existing_file, help="Options from a TOML, YAML or JSON file.")
-@training_options("model", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max", "lr",
+@training_options("model", "algo", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max",
+                  "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
                   "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every",
                   "eval_every", "eval_episodes", "converge_on")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache,
               help=CACHE_HELP)
-def train(more_data, data, out, resume, config_file, progress, cache, **options):
+@click.option("--device", default="cpu", show_default=True, help=DEVICE_HELP)
+def train(more_data, data, out, resume, config_file, progress, cache, device, **options):
     """Train MERLIN or the baseline of Zhu et al. 2017 with multi-process A3C."""
     from .config import config_with_options
     from .trainer import resolve_resume
@@ -157,7 +162,7 @@ def train(more_data, data, out, resume, config_file, progress, cache, **options)
         if out is None:
             raise click.UsageError("pass --out RUN/ (a new run folder), or --resume RUN/")
         config = config_with_options(config_file, overrides)
-    run(config, out, resume=bool(resume), progress=progress, echo=click.echo)
+    run(config, out, resume=bool(resume), progress=progress, echo=click.echo, device=device)
 
 
 @click.command()

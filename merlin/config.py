@@ -19,7 +19,7 @@ MODELS = ("merlin", "zhu2017")
 MIN_IMAGE_SIZE = 36
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
-           "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation")}
+           "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation"), "algo": ("a3c", "a2c")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -48,6 +48,7 @@ class TrainConfig:
 
     data: list = field(default_factory=list)   # grid files, one environment each
     model: str = "merlin"              # merlin | zhu2017
+    algo: str = "a3c"                  # a3c: hogwild worker processes (the paper's) | a2c: one synchronous learner
     steps: int = 100_000               # environment steps, all workers together
     workers: int = 2                   # A3C worker processes, split equally across environments
     envs_per_worker: int = 16          # episodes a worker steps in lockstep (1: classic A3C, one at a time)
@@ -176,7 +177,7 @@ def config_from_dict(values: dict, source: str) -> TrainConfig:
 
 #: What a saved configuration (a run's ``config.json``, a checkpoint's) that lacks an option
 #: meant: the behaviour before the option existed, which is not always today's default.
-BEFORE_OPTION = {"lr_schedule": "linear", "loss_reduction": "sum", "grad_clip": 40.0, "rmsprop_eps": 0.1,
+BEFORE_OPTION = {"algo": "a3c", "lr_schedule": "linear", "loss_reduction": "sum", "grad_clip": 40.0, "rmsprop_eps": 0.1,
                  "shaping": 0.0, "aux_actions": 0.0, "zhu_width": 512, "zhu_norm": False,
                  "zhu_room_classifier": False}
 

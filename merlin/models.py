@@ -194,5 +194,7 @@ def build_model(config, n_envs: int) -> torch.nn.Module:
 
 
 def images(batch) -> torch.Tensor:
-    """(B, S, S, 3) uint8 -> (B, 3, S, S) float in [0, 1]."""
+    """(B, S, S, 3) uint8 (an array, or a tensor on any device) -> (B, 3, S, S) float in [0, 1]."""
+    if torch.is_tensor(batch):
+        return batch.permute(0, 3, 1, 2).float().div_(255)
     return torch.from_numpy(np.ascontiguousarray(batch)).permute(0, 3, 1, 2).float().div_(255)

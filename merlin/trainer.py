@@ -408,11 +408,22 @@ def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates
 
 
 
-def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | None = None, echo=print) -> dict:
-    """Train into the run folder ``run``; returns the run summary (also in ``RUN/summary.json``)."""
+def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | None = None, echo=print,
+          device="cpu") -> dict:
+    """Train into the run folder ``run``; returns the run summary (also in ``RUN/summary.json``).
+    ``device``: cpu, cuda or auto; A3C's hogwild workers run on the CPU, ``algo = "a2c"``
+    (:mod:`merlin.sync`) on any device."""
+    from gridnav.env import resolve_device
     from gridnav.outputs import check_writable, os_problem
 
     config.check()
+    if config.algo == "a3c":
+        if str(device) not in ("cpu", "auto"):
+            raise GridnavError(f"--device {device}: A3C's hogwild worker processes share weights in CPU memory; "
+                               f"train on a GPU with --algo a2c (the synchronous learner)")
+        device = torch.device("cpu")
+    else:
+        device = resolve_device(device)
     run = Path(run)
     if run.exists() and not run.is_dir():
         raise GridnavError(f"{run}: is a file, not a run folder; pass another --out")
@@ -424,7 +435,7 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
     try:
         check_writable(run)
         with RunLock(run):
-            return _train(config, run, resume, progress, echo)
+            return _train(config, run, resume, progress, echo, device)
     except BaseException:
         if created and not (run / CHECKPOINT).exists():  # refused before any step: leave nothing behind
             for name in (".lock", "config.json", "metrics.csv"):
@@ -500,7 +511,61 @@ def _metrics_up_to(path: Path, step: int, columns_now=None):
         writer.writerows(kept)
 
 
-def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict:
+class _Workers:
+    """A3C: the hogwild worker processes, and the stream of what they report."""
+
+    def __init__(self, config, payload, model, optimizer, start_step, start_updates):
+        context = mp.get_context("spawn")
+        self.config = config
+        self.counter = context.Value("q", start_step)
+        self.done_updates = context.Value("q", start_updates)  # optimiser steps, all workers together
+        self._stop = context.Event()
+        self.queue = context.Queue()
+        self.processes = [context.Process(target=_worker, daemon=True,
+                                          args=(rank, config.to_dict(), payload, model, optimizer, self.counter,
+                                                self.done_updates, self._stop, self.queue))
+                          for rank in range(config.workers)]
+
+    @property
+    def step(self) -> int:
+        return self.counter.value
+
+    @property
+    def updates(self) -> int:
+        return self.done_updates.value
+
+    def start(self):
+        for p in self.processes:
+            p.start()
+
+    def reports(self):
+        """("episode" | "losses" | "done", worker or room, data) until every worker is done."""
+        alive = len(self.processes)
+        while alive:
+            try:
+                kind, env, data = self.queue.get(timeout=1.0)
+            except Exception:  # queue.Empty: check that the workers live
+                if not any(p.is_alive() for p in self.processes):
+                    raise GridnavError("the training workers stopped unexpectedly (see the messages above)") from None
+                continue
+            if kind == "error":
+                raise GridnavError(f"training worker {env} failed: {data}")
+            if kind == "done":
+                alive -= 1
+            yield kind, env, data
+
+    def stop(self):
+        self._stop.set()
+
+    def close(self):
+        self._stop.set()
+        for p in self.processes:
+            p.join(timeout=30)
+            if p.is_alive():
+                p.terminate()
+
+
+def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device) -> dict:
     from tqdm import tqdm
 
     from gridnav.env import load_environments
@@ -528,7 +593,10 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
 
     def so_far():
         return None if before is None else round(before + time.perf_counter() - started, 1)
-    model.share_memory()
+    if config.algo == "a3c":
+        model.share_memory()
+    else:
+        model.to(device)
     optimizer = build_optimizer(config, model)
     if checkpoint:
         restore_optimizer(optimizer, checkpoint["optimizer"], run / CHECKPOINT)
@@ -542,14 +610,12 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
         _metrics_up_to(run / "metrics.csv", start_step)
         _metrics_up_to(run / EVALUATIONS, start_step, EVALUATION_COLUMNS)
 
-    context = mp.get_context("spawn")
-    counter = context.Value("q", start_step)
-    updates = context.Value("q", start_updates)  # optimiser steps, all workers together
-    stop = context.Event()
-    queue = context.Queue()
-    processes = [context.Process(target=_worker, daemon=True, args=(rank, config.to_dict(), payload, model, optimizer,
-                                                                    counter, updates, stop, queue))
-                 for rank in range(config.workers)]
+    if config.algo == "a3c":
+        engine = _Workers(config, payload, model, optimizer, start_step, start_updates)
+    else:
+        from .sync import Synchronous
+
+        engine = Synchronous(config, environments, model, optimizer, start_step, start_updates, device)
     metrics_path = run / "metrics.csv"
     new_metrics = not metrics_path.exists() or not resume
     metrics = open(metrics_path, "w" if new_metrics else "a", newline="")  # noqa: SIM115 -- closed after the loop
@@ -559,36 +625,25 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
     board = _tensorboard(run)
     bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)
-    started, last_log, last_step, alive = time.perf_counter(), start_step, start_step, config.workers
+    started, last_log, last_step = time.perf_counter(), start_step, start_step
     last_evaluation, evaluation = start_step, None
     first_seen = None  # (time, step) of the first report: the rate after start-up is measured from there
-    for p in processes:
-        p.start()
+    engine.start()
     try:
-        while alive:
-            try:
-                kind, env, data = queue.get(timeout=1.0)
-            except Exception:  # queue.Empty: check that the workers live
-                if not any(p.is_alive() for p in processes):
-                    raise GridnavError("the training workers stopped unexpectedly (see the messages above)") from None
-                continue
+        for kind, env, data in engine.reports():
             if first_seen is None:
-                first_seen = (time.perf_counter(), counter.value)
-            if kind == "error":
-                raise GridnavError(f"training worker {env} failed: {data}")
-            if kind == "done":
-                alive -= 1
-            elif kind == "episode":
+                first_seen = (time.perf_counter(), engine.step)
+            if kind == "episode":
                 tracker.episode(env, data)
                 if tracker.converged and "updates" not in tracker.converged:  # as the main process sees it
-                    tracker.converged["updates"] = int(updates.value)
+                    tracker.converged["updates"] = int(engine.updates)
                     tracker.converged["seconds"] = so_far()
                 if tracker.converged and config.stop_at_convergence:
-                    stop.set()
+                    engine.stop()
             elif kind == "losses":
                 tracker.add_losses(env, data)
-            done = updates.value  # read first: a worker counts its steps before its update
-            step = counter.value
+            done = engine.updates  # read first: a worker counts its steps before its update
+            step = engine.step
             bar.update(step - bar.n)
             bar.set_postfix_str(" ".join(f"{n[:10]} {tracker.success(e):.0%}" for e, n in enumerate(names)),
                                 refresh=False)
@@ -608,23 +663,20 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo) -> dict
                                          "episodes_per_env": list(tracker.episodes), "updates": int(done),
                                          "seconds": so_far(), "on": "frozen evaluation"}
                     if config.stop_at_convergence:
-                        stop.set()
+                        engine.stop()
     finally:
-        stop.set()
-        for p in processes:
-            p.join(timeout=30)
-            if p.is_alive():
-                p.terminate()
+        engine.close()
         bar.close()
     seconds = time.perf_counter() - started
-    step = counter.value
+    step, updates = engine.step, engine.updates
     rate = (step - start_step) / max(1e-9, seconds)
     if step != last_log:
-        _log(writer, board, tracker.rows(step, rate, updates.value), None)
+        _log(writer, board, tracker.rows(step, rate, updates), None)
     metrics.close()
     training_seconds = so_far()
-    _save_checkpoint(run, model, optimizer, config, step, tracker, updates.value, training_seconds)
-    summary = {"model": config.model, "environments": names, "steps": int(step), "updates": int(updates.value),
+    _save_checkpoint(run, model, optimizer, config, step, tracker, updates, training_seconds)
+    summary = {"model": config.model, "algo": config.algo, "device": str(device), "world_size": 1,
+               "environments": names, "steps": int(step), "updates": int(updates),
                "episodes": tracker.episodes,
                "rolling_success": [round(tracker.success(e), 4) for e in range(len(names))],
                "rolling_length": [round(tracker.length(e), 2) for e in range(len(names))],

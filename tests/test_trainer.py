@@ -477,3 +477,33 @@ def test_a_runs_relative_data_paths_are_found_from_another_folder(tmp_path, monk
     assert locate_data(["data/room.h5", "data/gone.h5"], run) == [str(project / "data" / "room.h5"), "data/gone.h5"]
     monkeypatch.chdir(project)  # from where it was trained, the stored path is kept as it is
     assert locate_data(["data/room.h5"], run) == ["data/room.h5"]
+
+
+@pytest.mark.slow
+def test_the_synchronous_learner_learns_the_tiny_grid_and_resumes(tmp_path, corridor):
+    """--algo a2c: one process, the episodes as tensors; deterministic on the CPU for a seed."""
+    run = tmp_path / "run"
+    config = small([corridor], algo="a2c", steps=40000, targets=[[13]], stop_at_convergence=True, eval_every=2000,
+                   eval_episodes=50, converge_on="evaluation", log_every=1000)
+    summary = train(config, run, progress=False, echo=lambda *_: None)
+    assert summary["algo"] == "a2c" and summary["device"] == "cpu" and summary["world_size"] == 1
+    assert summary["converged"] is not None, summary
+    assert summary["updates"] == summary["steps"] // (2 * 4 * config.t_max)  # one update per rollout of 8 episodes
+    report = evaluate(run, episodes=200, seed=1)
+    assert report["overall"]["success_pct"] >= 80.0, report
+    # resumed with a larger budget: the step column keeps growing, the updates go on from the checkpoint
+    longer = dataclasses.replace(config, steps=summary["steps"] + 2000, stop_at_convergence=False)
+    more = train(longer, run, resume=True, progress=False, echo=lambda *_: None)
+    assert more["steps"] >= summary["steps"] + 2000 and more["updates"] > summary["updates"]
+    steps = [int(line.split(",")[0]) for line in (run / "metrics.csv").read_text().splitlines()[1:]]
+    assert steps == sorted(steps)
+
+
+def test_a3c_refuses_a_gpu_and_a2c_names_a_missing_one(tmp_path, corridor):
+    with pytest.raises(GridnavError, match="A3C's hogwild worker processes"):
+        train(small([corridor], steps=100), tmp_path / "a", progress=False, echo=lambda *_: None, device="cuda")
+    if not torch.cuda.is_available():
+        with pytest.raises(GridnavError, match="no CUDA device"):
+            train(small([corridor], algo="a2c", steps=100), tmp_path / "b", progress=False, echo=lambda *_: None,
+                  device="cuda")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

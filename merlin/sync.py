@@ -1,0 +1,143 @@
+"""The synchronous learner (``--algo a2c``): one process, B episodes as tensors, one update a rollout.
+
+A3C's workers each act on a few episodes and apply their own gradients to shared weights
+without locks. Here one process steps ``workers × envs_per_worker`` episodes together in a
+:class:`gridnav.env.GridVectorEnv` on the training device (CPU or CUDA) and makes one update
+from all their ``t_max``-step rollouts, with the same n-step returns (truncated episodes
+bootstrapped from their last state), the same loss (:func:`merlin.trainer.a3c_loss`: its
+routing of the RL, room-classifier and next-best-action terms), gradient clip, optimiser
+and learning-rate schedule. Episodes are drawn over the rooms uniformly at random (A3C's
+workers take their rooms in turn). :class:`Synchronous` reports finished episodes and loss
+statistics as A3C's workers do, so the trainer's bookkeeping (metrics, checkpoints,
+convergence, frozen evaluations) is the same for both.
+"""
+
+import numpy as np
+import torch
+
+from .models import images
+
+
+def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> torch.Tensor:
+    """:func:`merlin.trainer.n_step_returns` on (T, B) tensors, on their device."""
+    returns = torch.empty_like(rewards)
+    running = bootstrap.clone()
+    for t in range(len(rewards) - 1, -1, -1):
+        running = rewards[t] + gamma * torch.where(truncated[t], truncated_value[t], running)
+        running = torch.where(terminated[t], rewards[t], running)
+        returns[t] = running
+    return returns
+
+
+class Synchronous:
+    """A2C on a GridVectorEnv (see the module docstring). ``reports()`` yields what the
+    trainer's main loop reads: ("episode", room, result), ("losses", room, sums) and finally
+    ("done", 0, None); ``step`` and ``updates`` count env steps and optimiser updates."""
+
+    def __init__(self, config, environments, model, optimizer, start_step: int, start_updates: int, device):
+        from gridnav.env import GridVectorEnv
+
+        self.config, self.model, self.optimizer, self.device = config, model, optimizer, device
+        self.n_envs = len(environments)
+        self.vec = GridVectorEnv(environments=environments, num_envs=config.workers * config.envs_per_worker,
+                                 max_steps=config.max_steps, rewards=config.rewards(), device=device)
+        self.step, self.updates = int(start_step), int(start_updates)
+        self._stopped = False
+        # a resumed run starts fresh episodes, seeded by the step it resumes from
+        self.obs, self.info = self.vec.reset(seed=(config.seed * 1_000_003 + self.step) % 2**62)
+        t, b, side = config.t_max, self.vec.num_envs, self.vec.image_size
+        dev = self.vec.device
+
+        def zeros(*shape, dtype=torch.float32):
+            return torch.zeros(shape, dtype=dtype, device=dev)
+
+        self.currents, self.targets = zeros(t, b, side, side, 3, dtype=torch.uint8), zeros(t, b, side, side, 3,
+                                                                                           dtype=torch.uint8)
+        self.actions, self.rooms = zeros(t, b, dtype=torch.int64), zeros(t, b, dtype=torch.int64)
+        self.optimal = zeros(t, b, 4, dtype=torch.bool)
+        self.rewards, self.truncated_value = zeros(t, b), zeros(t, b)
+        self.terminated, self.truncated = zeros(t, b, dtype=torch.bool), zeros(t, b, dtype=torch.bool)
+
+    def start(self):
+        pass
+
+    def stop(self):
+        self._stopped = True
+
+    def close(self):
+        self.vec.close()
+
+    def _collect(self) -> tuple[list, torch.Tensor]:
+        """One rollout of t_max steps of every episode, without gradients; returns the
+        finished episodes and V(s_T) of the last states."""
+        model, vec, with_optimal = self.model, self.vec, self.config.aux_actions > 0
+        obs, info, finished = self.obs, self.info, []
+        self.truncated_value.zero_()
+        with torch.no_grad():
+            codes = model.encode_target(images(obs["target"]))
+            for t in range(self.config.t_max):
+                self.currents[t], self.targets[t], self.rooms[t] = obs["current"], obs["target"], info["env_index"]
+                if with_optimal:
+                    self.optimal[t] = vec.optimal_actions()
+                out = model(images(obs["current"]), env_index=self.rooms[t], target_code=codes)
+                self.actions[t] = torch.multinomial(out["policy"], 1).squeeze(1)
+                obs, reward, terminated, truncated, infos = vec.step(self.actions[t])
+                self.rewards[t], self.terminated[t], self.truncated[t] = reward, terminated, truncated
+                done = terminated | truncated
+                if done.any():
+                    rows = torch.nonzero(done).squeeze(1)
+                    cut = torch.nonzero(truncated).squeeze(1)
+                    if len(cut):  # the episode did not end at a target: bootstrap from its last state
+                        self.truncated_value[t, cut] = model(images(infos["final_obs"]["current"][cut]),
+                                                             env_index=self.rooms[t, cut],
+                                                             target_code=codes[cut])["value"]
+                    final = {k: infos["final_info"][k][rows].cpu().numpy()
+                             for k in ("env_index", "steps", "collisions", "shortest_path")}
+                    success = terminated[rows].cpu().numpy()
+                    for j in range(len(rows)):
+                        finished.append((int(final["env_index"][j]), {
+                            "success": bool(success[j]), "length": int(final["steps"][j]),
+                            "collisions": int(final["collisions"][j]),
+                            "shortest_path": int(final["shortest_path"][j])}))
+                    codes[rows] = model.encode_target(images(obs["target"][rows]))
+                info = infos
+            bootstrap = model(images(obs["current"]), env_index=info["env_index"], target_code=codes)["value"]
+        self.obs, self.info = obs, info
+        return finished, bootstrap
+
+    def reports(self):
+        from .trainer import _fresh_stats, a3c_loss, learning_rate
+
+        config, model, optimizer = self.config, self.model, self.optimizer
+        stats = _fresh_stats(self.n_envs)
+        shape = (-1,) + tuple(self.currents.shape[2:])
+        while not self._stopped and self.step < config.steps:
+            finished, bootstrap = self._collect()
+            self.step += self.actions.numel()
+            returns = n_step_returns(self.rewards, self.terminated, self.truncated, bootstrap, self.truncated_value,
+                                     config.gamma)
+            loss, terms = a3c_loss(model, config, images(self.currents.reshape(shape)),
+                                   images(self.targets.reshape(shape)), self.actions.reshape(-1),
+                                   self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4))
+            optimizer.zero_grad(set_to_none=False)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            lr = learning_rate(config, self.step)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            optimizer.step()
+            self.updates += 1
+            rooms = self.rooms.reshape(-1)
+            for name, values in terms.items():
+                stats[name] += torch.bincount(rooms, weights=values.detach().double(),
+                                              minlength=self.n_envs).cpu().numpy()
+            stats["samples"] += torch.bincount(rooms, minlength=self.n_envs).cpu().numpy()
+            stats["updates"] += 1
+            if stats["updates"] >= 20:
+                for e in np.flatnonzero(stats["samples"]):
+                    yield "losses", int(e), {name: float(stats[name][e]) for name in stats if name != "updates"} | {
+                        "lr": lr}
+                stats = _fresh_stats(self.n_envs)
+            for room, result in finished:
+                yield "episode", room, dict(result, step=self.step)
+        yield "done", 0, None
