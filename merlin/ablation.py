@@ -87,7 +87,7 @@ def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
 
 
 def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int = 1000, runs=None,
-                 echo=print) -> dict:
+                 device="cpu", echo=print) -> dict:
     """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring);
     the run folders go under ``runs`` (default OUT/runs), which another report may share."""
     from .evaluate import evaluate
@@ -105,9 +105,10 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
         for seed in range(base.seed, base.seed + seeds):
             run = runs / f"{_slug(label)}_seed{seed}"
             seeded = replace(config, seed=seed)
-            summary = trained(run, seeded, label, echo)
-            sampled = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
-            greedy = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True)
+            summary = trained(run, seeded, label, echo, device)
+            sampled = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
+            greedy = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True,
+                              device=device)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
                             "parameters": parameter_count(build_model(seeded, len(files))),
                             "sampled": sampled, "greedy": greedy})

@@ -178,7 +178,8 @@ def train(more_data, data, out, resume, config_file, progress, cache, device, **
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
               help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache, help=CACHE_HELP)
-def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out, cache):
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda (cuda:N) or auto.")
+def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out, cache, device):
     """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
     from gridnav.outputs import refuse_inputs
 
@@ -189,7 +190,7 @@ def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out, cache
     for suffix in (".json", ".md"):
         refuse_inputs(Path(out).with_suffix(suffix), [*data, *more_data, run / "checkpoint.pt"], "--out")
     report = measure(run, [str(p) for p in (*data, *more_data)] or None, episodes=episodes, greedy=greedy,
-                     seed=seed, max_steps=max_steps)
+                     seed=seed, max_steps=max_steps, device=device)
     write_report(report, out)
     click.echo(markdown_table(report))
     click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
@@ -213,7 +214,8 @@ def _experiment_inputs(command):
                          help="Training options of every run, from a TOML, YAML or JSON file."),
             click.option("--runs", "runs_dir", type=click.Path(file_okay=False, path_type=Path),
                          help="Folder of the run folders [default: OUT/runs]; reports that name the same "
-                              "folder share the runs they have in common (same options and seed)."))):
+                              "folder share the runs they have in common (same options and seed)."),
+            click.option("--device", default="cpu", show_default=True, help=DEVICE_HELP))):
         command = option(command)
     return command
 
@@ -221,17 +223,17 @@ def _experiment_inputs(command):
 @experiment.command("table")
 @_experiment_inputs
 @click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
-@training_options("steps", "seed", "workers", "envs_per_worker", "image_size", "max_steps", "t_max", "lr",
+@training_options("algo", "steps", "seed", "workers", "envs_per_worker", "image_size", "max_steps", "t_max", "lr",
                   "lr_schedule", "optimizer", "targets", "stop_at_convergence", "eval_every", "eval_episodes",
                   "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per model and seed, split over the environments.")
-def experiment_table(more_data, data, out, config_file, runs_dir, seeds, episodes, **options):
+def experiment_table(more_data, data, out, config_file, runs_dir, device, seeds, episodes, **options):
     """Train Expert_1..n, the Joint Expert and MERLIN, evaluate each everywhere, tabulate."""
     from .experiment import run_table
 
     files, base = _experiment_base(data, more_data, config_file, options)
-    run_table(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, echo=click.echo)
+    run_table(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, device=device, echo=click.echo)
 
 
 def _experiment_base(data, more_data, config_file, options):
@@ -249,16 +251,16 @@ def _experiment_base(data, more_data, config_file, options):
 @experiment.command("ablation")
 @_experiment_inputs
 @click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
-@training_options("steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence", "eval_every",
-                  "eval_episodes", "converge_on")
+@training_options("algo", "steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence",
+                  "eval_every", "eval_episodes", "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
-def experiment_ablation(more_data, data, out, config_file, runs_dir, seeds, episodes, **options):
+def experiment_ablation(more_data, data, out, config_file, runs_dir, device, seeds, episodes, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from .ablation import run_ablation
 
     files, base = _experiment_base(data, more_data, config_file, options)
-    run_ablation(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, echo=click.echo)
+    run_ablation(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, device=device, echo=click.echo)
 
 
 @experiment.command("noise")
@@ -304,7 +306,8 @@ def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episod
               help="Also write the episode as an MP4: current view | target view | map.")
 @click.option("--env-index", type=click.IntRange(0), help="Room label of the file [default: its training position].")
 @click.option("--seed", default=0, show_default=True, type=SEED)
-def plot_policy(run, data, target, output, start, greedy, video, env_index, seed):
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda (cuda:N) or auto.")
+def plot_policy(run, data, target, output, start, greedy, video, env_index, seed, device):
     """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
     from gridnav.outputs import refuse_inputs
 
@@ -314,7 +317,7 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
     refuse_inputs(output, [data, run / "checkpoint.pt"])
     refuse_inputs(video, [data, run / "checkpoint.pt", output], "--video")
     image, states, frames, reached = policy_map(run, data, target, start=start, greedy=greedy, seed=seed,
-                                                env_index=env_index)
+                                                env_index=env_index, device=device)
     write_outputs(image, frames, output, video)
     click.echo(f"wrote {output}" + (f" and {video}" if video else "") + f": episode of {len(states) - 1} actions, "
                + ("reached the target" if reached else "did not reach the target"))

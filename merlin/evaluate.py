@@ -70,7 +70,7 @@ class UniformPolicy:
 
 
 def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed: int = 0,
-             max_steps: int | None = None, targets=None, batch: int = 64) -> dict:
+             max_steps: int | None = None, targets=None, batch: int = 64, device="cpu") -> dict:
     """Evaluate the checkpoint in ``run`` on ``data`` (default: its training files).
 
     ``targets``: per file, the target states to draw from (default: the run's own fixed
@@ -79,7 +79,11 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     all of them; the result depends on ``seed`` and ``batch``, not on the machine's speed.
     """
 
+    from gridnav.env import resolve_device
+
     config, model, step = load_run(run)
+    device = resolve_device(device)
+    model.to(device)
     data = list(data or config.data)
     labelled = config.model == "merlin" or config.zhu_heads == "per-env" or config.zhu_room_classifier  # rooms matter
     if labelled and len(data) != len(config.data):
@@ -89,8 +93,8 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
         targets = config.targets
     report = evaluate_policy(model, data, image_size=config.image_size, max_steps=max_steps or config.max_steps,
                              rewards=config.rewards(shaped=False), targets=targets,
-                             episodes=episodes, greedy=greedy, seed=seed, batch=batch)
-    return {"run": str(run), "model": config.model, "steps": step, **report}
+                             episodes=episodes, greedy=greedy, seed=seed, batch=batch, device=device)
+    return {"run": str(run), "model": config.model, "steps": step, "device": str(device), **report}
 
 
 def random_walk(data, *, episodes: int = 1000, seed: int = 0, max_steps: int = 200, targets=None,
@@ -104,12 +108,15 @@ def random_walk(data, *, episodes: int = 1000, seed: int = 0, max_steps: int = 2
 
 def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=None, targets=None,
                     episodes: int = 1000, greedy: bool = False, seed: int = 0, batch: int = 64,
-                    environments=None) -> dict:
+                    environments=None, device="cpu") -> dict:
     """Episodes of ``model`` (anything with MERLIN's ``encode_target`` and call interface)
     on the grid files ``data``, split equally over them; the per-environment and overall
     measures (see :func:`evaluate`). ``environments``: the files already loaded (with their
-    targets), as :func:`gridnav.env.load_environments` gives them."""
+    targets), as :func:`gridnav.env.load_environments` gives them. ``device``: where the model
+    is (its inputs go there)."""
     from gridnav.env import GridNavEnv, Rewards
+
+    device = torch.device(device)
 
     if targets is not None and len(targets) != len(data):
         raise GridnavError(f"targets lists {len(targets)} environments but {len(data)} files were given")
@@ -137,14 +144,14 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
             def begin(j, e=e, episode_seeds=episode_seeds, observations=observations, codes=codes):
                 obs, _ = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
                 observations[j] = obs
-                codes[j] = model.encode_target(images(obs["target"][None]))[0]
+                codes[j] = model.encode_target(images(obs["target"][None]).to(device))[0]
 
             for j in range(min(len(slots), count)):
                 begin(j)
             while observations:
                 active = sorted(observations)
-                out = model(images(np.stack([observations[j]["current"] for j in active])),
-                            env_index=torch.full((len(active),), e),
+                out = model(images(np.stack([observations[j]["current"] for j in active])).to(device),
+                            env_index=torch.full((len(active),), e, device=device),
                             target_code=torch.stack([codes[j] for j in active]))
                 if "room_logits" in out:
                     rc_right += int((out["room_logits"].argmax(1) == e).sum())

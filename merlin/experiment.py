@@ -37,7 +37,7 @@ def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
     return rows
 
 
-def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, runs=None,
+def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 1000, runs=None, device="cpu",
               echo=print) -> dict:
     """Train, evaluate and tabulate every model (see the module docstring); the run folders
     go under ``runs`` (default OUT/runs), which another report may share."""
@@ -55,8 +55,8 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
         for seed in range(base.seed, base.seed + seeds):
             run = runs / f"{label.replace(' ', '_').lower()}_seed{seed}"
             config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
-            summary = trained(run, config, label, echo)
-            report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets)
+            summary = trained(run, config, label, echo, device)
+            report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
     for seed in range(base.seed, base.seed + seeds):  # the reference: the same starts and targets, uniform actions
         report = random_walk(files, episodes=episodes, seed=seed, max_steps=base.max_steps, targets=base.targets)
@@ -68,7 +68,7 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
     return table
 
 
-def trained(run: Path, config: TrainConfig, label: str, echo=print) -> dict:
+def trained(run: Path, config: TrainConfig, label: str, echo=print, device="cpu") -> dict:
     """The summary of ``run`` trained with ``config``: a finished run with the same options is
     reused; a run with the same options stopped before its end (a kill, the end of a session)
     is resumed from its checkpoint; anything else in the folder is replaced by a fresh training."""
@@ -81,11 +81,11 @@ def trained(run: Path, config: TrainConfig, label: str, echo=print) -> dict:
         return json.loads((run / "summary.json").read_text())
     if state == "stopped":
         echo(f"resuming {label}, seed {config.seed} from its checkpoint: {config.steps} steps")
-        return train(config, run, resume=True, progress=False, echo=echo)
+        return train(config, run, resume=True, progress=False, echo=echo, device=device)
     if run.exists():
         shutil.rmtree(run)
     echo(f"training {label}, seed {config.seed}: {config.steps} steps on {len(config.data)} environment(s)")
-    return train(config, run, progress=False, echo=echo)
+    return train(config, run, progress=False, echo=echo, device=device)
 
 
 def run_state(run: Path, config: TrainConfig) -> str:

@@ -28,13 +28,15 @@ TARGET = (20, 160, 20)
 
 
 def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool = False, seed: int = 0,
-               env_index: int | None = None, cell_px: int | None = None):
+               env_index: int | None = None, cell_px: int | None = None, device="cpu"):
     """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
     from gridnav.dataset import GridFile
-    from gridnav.env import GridNavEnv
+    from gridnav.env import GridNavEnv, resolve_device
     from gridnav.preview import MAX_MAP_SIDE_PX, top_down_map
 
     config, model, _ = load_run(run)
+    device = resolve_device(device)
+    model.to(device)
     data = Path(data)
     if env_index is None:  # the room label: the file's position in the training data, else 0
         names = [Path(p).resolve() for p in config.data]
@@ -45,7 +47,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     n = len(grid.next_state)
     if not 0 <= target < n:
         raise GridnavError(f"{data}: --target must be a state in 0..{n - 1}, got {target}")
-    room = torch.tensor([env_index])
+    room = torch.tensor([env_index], device=device)
     with GridFile(data) as f:
         cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
         span = int((cell.max(0) - cell.min(0)).max()) + 3
@@ -58,10 +60,10 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
 
     # policies of every state toward the target (view 0 as the current view)
     with torch.no_grad():
-        code = model.encode_target(images(grid.views[target, 0][None]))
-        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]), target_code=code,
+        code = model.encode_target(images(grid.views[target, 0][None]).to(device))
+        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]).to(device), target_code=code,
                                          env_index=room.expand(len(grid.views[s:s + 64])))["policy"]
-                                   for s in range(0, n, 64)]).numpy()
+                                   for s in range(0, n, 64)]).cpu().numpy()
     move = (probabilities[:, FORWARD, None] - probabilities[:, BACKWARD, None]) * HEADINGS[rotation]
     for c in np.unique(cell, axis=0):
         states = np.flatnonzero((cell == c).all(axis=1))
@@ -87,7 +89,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     with torch.no_grad():
         while True:
             frames.append((obs["current"], obs["target"]))
-            policy = model(images(obs["current"][None]), env_index=room, target_code=code)["policy"][0]
+            policy = model(images(obs["current"][None]).to(device), env_index=room, target_code=code)["policy"][0].cpu()
             action = int(policy.argmax()) if greedy else int(torch.multinomial(policy, 1, generator=rng))
             obs, _, terminated, truncated, info = env.step(action)
             states.append(info["state"])

@@ -88,3 +88,14 @@ def test_bad_actions_devices_and_options_are_refused(rooms):
             GridVectorEnv(rooms, num_envs=4, image_size=8, device="cuda")
     with pytest.raises(GridnavError, match="not a device"):
         GridVectorEnv(rooms, num_envs=4, image_size=8, device="tpu:x")
+
+
+def test_optimal_actions_match_the_environments(rooms):
+    from gridnav.env import optimal_actions
+
+    environments = load_environments(rooms, image_size=8)
+    vec = GridVectorEnv(environments=environments, num_envs=64)
+    _, info = vec.reset(seed=5)
+    expected = np.stack([optimal_actions(environments[e], s, t) for e, s, t in
+                         zip(*(info[k].numpy() for k in ("env_index", "state", "target")))])
+    np.testing.assert_array_equal(vec.optimal_actions().numpy(), expected)
