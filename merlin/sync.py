@@ -10,12 +10,65 @@ and learning-rate schedule. Episodes are drawn over the rooms uniformly at rando
 workers take their rooms in turn). :class:`Synchronous` reports finished episodes and loss
 statistics as A3C's workers do, so the trainer's bookkeeping (metrics, checkpoints,
 convergence, frozen evaluations) is the same for both.
+
+Past one process (``torchrun --nproc-per-node N -m gridnav train --algo a2c ...``: gloo on
+the CPU, NCCL on GPUs), each rank steps its share of the episodes (B / N), the ranks' gradients
+are summed (``loss_reduction = "sum"``) or averaged (``"mean"``) before the clip, so that the
+update is the one a single process would make on the union of their batches; rank 0 gathers
+the finished episodes and loss statistics, writes metrics and checkpoints, and decides when
+to stop, and every rank stops with it.
 """
+
+import os
 
 import numpy as np
 import torch
 
+from gridnav.errors import GridnavError
+
 from .models import images
+
+
+def world() -> tuple[int, int, int]:
+    """(rank, world size, local rank) from torchrun's environment; (0, 1, 0) without it."""
+    return (int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)),
+            int(os.environ.get("LOCAL_RANK", 0)))
+
+
+def start_distributed(device: torch.device) -> torch.device:
+    """Join torchrun's process group (NCCL for CUDA, gloo for the CPU); a CUDA device becomes
+    this rank's ``cuda:LOCAL_RANK``."""
+    import datetime
+
+    import torch.distributed as dist
+
+    _, _, local = world()
+    if device.type == "cuda":
+        device = torch.device("cuda", local)
+        torch.cuda.set_device(device)
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo", timeout=datetime.timedelta(minutes=30))
+    return device
+
+
+def all_reduce_gradients(model, reduction: str, size: int):
+    """Sum the ranks' gradients (the gradient of a summed loss over the union of their
+    batches), or average them for a loss that is a mean over equal batches."""
+    import torch.distributed as dist
+
+    for p in model.parameters():
+        if p.grad is not None:
+            dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
+            if reduction == "mean":
+                p.grad.div_(size)
+
+
+def _gather(value, size: int) -> list:
+    import torch.distributed as dist
+
+    gathered = [None] * size
+    dist.all_gather_object(gathered, value)
+    return gathered
 
 
 def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> torch.Tensor:
@@ -39,12 +92,23 @@ class Synchronous:
 
         self.config, self.model, self.optimizer, self.device = config, model, optimizer, device
         self.n_envs = len(environments)
-        self.vec = GridVectorEnv(environments=environments, num_envs=config.workers * config.envs_per_worker,
+        self.rank, self.size, _ = world()
+        episodes = config.workers * config.envs_per_worker
+        if episodes % self.size:
+            raise GridnavError(f"{episodes} episodes (workers x envs_per_worker) cannot be split over {self.size} "
+                               f"ranks; choose a multiple of {self.size}")
+        self.vec = GridVectorEnv(environments=environments, num_envs=episodes // self.size,
                                  max_steps=config.max_steps, rewards=config.rewards(), device=device)
         self.step, self.updates = int(start_step), int(start_updates)
         self._stopped = False
-        # a resumed run starts fresh episodes, seeded by the step it resumes from
-        self.obs, self.info = self.vec.reset(seed=(config.seed * 1_000_003 + self.step) % 2**62)
+        if self.size > 1:  # every rank starts from rank 0's weights; each samples its own actions
+            import torch.distributed as dist
+
+            for p in model.parameters():
+                dist.broadcast(p.data, 0)
+            torch.manual_seed(config.seed * 1009 + self.rank)
+        # a resumed run starts fresh episodes, seeded by the step it resumes from (and the rank)
+        self.obs, self.info = self.vec.reset(seed=(config.seed * 1_000_003 + self.step + 7919 * self.rank) % 2**62)
         t, b, side = config.t_max, self.vec.num_envs, self.vec.image_size
         dev = self.vec.device
 
@@ -111,9 +175,9 @@ class Synchronous:
         config, model, optimizer = self.config, self.model, self.optimizer
         stats = _fresh_stats(self.n_envs)
         shape = (-1,) + tuple(self.currents.shape[2:])
-        while not self._stopped and self.step < config.steps:
+        while self.step < config.steps and not self._stop_now():
             finished, bootstrap = self._collect()
-            self.step += self.actions.numel()
+            self.step += self.actions.numel() * self.size
             returns = n_step_returns(self.rewards, self.terminated, self.truncated, bootstrap, self.truncated_value,
                                      config.gamma)
             loss, terms = a3c_loss(model, config, images(self.currents.reshape(shape)),
@@ -121,6 +185,8 @@ class Synchronous:
                                    self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4))
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
+            if self.size > 1:
+                all_reduce_gradients(model, config.loss_reduction, self.size)
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             lr = learning_rate(config, self.step)
             for group in optimizer.param_groups:
@@ -133,7 +199,12 @@ class Synchronous:
                                               minlength=self.n_envs).cpu().numpy()
             stats["samples"] += torch.bincount(rooms, minlength=self.n_envs).cpu().numpy()
             stats["updates"] += 1
+            if self.size > 1:
+                finished = [item for part in _gather(finished, self.size) for item in part]
             if stats["updates"] >= 20:
+                if self.size > 1:
+                    parts = _gather(stats, self.size)
+                    stats = {name: sum(part[name] for part in parts) for name in stats}
                 for e in np.flatnonzero(stats["samples"]):
                     yield "losses", int(e), {name: float(stats[name][e]) for name in stats if name != "updates"} | {
                         "lr": lr}
@@ -141,3 +212,13 @@ class Synchronous:
             for room, result in finished:
                 yield "episode", room, dict(result, step=self.step)
         yield "done", 0, None
+
+    def _stop_now(self) -> bool:
+        """Whether to stop: this process was told to, or (with several ranks) rank 0 was."""
+        if self.size == 1:
+            return self._stopped
+        import torch.distributed as dist
+
+        flag = torch.tensor([int(self._stopped)], device=self.device if self.device.type == "cuda" else "cpu")
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+        return bool(flag.item())

@@ -424,6 +424,16 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
         device = torch.device("cpu")
     else:
         device = resolve_device(device)
+    from .sync import start_distributed, world
+
+    rank, size, _ = world()
+    if size > 1:
+        if config.algo != "a2c":
+            raise GridnavError(f"torchrun started {size} processes: data-parallel training is the synchronous "
+                               f"learner's; pass --algo a2c")
+        device = start_distributed(device)
+        if rank != 0:  # rank 0 owns the run folder: its lock, metrics, checkpoints and summary
+            return _follow(config, Path(run), resume, device)
     run = Path(run)
     if run.exists() and not run.is_dir():
         raise GridnavError(f"{run}: is a file, not a run folder; pass another --out")
@@ -511,6 +521,30 @@ def _metrics_up_to(path: Path, step: int, columns_now=None):
         writer.writerows(kept)
 
 
+def _follow(config: TrainConfig, run: Path, resume: bool, device) -> None:
+    """A rank other than 0 of a data-parallel run: the same model, optimiser and learner, its
+    share of the episodes, and nothing written."""
+    from gridnav.env import load_environments
+
+    from .sync import Synchronous
+
+    checkpoint = load_checkpoint(run) if resume else None
+    torch.manual_seed(config.seed)
+    environments = load_environments(config.data, config.image_size, config.targets)
+    model = build_model(config, len(environments))
+    if checkpoint:
+        restore_model(run / CHECKPOINT, model, checkpoint["model"])
+    model.to(device)
+    optimizer = build_optimizer(config, model)
+    if checkpoint:
+        restore_optimizer(optimizer, checkpoint["optimizer"], run / CHECKPOINT)
+    engine = Synchronous(config, environments, model, optimizer, int(checkpoint["step"]) if checkpoint else 0,
+                         int(checkpoint.get("updates", 0)) if checkpoint else 0, device)
+    for _ in engine.reports():
+        pass
+    engine.close()
+
+
 class _Workers:
     """A3C: the hogwild worker processes, and the stream of what they report."""
 
@@ -570,6 +604,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
 
     from gridnav.env import load_environments
     from gridnav.outputs import atomic_output, check_free_space
+
+    from .sync import world
 
     checkpoint = load_checkpoint(run) if resume else None
     if not resume and (run / CHECKPOINT).exists():
@@ -675,7 +711,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     metrics.close()
     training_seconds = so_far()
     _save_checkpoint(run, model, optimizer, config, step, tracker, updates, training_seconds)
-    summary = {"model": config.model, "algo": config.algo, "device": str(device), "world_size": 1,
+    summary = {"model": config.model, "algo": config.algo, "device": str(device), "world_size": world()[1],
                "environments": names, "steps": int(step), "updates": int(updates),
                "episodes": tracker.episodes,
                "rolling_success": [round(tracker.success(e), 4) for e in range(len(names))],
