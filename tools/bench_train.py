@@ -1,6 +1,6 @@
 """Env steps/s and optimiser updates/s of training, per configuration, beside the compute bound.
 
-    python tools/bench_train.py [--steps 8000] [--set lockstep|ablation|all]
+    python tools/bench_train.py [--steps 8000] [--set lockstep|ablation|algo|all] [--device cpu|cuda|auto]
 
 The kitchen, living room, bathroom and tiny bathroom (the paper's four simulated rooms) are
 rendered once at 64x64 with 5 views per state into ``--data`` (kept for the next run).
@@ -16,6 +16,11 @@ pass to act, a forward and backward pass over the current and target views to le
 counted by ``torch.utils.flop_counter``), the bound that puts on env steps/s given the
 large-matmul rate measured on this machine at the start (on all its cores), and the share
 of that bound reached.
+
+``algo``: MERLIN at 48x48 with A3C (2 workers x 16 episodes) beside the synchronous learner
+(``--algo a2c``) at B = 32, 128 and 512 episodes a rollout (B/2 per worker slot, i.e.
+``workers 2 x envs_per_worker B/2``) on ``--device``; on a GPU (``--device cuda``) the A3C row
+is left out (its workers run on the CPU) and B goes up to 2048.
 """
 
 import argparse
@@ -65,7 +70,7 @@ def flops_per_step(config, n_envs: int) -> float:
     return (act.get_total_flops() + learn.get_total_flops()) / b
 
 
-def configurations(which: str, files):
+def configurations(which: str, files, device: str = "cpu"):
     from merlin.ablation import row_configs
     from merlin.config import TrainConfig, config_from_dict, read_config_file
 
@@ -82,12 +87,20 @@ def configurations(which: str, files):
         recipe = config_from_dict(read_config_file(ROOT / "configs/random-targets.toml") | {"data": files},
                                   "configs/random-targets.toml")
         yield f"random-target recipe (MERLIN), {recipe.image_size}x{recipe.image_size}", recipe
+    if which in ("algo", "all"):
+        base = TrainConfig(data=files, image_size=48)
+        if device == "cpu":
+            yield "MERLIN, A3C, 2 workers x 16 in lockstep, 48x48", base
+        sizes = (32, 128, 512) if device == "cpu" else (64, 256, 1024, 2048)
+        for b in sizes:
+            yield f"MERLIN, A2C, B = {b}, 48x48, {device}", replace(base, algo="a2c", envs_per_worker=b // 2)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=8000)
-    parser.add_argument("--set", choices=["lockstep", "ablation", "all"], default="all")
+    parser.add_argument("--set", choices=["lockstep", "ablation", "algo", "all"], default="all")
+    parser.add_argument("--device", default="cpu", help="for the A2C rows: cpu, cuda or auto")
     parser.add_argument("--data", type=Path, default=ROOT / "runs/bench_train_data")
     args = parser.parse_args()
     from gridnav.bundled import rendered
@@ -105,11 +118,19 @@ def main():
     print(f"training on {', '.join(SCENES)} (64x64 renders, 5 views per state), {args.steps} steps each; "
           f"large matmul here: {peak / 1e9:.0f} GFLOP/s")
     print(f"  {'configuration':<58} {'env steps/s':>11} {'updates/s':>9} {'MFLOP/step':>10} {'bound':>7} {'share':>6}")
-    for label, config in configurations(args.set, files):
+    import torch
+
+    from gridnav.env import resolve_device
+
+    device = str(resolve_device(args.device))
+    if device.startswith("cuda"):
+        print(f"device: {torch.cuda.get_device_name(device)}")
+    for label, config in configurations(args.set, files, "cpu" if device == "cpu" else "cuda"):
         config = replace(config, steps=args.steps, log_every=10**9)
         flops = flops_per_step(config, len(files))
         with tempfile.TemporaryDirectory() as run:
-            summary = train(config, Path(run) / "run", progress=False, echo=lambda *_: None)
+            summary = train(config, Path(run) / "run", progress=False, echo=lambda *_: None,
+                            device=device if config.algo == "a2c" else "cpu")
         rate = summary["steps_per_s_after_startup"]
         updates = rate * summary["updates"] / max(1, summary["steps"])
         bound = peak / flops
