@@ -261,10 +261,12 @@ def collect(model, episodes: Episodes, rollout: Rollout, environments, with_opti
     return finished
 
 
-def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop, queue):
+def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop, queue, parent=None):
     """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
     this process's own, the weights and the optimiser statistics are shared). It steps
-    ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once."""
+    ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once.
+    ``parent``: the main process's pid, given by it: a worker that is still starting when the
+    main process is killed outright would otherwise take its new parent (init) for it."""
     from gridnav.env import Environment, GridNavEnv
 
     torch.set_num_threads(1)
@@ -277,7 +279,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
                          np.random.default_rng([config.seed, rank]))
     rollout = Rollout(config.t_max, len(slots), episodes.observations[0]["current"].shape)
     stats = _fresh_stats(len(environments))
-    parent = os.getppid()  # when the main process is killed outright, the worker is re-parented: stop then
+    parent = parent or os.getppid()  # when the main process is killed outright, the worker is re-parented: stop
     try:
         while not stop.is_set() and counter.value < config.steps and os.getppid() == parent:
             # 1. rollout
@@ -557,16 +559,18 @@ class _Workers:
         self.queue = context.Queue()
         self.processes = [context.Process(target=_worker, daemon=True,
                                           args=(rank, config.to_dict(), payload, model, optimizer, self.counter,
-                                                self.done_updates, self._stop, self.queue))
+                                                self.done_updates, self._stop, self.queue, os.getpid()))
                           for rank in range(config.workers)]
 
+    # read without taking the counters' locks: a main process killed outright while holding one
+    # would leave the workers waiting for it forever instead of noticing that it died
     @property
     def step(self) -> int:
-        return self.counter.value
+        return self.counter.get_obj().value
 
     @property
     def updates(self) -> int:
-        return self.done_updates.value
+        return self.done_updates.get_obj().value
 
     def start(self):
         for p in self.processes:
