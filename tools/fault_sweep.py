@@ -122,6 +122,12 @@ def cases():
         "data", "-o", d, "--scenes", "tiny_bathroom", "--size", "8", "--samples", "1"], {1}
     yield "merge a damaged part", merge_case, {1}
     yield "sparse file preview", sparse_case, {1}
+    # the sharing tools (issue 14): a bad card, an address with no server, a peer file without its keys
+    yield "annotate with a malformed licence", lambda d: ["annotate", grid(d), "--license", "CC BY 4.0"], {2}
+    yield "annotate with a citation that is not BibTeX", lambda d: [
+        "annotate", grid(d), "--citation", text(d, "refs.bib", "@article{x, title = }")], {2}
+    yield "info of a URL nobody serves", lambda d: ["info", "http://127.0.0.1:9/none.h5"], {1}
+    yield "import-kulhanek of a file without their keys", lambda d: ["import-kulhanek", grid(d), "-o", d / "k.h5"], {1}
 
 
 def checkpoint_case(folder: Path, payload: str):
