@@ -131,11 +131,13 @@ def _tabulate(files, results) -> dict:
         mine = [r for r in results if r["label"] == label]
 
         envs = [stat([r["evaluation"]["environments"][i]["episode_length"] for r in mine]) for i in range(len(files))]
+        reached = [stat([r["evaluation"]["environments"][i]["success_pct"] for r in mine]) for i in range(len(files))]
         converged = [r["summary"]["converged"] if r["summary"] and r["summary"]["converged"] else None
                      for r in mine]
         rows.append({
             "model": label,
             "episode_length": dict(zip(names, envs)),
+            "env_success_pct": dict(zip(names, reached)),
             "overall_episode_length": stat([r["evaluation"]["overall"]["episode_length"] for r in mine]),
             "success_pct": stat([r["evaluation"]["overall"]["success_pct"] for r in mine]),
             "spl": stat([r["evaluation"]["overall"]["spl"] for r in mine]),
@@ -160,7 +162,8 @@ def _text(value, digits=2) -> str:
 
 def _write(out: Path, table: dict, results):
     names = table["environments"]
-    header = ["model"] + [f"{n} ep. length" for n in names] + ["avg. ep. length", "reach goal %", "SPL",
+    header = ["model"] + [f"{n} ep. length" for n in names] + [f"{n} reach goal %" for n in names] + [
+        "avg. ep. length", "reach goal %", "SPL",
                                                                "collisions / episode", "RC accuracy %",
                                                                "converge step", "converge updates"]
     csv_rows = []
@@ -171,6 +174,7 @@ def _write(out: Path, table: dict, results):
         if converge is None:
             converge_text = "–" if row["model"] == RANDOM else "not converged"
         cells = ([row["model"]] + [_text(row["episode_length"][n]) for n in names]
+                 + [_text(row["env_success_pct"][n], 1) for n in names]
                  + [_text(row["overall_episode_length"]), _text(row["success_pct"], 1), _text(row["spl"], 3),
                     _text(row["collisions"]), _text(row["rc_accuracy_pct"], 1), converge_text,
                     _text(row["converge_updates"], 0)])
