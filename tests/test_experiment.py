@@ -34,7 +34,8 @@ def test_experiment_table(tmp_path):
     assert merlin["seeds"] == 2 and merlin["rc_accuracy_pct"] is not None and merlin["success_pct"]["n"] == 2
     assert table["rows"][0]["rc_accuracy_pct"] is None  # zhu2017 has no room classifier
     markdown = (out / "table.md").read_text()
-    assert "| MERLIN |" in markdown and "±" in markdown and "left ep. length" in markdown and "right reach goal %" in markdown
+    assert "| MERLIN |" in markdown and "±" in markdown and "left ep. length" in markdown
+    assert "right reach goal %" in markdown  # each environment's success
     rows = list(csv.DictReader((out / "table.csv").read_text().splitlines()))
     assert len(rows) == 5 and rows[-2]["model"] == "MERLIN"
     # the random-walk reference: evaluated on the same episodes, never trained, never "converged"
