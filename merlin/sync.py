@@ -71,17 +71,6 @@ def _gather(value, size: int) -> list:
     return gathered
 
 
-def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> torch.Tensor:
-    """:func:`merlin.trainer.n_step_returns` on (T, B) tensors, on their device."""
-    returns = torch.empty_like(rewards)
-    running = bootstrap.clone()
-    for t in range(len(rewards) - 1, -1, -1):
-        running = rewards[t] + gamma * torch.where(truncated[t], truncated_value[t], running)
-        running = torch.where(terminated[t], rewards[t], running)
-        returns[t] = running
-    return returns
-
-
 class Synchronous:
     """A2C on a GridVectorEnv (see the module docstring). ``reports()`` yields what the
     trainer's main loop reads: ("episode", room, result), ("losses", room, sums) and finally
@@ -170,7 +159,7 @@ class Synchronous:
         return finished, bootstrap
 
     def reports(self):
-        from .trainer import _fresh_stats, a3c_loss, learning_rate
+        from .trainer import _fresh_stats, a3c_loss, learning_rate, n_step_returns
 
         config, model, optimizer = self.config, self.model, self.optimizer
         stats = _fresh_stats(self.n_envs)

@@ -43,21 +43,27 @@ METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_su
 # ---------------------------------------------------------------- pieces
 
 
-def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float) -> np.ndarray:
+def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, gamma: float):
     """n-step returns of a (T, M) rollout of M environments that reset when an episode ends.
 
     R_t = r_t                    where the episode terminated at step t (reached the target)
     R_t = r_t + γ·V(s_end)       where it was truncated at step t (``truncated_value[t]``)
     R_t = r_t + γ·R_{t+1}        otherwise, with R_T = ``bootstrap`` = V(s_T)
+
+    Tensors (on any device) give a tensor, as the synchronous learner uses it; arrays give a
+    float64 array, as A3C's workers do.
     """
-    rewards = np.asarray(rewards, dtype=np.float64)
-    returns = np.empty_like(rewards)
-    running = np.asarray(bootstrap, dtype=np.float64).copy()
-    for t in range(len(rewards) - 1, -1, -1):
-        running = rewards[t] + gamma * np.where(truncated[t], truncated_value[t], running)
-        running = np.where(terminated[t], rewards[t], running)
-        returns[t] = running
-    return returns
+    if torch.is_tensor(rewards):
+        returns = torch.empty_like(rewards)
+        running = bootstrap.clone()
+        for t in range(len(rewards) - 1, -1, -1):
+            running = rewards[t] + gamma * torch.where(truncated[t], truncated_value[t], running)
+            running = torch.where(terminated[t], rewards[t], running)
+            returns[t] = running
+        return returns
+    as_tensor = [torch.as_tensor(np.asarray(a, dtype=np.float64 if i in (0, 3, 4) else bool))
+                 for i, a in enumerate((rewards, terminated, truncated, bootstrap, truncated_value))]
+    return n_step_returns(*as_tensor, gamma).numpy()
 
 
 def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, returns, optimal=None):
