@@ -31,8 +31,7 @@ def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: 
     """(H, W, 3) uint8 BGR preview image of the grid file at ``path``."""
     with GridFile(path) as grid:
         if cell_px is None:
-            span = int((grid.cell.max(axis=0) - grid.cell.min(axis=0)).max()) + 3
-            cell_px = max(4, min(int(np.clip(420 // span, 8, 48)), MAX_MAP_SIDE_PX // span))
+            cell_px = fitting_cell_px(grid.cell, 420)
         top = top_down_map(grid, cell_px)
         sheet = _contact_sheet(grid, rows, columns, tile)
         title = (f"{grid.env_name} ({grid.source}): {grid.num_states} states, {grid.num_views} views of "
@@ -43,6 +42,13 @@ def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: 
     canvas[40:40 + sheet.shape[0], top.shape[1] + 20:top.shape[1] + 20 + sheet.shape[1]] = sheet
     cv2.putText(canvas, title, (10, 26), cv2.FONT_HERSHEY_SIMPLEX, 0.55, TEXT, 1, cv2.LINE_AA)
     return canvas
+
+
+def fitting_cell_px(cell, side: int, smallest: int = 8, largest: int = 48) -> int:
+    """Pixels a cell for a map of cells ``cell`` about ``side`` pixels on its longer side
+    (``smallest`` to ``largest``, and never wider than :data:`MAX_MAP_SIDE_PX`)."""
+    span = int((cell.max(axis=0) - cell.min(axis=0)).max()) + 3  # the map's margin of one cell a side
+    return max(4, min(int(np.clip(side // span, smallest, largest)), MAX_MAP_SIDE_PX // span))
 
 
 def write_preview(path, out, **options):

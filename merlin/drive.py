@@ -154,12 +154,6 @@ FAILED = (40, 40, 210)  # a drive that did not reach its target, red
 INK = (30, 30, 30)
 
 
-def _cell_px(grid, side: int) -> int:
-    """Pixels a cell for a map of about ``side`` pixels on its longer side."""
-    span = int((grid.cell.max(axis=0) - grid.cell.min(axis=0)).max()) + 3
-    return int(np.clip(side // span, 6, 48))
-
-
 def _pose_marker(image, frame, pose, colour, size):
     import cv2
 
@@ -182,9 +176,9 @@ def trajectory_plot(grid, levels, side: int = 360) -> np.ndarray:
     each target."""
     import cv2
 
-    from gridnav.preview import MapFrame, top_down_map
+    from gridnav.preview import MapFrame, fitting_cell_px, top_down_map
 
-    px = _cell_px(grid, side)
+    px = fitting_cell_px(grid.cell, side, smallest=6)
     frame, base = MapFrame.of(grid, px), top_down_map(grid, px)
     panels = []
     for level in levels:

@@ -32,7 +32,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
     from gridnav.dataset import GridFile
     from gridnav.env import GridNavEnv, resolve_device
-    from gridnav.preview import MAX_MAP_SIDE_PX, top_down_map
+    from gridnav.preview import fitting_cell_px, top_down_map
 
     config, model, _ = load_run(run)
     device = resolve_device(device)
@@ -50,8 +50,7 @@ def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool
     room = torch.tensor([env_index], device=device)
     with GridFile(data) as f:
         cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
-        span = int((cell.max(0) - cell.min(0)).max()) + 3
-        px = cell_px or max(4, min(int(np.clip(480 // span, 12, 64)), MAX_MAP_SIDE_PX // span))
+        px = cell_px or fitting_cell_px(cell, 480, smallest=12, largest=64)
         image = top_down_map(f, px)
     lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
 
