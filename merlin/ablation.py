@@ -12,7 +12,10 @@ over those, the env steps and optimiser updates to convergence.
 
 Written as ``ablation.md``, ``.csv``, ``.json`` and ``curves.png`` in the report folder;
 finished runs are kept under ``runs/`` and reused, so a table can be completed over several
-invocations (``--seeds 1``, then ``--seeds 3`` trains only the new seeds).
+invocations (``--seeds 1``, then ``--seeds 3`` trains only the new seeds); each run's
+evaluations are kept in its folder too (``evaluations/``) and reused while its checkpoint is
+unchanged. ``--rows`` picks rows by key (:data:`ROW_KEYS`), e.g. the headline rows of a
+setting too large for the whole table.
 """
 
 import math
@@ -23,18 +26,20 @@ import numpy as np
 
 from .config import TrainConfig
 
-#: (label, options that differ from the base configuration) of every row, in table order.
+#: (key, label, options that differ from the base configuration) of every row, in table order;
+#: the key names the row on the command line (``--rows merlin,joint``).
 ROWS = (
-    ("MERLIN", {"model": "merlin"}),
-    ("MERLIN, no RC loss", {"model": "merlin", "room_weight": 0.0}),
-    ("MERLIN, one expert", {"model": "merlin", "experts": 1}),
-    ("MERLIN, one expert, no RC loss", {"model": "merlin", "experts": 1, "room_weight": 0.0}),
-    ("Joint Expert", {"model": "zhu2017"}),
-    ("Zhu2017 + MERLIN's LayerNorm", {"model": "zhu2017", "zhu_norm": True}),
-    ("Zhu2017, per-env heads (oracle)", {"model": "zhu2017", "zhu_heads": "per-env"}),
-    ("Zhu2017 + RC", {"model": "zhu2017", "zhu_room_classifier": True}),
-    ("Joint Expert, MERLIN's size", {"model": "zhu2017", "zhu_width": "match"}),
+    ("merlin", "MERLIN", {"model": "merlin"}),
+    ("no-rc", "MERLIN, no RC loss", {"model": "merlin", "room_weight": 0.0}),
+    ("one-expert", "MERLIN, one expert", {"model": "merlin", "experts": 1}),
+    ("one-expert-no-rc", "MERLIN, one expert, no RC loss", {"model": "merlin", "experts": 1, "room_weight": 0.0}),
+    ("joint", "Joint Expert", {"model": "zhu2017"}),
+    ("zhu-norm", "Zhu2017 + MERLIN's LayerNorm", {"model": "zhu2017", "zhu_norm": True}),
+    ("oracle", "Zhu2017, per-env heads (oracle)", {"model": "zhu2017", "zhu_heads": "per-env"}),
+    ("zhu-rc", "Zhu2017 + RC", {"model": "zhu2017", "zhu_room_classifier": True}),
+    ("joint-wide", "Joint Expert, MERLIN's size", {"model": "zhu2017", "zhu_width": "match"}),
 )
+ROW_KEYS = tuple(key for key, _, _ in ROWS)
 #: The model options a row sets; every other option is the base configuration's.
 MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier")
 
@@ -56,13 +61,16 @@ def mean_ci(values) -> dict | None:
     return {"mean": float(np.mean(values)), "ci95": half, "n": n}
 
 
-def row_configs(base: TrainConfig, n_envs: int) -> list[tuple[str, TrainConfig]]:
-    """(label, configuration) of every row: the base with the row's model options."""
+def row_configs(base: TrainConfig, n_envs: int, keys=None) -> list[tuple[str, TrainConfig]]:
+    """(label, configuration) of every row (of the rows ``keys`` name, in table order): the
+    base with the row's model options."""
     from .models import build_model, parameter_count
 
     defaults = {f.name: f.default for f in fields(TrainConfig) if f.name in MODEL_OPTIONS}
     rows = []
-    for label, changes in ROWS:
+    for key, label, changes in ROWS:
+        if keys is not None and key not in keys:
+            continue
         changes = dict(changes)
         if changes.get("zhu_width") == "match":
             target = parameter_count(build_model(replace(base, **(defaults | {"model": "merlin"})), n_envs))
@@ -87,11 +95,11 @@ def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
 
 
 def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int = 1000, runs=None,
-                 device="cpu", echo=print) -> dict:
-    """Train, evaluate (sampled and greedy) and tabulate every row (see the module docstring);
-    the run folders go under ``runs`` (default OUT/runs), which another report may share."""
-    from .evaluate import evaluate
-    from .experiment import trained
+                 device="cpu", rows=None, echo=print) -> dict:
+    """Train, evaluate (sampled and greedy) and tabulate every row, or the rows whose keys
+    ``rows`` lists (see the module docstring); the run folders go under ``runs`` (default
+    OUT/runs), which another report may share."""
+    from .experiment import evaluated, trained
     from .models import build_model, parameter_count
 
     out = Path(out)
@@ -101,14 +109,14 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
     files = [str(f) for f in files]
     base = replace(base, data=files)
     results = []
-    for label, config in row_configs(base, len(files)):
+    for label, config in row_configs(base, len(files), rows):
         for seed in range(base.seed, base.seed + seeds):
             run = runs / f"{_slug(label)}_seed{seed}"
             seeded = replace(config, seed=seed)
             summary = trained(run, seeded, label, echo, device)
-            sampled = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
-            greedy = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True,
-                              device=device)
+            sampled = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
+            greedy = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True,
+                               device=device)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
                             "parameters": parameter_count(build_model(seeded, len(files))),
                             "sampled": sampled, "greedy": greedy})

@@ -83,7 +83,8 @@ def training_options(*names):
                 option = click.option(flag, callback=lambda ctx, param, value: _targets(value),
                                       help=TRAINING_HELP[name])
             elif name in SWITCHES:
-                option = click.option(flag, is_flag=True, default=None, help=TRAINING_HELP[name])
+                option = click.option(f"{flag}/--no-{flag[2:]}", default=None,  # --no-: off over a config file
+                                      help=TRAINING_HELP[name])
             else:
                 default = _DEFAULTS[name]
                 option = click.option(flag, type=_option_type(name),
@@ -255,12 +256,30 @@ def _experiment_base(data, more_data, config_file, options):
                   "eval_every", "eval_episodes", "converge_on")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
-def experiment_ablation(more_data, data, out, config_file, runs_dir, device, seeds, episodes, **options):
+@click.option("--rows", callback=lambda ctx, param, value: _ablation_rows(value),
+              help="Only these rows, by key, comma-separated (e.g. merlin,joint,zhu-norm) [default: all]: "
+                   "merlin, no-rc, one-expert, one-expert-no-rc, joint, zhu-norm, oracle, zhu-rc, joint-wide.")
+def experiment_ablation(more_data, data, out, config_file, runs_dir, device, seeds, episodes, rows, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from .ablation import run_ablation
 
     files, base = _experiment_base(data, more_data, config_file, options)
-    run_ablation(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, device=device, echo=click.echo)
+    run_ablation(files, out, base, seeds=seeds, episodes=episodes, runs=runs_dir, device=device, rows=rows,
+                 echo=click.echo)
+
+
+def _ablation_rows(value):
+    """The row keys of ``--rows`` (None: every row); an unknown key is a bad option."""
+    from .ablation import ROW_KEYS
+
+    if value is None:
+        return None
+    keys = [key.strip() for key in value.split(",") if key.strip()]
+    unknown = [key for key in keys if key not in ROW_KEYS]
+    if unknown or not keys:
+        raise click.BadParameter(f"{', '.join(unknown) or 'no row'}: not a row of the ablation; the rows are "
+                                 f"{', '.join(ROW_KEYS)}", param_hint="--rows")
+    return keys
 
 
 @experiment.command("noise")

@@ -41,7 +41,7 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
               echo=print) -> dict:
     """Train, evaluate and tabulate every model (see the module docstring); the run folders
     go under ``runs`` (default OUT/runs), which another report may share."""
-    from .evaluate import evaluate, random_walk
+    from .evaluate import random_walk
 
     out = Path(out)
     runs = Path(runs) if runs is not None else out / "runs"
@@ -56,7 +56,7 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
             run = runs / f"{label.replace(' ', '_').lower()}_seed{seed}"
             config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
             summary = trained(run, config, label, echo, device)
-            report = evaluate(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
+            report = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
             results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
     for seed in range(base.seed, base.seed + seeds):  # the reference: the same starts and targets, uniform actions
         report = random_walk(files, episodes=episodes, seed=seed, max_steps=base.max_steps, targets=base.targets)
@@ -86,6 +86,39 @@ def trained(run: Path, config: TrainConfig, label: str, echo=print, device="cpu"
         shutil.rmtree(run)
     echo(f"training {label}, seed {config.seed}: {config.steps} steps on {len(config.data)} environment(s)")
     return train(config, run, progress=False, echo=echo, device=device)
+
+
+def evaluated(run: Path, files, **options) -> dict:
+    """:func:`merlin.evaluate.evaluate` of ``run`` on ``files``, kept in ``RUN/evaluations/``
+    and reused while the checkpoint, the files and the options are the same (an evaluation
+    depends on them alone: its seed fixes every draw)."""
+    import hashlib
+
+    from gridnav.outputs import atomic_output
+
+    from .checkpoint import CHECKPOINT
+    from .evaluate import evaluate
+
+    def identity(source: str):
+        if source.lower().startswith(("http://", "https://")):
+            return source
+        stat = Path(source).stat()
+        return [str(Path(source).resolve()), stat.st_size, stat.st_mtime_ns]
+
+    with open(run / CHECKPOINT, "rb") as handle:
+        weights = hashlib.file_digest(handle, "sha256").hexdigest()
+    key = json.dumps({"checkpoint": weights, "files": [identity(str(f)) for f in files],
+                      **{k: str(v) if k == "device" else v for k, v in sorted(options.items())}}, sort_keys=True)
+    path = run / "evaluations" / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.json"
+    try:
+        return json.loads(path.read_text())["report"]
+    except (OSError, ValueError, KeyError):
+        pass
+    report = evaluate(run, files, **options)
+    path.parent.mkdir(exist_ok=True)
+    with atomic_output(path) as tmp:
+        tmp.write_text(json.dumps({"key": json.loads(key), "report": report}, indent=1))
+    return report
 
 
 def run_state(run: Path, config: TrainConfig) -> str:

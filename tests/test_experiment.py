@@ -132,6 +132,22 @@ def test_experiment_noise(tmp_path):
         assert f["observations/rgb"].shape[2:4] == (48, 48)
 
 
+def test_experiment_ablation_rows_are_named_by_key(tmp_path):
+    from merlin.ablation import ROW_KEYS, ROWS
+
+    files = []
+    for name in ("a", "b"):
+        write_grid(tmp_path / f"{name}.h5", make_grid(np.ones((2, 2), bool), views=1, size=40, seed=0, name=name))
+        files.append(str(tmp_path / f"{name}.h5"))
+    result = CliRunner().invoke(main, ["experiment", "ablation", "--data", *files, "--out", str(tmp_path / "out"),
+                                       "--rows", "merlin,joint-expert"])
+    assert result.exit_code == 2 and "joint-expert: not a row of the ablation" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "out").exists()
+    assert len(set(ROW_KEYS)) == len(ROWS)
+    help_text = " ".join(CliRunner().invoke(main, ["experiment", "ablation", "--help"]).output.split())
+    assert all(key in help_text for key in ROW_KEYS)  # the help lists every row
+
+
 def test_mean_ci_is_students_t_interval():
     from merlin.ablation import mean_ci
 
@@ -155,7 +171,7 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     from merlin.models import build_model, parameter_count
 
     configs = dict(ablation.row_configs(TrainConfig(data=files, image_size=40, steps=300, lr_schedule="constant"), 2))
-    assert list(configs) == [label for label, _ in ablation.ROWS]
+    assert list(configs) == [label for _, label, _ in ablation.ROWS]
     assert {(c.steps, c.lr_schedule, c.image_size) for c in configs.values()} == {(300, "constant", 40)}
     assert configs["MERLIN, one expert, no RC loss"].experts == 1 and configs["MERLIN, no RC loss"].room_weight == 0
     assert configs["Joint Expert"].zhu_heads == "shared" and configs["Zhu2017 + RC"].zhu_room_classifier
@@ -163,11 +179,15 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert abs(size["Joint Expert, MERLIN's size"] - size["MERLIN"]) < 0.01 * size["MERLIN"]
     assert size["Joint Expert"] < 0.6 * size["MERLIN"]  # two rooms: two experts
     # the command, on two of the rows (all nine take too long for the test suite)
-    monkeypatch.setattr(ablation, "ROWS", (ablation.ROWS[4], ablation.ROWS[7]))
+    import merlin.evaluate
+
+    evaluations = []
+    evaluate = merlin.evaluate.evaluate
+    monkeypatch.setattr(merlin.evaluate, "evaluate", lambda *a, **k: evaluations.append(k) or evaluate(*a, **k))
     out = tmp_path / "ablation"
-    args = ["experiment", "ablation", "--data", *files, "--out", str(out), "--steps", "200", "--seeds", "2",
-            "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config", str(tmp_path / "c.json"),
-            "--stop-at-convergence"]
+    args = ["experiment", "ablation", "--data", *files, "--out", str(out), "--rows", "zhu-rc,joint", "--steps", "200",
+            "--seeds", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config",
+            str(tmp_path / "c.json"), "--stop-at-convergence"]
     (tmp_path / "c.json").write_text(json.dumps({"workers": 1, "envs_per_worker": 2, "lr_schedule": "constant"}))
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
@@ -184,6 +204,9 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert result.exit_code == 0, result.output
     assert result.output.count("training ") == 2 and "seed 2" in result.output
     assert json.loads((out / "ablation.json").read_text())["rows"][0]["seeds"] == 3
+    # the finished runs' evaluations were kept in their folders and reused: only the new runs' ran
+    assert len(evaluations) == 2 * 4 + 2 * 2
+    assert len(list((out / "runs" / "joint_expert_seed0" / "evaluations").glob("*.json"))) == 2
     # a table sharing the ablation's runs: its Joint Expert is the ablation's, only the rest train
     table_args = ["experiment", "table", "--data", *files, "--out", str(tmp_path / "table"), "--runs",
                   str(out / "runs"), *args[args.index("--steps"):args.index("--seeds")], "--seeds", "1",

@@ -142,6 +142,13 @@ def test_resume_continues_steps_and_optimiser_state(tmp_path, corridor):
     assert sum(second["history"]["episodes"]) > sum(first["history"]["episodes"])
 
 
+def test_switches_turn_off_over_a_config_file():
+    """A switch a config file or a resumed run turns on (stop_at_convergence) can be turned off."""
+    command = main.get_command(None, "train")
+    for args, value in (([], None), (["--stop-at-convergence"], True), (["--no-stop-at-convergence"], False)):
+        assert command.make_context("train", ["--out", "run", *args]).params["stop_at_convergence"] is value
+
+
 def test_bad_input(tmp_path, corridor):
     with pytest.raises(GridnavError, match="no training data"):
         train(TrainConfig(data=[]), tmp_path / "a", progress=False)
