@@ -757,13 +757,14 @@ def _frozen_evaluation(run: Path, model, config, environments, step, updates, se
     the step."""
     from .evaluate import evaluate_policy
 
-    snapshot = build_model(config, len(environments))
-    snapshot.load_state_dict(model.state_dict())
-    snapshot.eval()
     threads = torch.get_num_threads()
-    report = evaluate_policy(snapshot, config.data, environments=environments, image_size=config.image_size,
-                             max_steps=config.max_steps, episodes=max(config.eval_episodes, len(environments)),
-                             seed=(config.seed * 1_000_003 + step) % 2**31)
+    with torch.random.fork_rng(devices=[]):  # neither the snapshot's initialisation nor the evaluation's
+        snapshot = build_model(config, len(environments))  # seed may move a learner in this process (A2C)
+        snapshot.load_state_dict(model.state_dict())
+        snapshot.eval()
+        report = evaluate_policy(snapshot, config.data, environments=environments, image_size=config.image_size,
+                                 max_steps=config.max_steps, episodes=max(config.eval_episodes, len(environments)),
+                                 seed=(config.seed * 1_000_003 + step) % 2**31)
     torch.set_num_threads(threads)
     report["step"] = int(step)
     path = run / EVALUATIONS

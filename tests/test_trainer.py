@@ -470,6 +470,24 @@ def test_frozen_evaluations_during_training_and_convergence_judged_on_them(tmp_p
     assert summary["last_evaluation"]["step"] == converged["step"] and summary["steps"] < 60000
 
 
+def test_a_frozen_evaluation_leaves_the_learners_random_stream_alone(tmp_path, corridor):
+    """The synchronous learner samples its actions in the process that evaluates: an evaluation's
+    own seed must not reseed it (each evaluation would restart the learner's draws)."""
+    from gridnav.env import load_environments
+    from merlin.models import build_model
+    from merlin.trainer import _frozen_evaluation
+
+    config = small([corridor], targets=[[13]], eval_episodes=4)
+    environments = load_environments(config.data, image_size=config.image_size, targets=config.targets)
+    model = build_model(config, 1)
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    report = _frozen_evaluation(tmp_path, model, config, environments, 100, 2, 1.0, None, None)
+    assert report["step"] == 100 and (tmp_path / "evaluations.csv").is_file()
+    assert torch.equal(torch.rand(3), expected)
+
+
 def test_a_runs_relative_data_paths_are_found_from_another_folder(tmp_path, monkeypatch):
     from merlin.evaluate import locate_data
 
