@@ -27,6 +27,8 @@ import numpy as np
 from .config import TrainConfig
 
 RANDOM = "Random walk"
+#: Options that do not make a run another run: a finished or stopped run is reused whatever they are.
+IDENTITY_FREE = ("steps", "log_every")
 
 
 def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
@@ -133,9 +135,10 @@ def run_state(run: Path, config: TrainConfig) -> str:
         saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
     except (OSError, ValueError, GridnavError):
         return "other"
-    # an option added since the run was made takes the value it had before it existed
-    same = {k: v for k, v in saved.to_dict().items() if k != "steps"} == \
-        {k: v for k, v in config.to_dict().items() if k != "steps"}
+    # an option added since the run was made takes the value it had before it existed; the budget
+    # and how often metrics and checkpoints are written do not change what a run learns
+    same = {k: v for k, v in saved.to_dict().items() if k not in IDENTITY_FREE} == \
+        {k: v for k, v in config.to_dict().items() if k not in IDENTITY_FREE}
     if not same:
         return "other"
     try:

@@ -234,6 +234,7 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     run = tmp_path / "run"
     first = trained(run, config, "MERLIN", echo=lambda *_: None)
     assert first["steps"] >= 400 and first["training_seconds"] > 0 and run_state(run, config) == "finished"
+    assert run_state(run, replace(config, log_every=100)) == "finished"  # how often it logs: the same run
     longer = replace(config, steps=900)
     assert run_state(run, longer) == "stopped"
     said = []
