@@ -288,6 +288,9 @@ def _ablation_rows(value):
               help="A MERLIN run trained on these scenes, in this order.")
 @click.option("--joint", "joint_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="A Joint Expert (zhu2017) run trained on these scenes, in this order.")
+@click.option("--run", "more_runs", multiple=True, metavar="LABEL=RUN",
+              help="Another run trained on these scenes, in this order, under its label (repeatable), "
+                   "e.g. --run 'Zhu2017 + LayerNorm=runs/zhu_norm'.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
 @click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True,
               help="Noise ratios ρ (fractions of the grid step), comma-separated.")
@@ -297,13 +300,24 @@ def _ablation_rows(value):
 @click.option("--size", default=64, show_default=True, type=click.IntRange(8, 1024), help="Render size (square).")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Rendering processes.")
 @click.option("--seed", default=0, show_default=True, type=SEED)
-def experiment_noise(scenes, merlin_run, joint_run, out, ratios, samples, episodes, max_steps, size, workers, seed):
+def experiment_noise(scenes, merlin_run, joint_run, more_runs, out, ratios, samples, episodes, max_steps, size,
+                     workers, seed):
     """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4)."""
     from .experiment import run_noise
 
     runs = {label: run for label, run in (("MERLIN", merlin_run), ("Joint Expert", joint_run)) if run}
+    for item in more_runs:
+        label, _, folder = item.partition("=")
+        if not label.strip() or not folder:
+            raise click.BadParameter(f"expected LABEL=RUN, got {item!r}", param_hint="--run")
+        if label.strip() in runs:
+            raise click.BadParameter(f"{label.strip()!r} names two runs; give each its own label", param_hint="--run")
+        if not Path(folder).is_dir():
+            raise click.BadParameter(f"{folder}: no such run folder", param_hint="--run")
+        runs[label.strip()] = Path(folder)
     if not runs:
-        raise click.UsageError("pass --merlin RUN and/or --joint RUN (runs trained on the scenes, in order)")
+        raise click.UsageError("pass --merlin RUN, --joint RUN and/or --run LABEL=RUN (runs trained on the scenes, "
+                               "in order)")
     try:
         levels = [float(v) for v in ratios.split(",")]
     except ValueError:

@@ -298,14 +298,13 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
     At each ratio ρ every scene is rendered with ``samples`` views per state whose x, y
     offsets are uniform in ±ρ·α (view 0 stays nominal; the environment draws a random view
     each step), and each run in ``runs`` (label -> run folder, trained on the scenes in the
-    same order) is evaluated on the renders. Renders are cached under ``REPORT/renders/``.
+    same order) is evaluated on the renders. Renders are cached under ``REPORT/renders/``, each
+    evaluation in its run folder (:func:`evaluated`).
     Writes ``noise.csv``, ``noise.json`` and ``noise.png``.
     """
     from gridnav.bundled import rendered
     from gridnav.outputs import atomic_output
     from gridnav.render_scene import RenderConfig
-
-    from .evaluate import evaluate
 
     out = Path(out)
     renders = out / "renders"
@@ -320,7 +319,7 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
                      progress=False, echo=echo)
             files.append(str(path))
         for label, run in runs.items():
-            report = evaluate(run, files, episodes=episodes, seed=seed, max_steps=max_steps)
+            report = evaluated(Path(run), files, episodes=episodes, seed=seed, max_steps=max_steps)
             rows.append({"ratio": ratio, "model": label, "success_pct": report["overall"]["success_pct"],
                          "episode_length": report["overall"]["episode_length"], "spl": report["overall"]["spl"],
                          "episodes": report["overall"]["episodes"], "max_steps": report["max_steps"]})

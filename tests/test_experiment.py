@@ -121,9 +121,16 @@ def test_experiment_noise(tmp_path):
     # (ratio 1 puts some noisy cameras inside this tiny scene's walls: all-black views, which the reuse check's
     # validation takes for unwritten chunks and renders again)
     again = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
-                                      "--out", str(out), "--ratios", "0", "--samples", "3", "--episodes", "6",
-                                      "--size", "40", "--workers", "1"])
+                                      "--run", f"Zhu2017, again={runs['zhu2017']}", "--out", str(out), "--ratios",
+                                      "0", "--samples", "3", "--episodes", "6", "--size", "40", "--workers", "1"])
     assert again.exit_code == 0 and "a_uniform0_k3.h5: up to date" in again.output, again.output
+    rows_again = json.loads((out / "noise.json").read_text())["rows"]
+    assert [r["model"] for r in rows_again] == ["MERLIN", "Zhu2017, again"]
+    assert rows_again[1]["success_pct"] == rows[1]["success_pct"]  # the same run, renders and seed: the same figure
+    for bad in ("no-label", f"MERLIN={runs['zhu2017']}", "label=/no/such/run"):
+        refused = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
+                                            "--run", bad, "--out", str(out)])
+        assert refused.exit_code == 2 and "--run" in refused.output and "Traceback" not in refused.output, bad
     larger = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
                                        "--out", str(out), "--ratios", "0", "--samples", "3", "--episodes", "6",
                                        "--size", "48", "--workers", "1"])
