@@ -44,7 +44,9 @@ TRAINING_HELP = {
     "targets": 'Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any) '
                "[default: a random target every episode, the paper's task].",
     "stop_at_convergence": "End (each run) when every environment has converged.",
-    "log_every": "Steps between metrics rows and checkpoints.",
+    "log_every": "Env steps between metrics rows.",
+    "checkpoint_every": "Env steps between checkpoints (written at a metrics row, and at the end; what a kill "
+                        "loses at most).",
     "eval_every": "Steps between frozen evaluations of the weights (RUN/evaluations.csv); 0: none.",
     "eval_episodes": "Episodes of each frozen evaluation, split over the environments.",
     "converge_on": "What convergence is judged on: the training episodes' rolling success, or the frozen "
@@ -138,7 +140,7 @@ def _cache(ctx, param, value):
                   "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
                   "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every",
-                  "eval_every", "eval_episodes", "converge_on")
+                  "checkpoint_every", "eval_every", "eval_episodes", "converge_on")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache,
               help=CACHE_HELP)
@@ -226,7 +228,7 @@ def _experiment_inputs(command):
 @click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
 @training_options("algo", "steps", "seed", "workers", "envs_per_worker", "image_size", "max_steps", "t_max", "lr",
                   "lr_schedule", "optimizer", "targets", "stop_at_convergence", "eval_every", "eval_episodes",
-                  "converge_on", "log_every")
+                  "converge_on", "log_every", "checkpoint_every")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per model and seed, split over the environments.")
 def experiment_table(more_data, data, out, config_file, runs_dir, device, seeds, episodes, **options):
@@ -253,7 +255,7 @@ def _experiment_base(data, more_data, config_file, options):
 @_experiment_inputs
 @click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
 @training_options("algo", "steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence",
-                  "eval_every", "eval_episodes", "converge_on", "log_every")
+                  "eval_every", "eval_episodes", "converge_on", "log_every", "checkpoint_every")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
 @click.option("--rows", callback=lambda ctx, param, value: _ablation_rows(value),

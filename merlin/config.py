@@ -34,6 +34,7 @@ LIMITS = {
     "room_weight": (float, 0.0, 1e3, False), "p_stp": (float, 0.0, 1e6, False), "p_cr": (float, 0.0, 1e6, False),
     "r_ter": (float, 0.0, 1e6, False), "p_ter": (float, 0.0, 1e6, False), "window": (int, 1, 10**6, False),
     "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
+    "checkpoint_every": (int, 1, 10**12, False),
     "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
     "zhu_width": (int, 1, 8192, False), "eval_every": (int, 0, 10**12, False),
     "eval_episodes": (int, 1, 10**6, False),
@@ -88,7 +89,8 @@ class TrainConfig:
     eval_every: int = 0                # env steps between frozen evaluations of the weights; 0: none
     eval_episodes: int = 200           # episodes of each frozen evaluation, split over the environments
     converge_on: str = "training"      # training: the training episodes' rolling success | evaluation: the frozen
-    log_every: int = 2000              # steps between metrics rows and checkpoints
+    log_every: int = 2000              # env steps between metrics rows
+    checkpoint_every: int = 50000      # env steps between checkpoints, written at metrics rows (and at the end)
 
     def __post_init__(self):
         for name, (kind, low, high, open_low) in LIMITS.items():

@@ -28,7 +28,7 @@ from .config import TrainConfig
 
 RANDOM = "Random walk"
 #: Options that do not make a run another run: a finished or stopped run is reused whatever they are.
-IDENTITY_FREE = ("steps", "log_every")
+IDENTITY_FREE = ("steps", "log_every", "checkpoint_every")
 
 
 def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:

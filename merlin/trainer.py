@@ -671,7 +671,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     board = _tensorboard(run)
     bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)
-    started, last_log, last_step = time.perf_counter(), start_step, start_step
+    started, last_log, last_step, last_checkpoint = time.perf_counter(), start_step, start_step, start_step
     last_evaluation, evaluation = start_step, None
     first_seen = None  # (time, step) of the first report: the rate after start-up is measured from there
     engine.start()
@@ -697,7 +697,9 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                 rate = (step - last_step) / max(1e-9, time.perf_counter() - started)
                 _log(writer, board, tracker.rows(step, rate, done), echo if bar.disable else None)
                 metrics.flush()
-                _save_checkpoint(run, model, optimizer, config, step, tracker, done, so_far())
+                if step - last_checkpoint >= config.checkpoint_every:
+                    _save_checkpoint(run, model, optimizer, config, step, tracker, done, so_far())
+                    last_checkpoint = step
                 last_log = step
             if config.eval_every and step - last_evaluation >= config.eval_every:
                 evaluation = _frozen_evaluation(run, model, config, environments, step, done, so_far(), board,

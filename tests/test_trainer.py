@@ -357,10 +357,21 @@ def test_the_loss_mean_is_the_sum_over_the_batch_size():
 
 
 @pytest.mark.slow
-def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor):
+def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor, monkeypatch):
+    import merlin.trainer
+
+    saved = []
+    save = merlin.trainer._save_checkpoint
+    monkeypatch.setattr(merlin.trainer, "_save_checkpoint", lambda run, model, optimizer, config, step, *rest:
+                        saved.append(step) or save(run, model, optimizer, config, step, *rest))
     run = tmp_path / "run"
-    config = small([corridor], steps=1200, model="zhu2017", workers=2, envs_per_worker=4, t_max=5, log_every=400)
+    config = small([corridor], steps=1200, model="zhu2017", workers=2, envs_per_worker=4, t_max=5, log_every=200,
+                   checkpoint_every=500)
     summary = train(config, run, progress=False, echo=lambda *_: None)
+    # a checkpoint at the first metrics row 500 steps after the last (not at every row), and at the end
+    rows = [int(r.split(",")[0]) for r in (run / "metrics.csv").read_text().splitlines()[1:]]
+    assert len(saved) >= 2 and saved[-1] == summary["steps"] and len(rows) > len(saved)
+    assert all(b - a >= 500 for a, b in itertools.pairwise([0, *saved[:-1]])) and set(saved[:-1]) <= set(rows)
     # every update learns from one rollout of envs_per_worker x t_max steps
     assert summary["updates"] == summary["steps"] // (4 * 5)
     rows = (run / "metrics.csv").read_text().splitlines()

@@ -251,7 +251,7 @@ def run_signal_case(folder: Path, command: str, signum: int) -> list[str]:
                 "128x128", "--samples", "12", "--no-progress"]
     else:
         argv = ["train", "--data", grid(folder, size=36), "--out", folder / "run", "--steps", "100000",
-                "--image-size", "36", "--log-every", "200", "--no-progress"]
+                "--image-size", "36", "--log-every", "200", "--checkpoint-every", "200", "--no-progress"]
     before = snapshot(folder)
     process = subprocess.Popen([sys.executable, "-m", "gridnav", *map(str, argv)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True, env=env, cwd=folder)
