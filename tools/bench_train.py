@@ -33,16 +33,24 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 
 
-def matmul_rate(size: int = 2048, seconds: float = 3.0) -> float:
-    """FLOP/s of a large float32 matmul on all cores (the machine's practical peak)."""
+def matmul_rate(size: int = 2048, seconds: float = 3.0, device: str = "cpu") -> float:
+    """FLOP/s of a large float32 matmul on all cores, or on the GPU (the device's practical peak)."""
     import torch
 
-    a, b = torch.randn(size, size), torch.randn(size, size)
+    def sync():
+        if device.startswith("cuda"):
+            torch.cuda.synchronize(device)
+
+    if device.startswith("cuda"):
+        size *= 4  # a GPU needs a larger product to be busy
+    a, b = torch.randn(size, size, device=device), torch.randn(size, size, device=device)
     a @ b
+    sync()
     count, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
         a @ b
         count += 1
+    sync()
     return 2 * size**3 * count / (time.perf_counter() - start)
 
 
@@ -114,17 +122,17 @@ def main():
         rendered(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64, height=64,
                               samples=5, workers=2), progress=False)
         files.append(str(path))
-    peak = matmul_rate()
-    print(f"training on {', '.join(SCENES)} (64x64 renders, 5 views per state), {args.steps} steps each; "
-          f"large matmul here: {peak / 1e9:.0f} GFLOP/s")
-    print(f"  {'configuration':<58} {'env steps/s':>11} {'updates/s':>9} {'MFLOP/step':>10} {'bound':>7} {'share':>6}")
     import torch
 
     from gridnav.env import resolve_device
 
     device = str(resolve_device(args.device))
+    peak = matmul_rate(device=device)
+    print(f"training on {', '.join(SCENES)} (64x64 renders, 5 views per state), {args.steps} steps each; "
+          f"large matmul here: {peak / 1e9:.0f} GFLOP/s on {device}")
     if device.startswith("cuda"):
-        print(f"device: {torch.cuda.get_device_name(device)}")
+        print(f"device: {torch.cuda.get_device_name(device)}; a 1,000,000-step run takes 1e6 / (env steps/s) s")
+    print(f"  {'configuration':<58} {'env steps/s':>11} {'updates/s':>9} {'MFLOP/step':>10} {'bound':>7} {'share':>6}")
     for label, config in configurations(args.set, files, "cpu" if device == "cpu" else "cuda"):
         config = replace(config, steps=args.steps, log_every=10**9)
         flops = flops_per_step(config, len(files))
