@@ -155,6 +155,29 @@ def test_experiment_ablation_rows_are_named_by_key(tmp_path):
     assert all(key in help_text for key in ROW_KEYS)  # the help lists every row
 
 
+def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_the_same(tmp_path, monkeypatch):
+    import os
+
+    import merlin.evaluate
+    from merlin.experiment import evaluated
+
+    calls = []
+    monkeypatch.setattr(merlin.evaluate, "evaluate", lambda run, files, **k: calls.append(k) or {"n": len(calls)})
+    run, data = tmp_path / "run", tmp_path / "a.h5"
+    run.mkdir()
+    (run / "checkpoint.pt").write_bytes(b"weights 1")
+    data.write_bytes(b"grid")
+    first = evaluated(run, [str(data)], episodes=10, seed=0, device="cpu")
+    assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == first == {"n": 1} and len(calls) == 1
+    assert evaluated(run, [str(data)], episodes=10, seed=0, greedy=True, device="cpu") == {"n": 2}  # other options
+    (run / "checkpoint.pt").write_bytes(b"weights 2")  # trained further
+    assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 3}
+    os.utime(data, ns=(1, 1))  # the data file changed
+    assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 4}
+    assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 4} and len(calls) == 4
+    assert len(list((run / "evaluations").glob("*.json"))) == 4 and not list(run.rglob("*partial*"))
+
+
 def test_mean_ci_is_students_t_interval():
     from merlin.ablation import mean_ci
 
