@@ -73,8 +73,12 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
 def trained(run: Path, config: TrainConfig, label: str, echo=print, device="cpu") -> dict:
     """The summary of ``run`` trained with ``config``: a finished run with the same options is
     reused; a run with the same options stopped before its end (a kill, the end of a session)
-    is resumed from its checkpoint; anything else in the folder is replaced by a fresh training."""
+    is resumed from its checkpoint; a run of the same options without a usable checkpoint (killed
+    before its first) is trained afresh. A folder holding a run of other options, or files that
+    are not a run, is never replaced: that would throw away its training."""
     import shutil
+
+    from gridnav.errors import GridnavError
 
     from .trainer import train
 
@@ -85,6 +89,10 @@ def trained(run: Path, config: TrainConfig, label: str, echo=print, device="cpu"
         echo(f"resuming {label}, seed {config.seed} from its checkpoint: {config.steps} steps")
         return train(config, run, resume=True, progress=False, echo=echo, device=device)
     if run.exists():
+        problem = _other_run(run, config)
+        if problem:
+            raise GridnavError(f"{run}: {problem}; replacing it would throw its training away: give this report "
+                               f"another --runs folder, or remove {run} to train it again with these options")
         shutil.rmtree(run)
     echo(f"training {label}, seed {config.seed}: {config.steps} steps on {len(config.data)} environment(s)")
     return train(config, run, progress=False, echo=echo, device=device)
@@ -121,6 +129,23 @@ def evaluated(run: Path, files, **options) -> dict:
     with atomic_output(path) as tmp:
         tmp.write_text(json.dumps({"key": json.loads(key), "report": report}, indent=1))
     return report
+
+
+def _other_run(run: Path, config: TrainConfig) -> str | None:
+    """Why the folder ``run`` is not this configuration's run to replace, or None (empty, or a
+    run of the same options whose checkpoint is missing or unusable)."""
+    from gridnav.errors import GridnavError
+
+    from .config import saved_config
+
+    if not any(run.iterdir()):
+        return None
+    try:
+        saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
+    except (OSError, ValueError, GridnavError):
+        return "holds files that are not a gridnav run (no readable config.json)"
+    differ = [k for k, v in saved.to_dict().items() if k not in IDENTITY_FREE and v != getattr(config, k)]
+    return f"holds a run with other options ({', '.join(differ)})" if differ else None
 
 
 def run_state(run: Path, config: TrainConfig) -> str:

@@ -178,6 +178,22 @@ def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_
     assert len(list((run / "evaluations").glob("*.json"))) == 4 and not list(run.rglob("*partial*"))
 
 
+def test_only_an_empty_folder_or_a_run_without_a_checkpoint_is_replaced(tmp_path):
+    from merlin.config import TrainConfig
+    from merlin.experiment import _other_run
+
+    config = TrainConfig(data=["a.h5"], steps=400)
+    run = tmp_path / "run"
+    run.mkdir()
+    assert _other_run(run, config) is None  # empty
+    (run / "config.json").write_text(json.dumps(config.to_dict()))
+    assert _other_run(run, config) is None  # the same options, killed before its first checkpoint
+    assert _other_run(run, TrainConfig(data=["a.h5"], steps=900, log_every=10)) is None  # budget and logging
+    assert _other_run(run, TrainConfig(data=["a.h5"], seed=3)) == "holds a run with other options (seed)"
+    (run / "config.json").write_text("{not json")
+    assert "not a gridnav run" in _other_run(run, config)
+
+
 def test_mean_ci_is_students_t_interval():
     from merlin.ablation import mean_ci
 
@@ -273,7 +289,12 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     assert second["resumed_from_step"] == first["steps"] and second["steps"] >= 900
     assert second["training_seconds"] > first["training_seconds"]  # both parts together
     assert second["updates"] > first["updates"]
-    assert run_state(run, replace(longer, lr=1e-3)) == "other"  # other options: trained afresh
+    assert run_state(run, replace(longer, lr=1e-3)) == "other"  # other options: another run
+    from gridnav.errors import GridnavError
+
+    with pytest.raises(GridnavError, match=r"a run with other options \(lr\).*another --runs folder"):
+        trained(run, replace(longer, lr=1e-3), "MERLIN", echo=lambda *_: None)
+    assert run_state(run, longer) == "finished"  # never replaced: its training is kept
     # stopping at convergence: a converged run is done even though its budget was larger
     summary = json.loads((run / "summary.json").read_text())
     (run / "summary.json").write_text(json.dumps(summary | {"converged": {"step": 500, "episodes": 9}}))
