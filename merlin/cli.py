@@ -45,6 +45,9 @@ TRAINING_HELP = {
                "[default: a random target every episode, the paper's task].",
     "stop_at_convergence": "End (each run) when every environment has converged.",
     "log_every": "Env steps between metrics rows.",
+    "finish_steps": "After convergence, train this many env steps more at the learning rate times "
+                    "--finish-lr-factor (a finishing phase; with --stop-at-convergence the run stops after it).",
+    "finish_lr_factor": "The learning rate's factor in the finishing phase (--finish-steps).",
     "checkpoint_every": "Env steps between checkpoints (written at a metrics row, and at the end; what a kill "
                         "loses at most).",
     "eval_every": "Steps between frozen evaluations of the weights (RUN/evaluations.csv); 0: none.",
@@ -140,7 +143,8 @@ def _cache(ctx, param, value):
                   "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
                   "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every",
-                  "checkpoint_every", "eval_every", "eval_episodes", "converge_on")
+                  "checkpoint_every", "eval_every", "eval_episodes", "converge_on", "finish_steps",
+                  "finish_lr_factor")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache,
               help=CACHE_HELP)

@@ -34,7 +34,8 @@ LIMITS = {
     "room_weight": (float, 0.0, 1e3, False), "p_stp": (float, 0.0, 1e6, False), "p_cr": (float, 0.0, 1e6, False),
     "r_ter": (float, 0.0, 1e6, False), "p_ter": (float, 0.0, 1e6, False), "window": (int, 1, 10**6, False),
     "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
-    "checkpoint_every": (int, 1, 10**12, False),
+    "checkpoint_every": (int, 1, 10**12, False), "finish_steps": (int, 0, 10**12, False),
+    "finish_lr_factor": (float, 0.0, 1.0, True),
     "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
     "zhu_width": (int, 1, 8192, False), "eval_every": (int, 0, 10**12, False),
     "eval_episodes": (int, 1, 10**6, False),
@@ -91,6 +92,8 @@ class TrainConfig:
     converge_on: str = "training"      # training: the training episodes' rolling success | evaluation: the frozen
     log_every: int = 2000              # env steps between metrics rows
     checkpoint_every: int = 50000      # env steps between checkpoints, written at metrics rows (and at the end)
+    finish_steps: int = 0              # after convergence, this many env steps more at lr x finish_lr_factor
+    finish_lr_factor: float = 0.1      # (0: none); with stop_at_convergence the run stops after them
 
     def __post_init__(self):
         for name, (kind, low, high, open_low) in LIMITS.items():

@@ -90,6 +90,7 @@ class Synchronous:
                                  max_steps=config.max_steps, rewards=config.rewards(), device=device)
         self.step, self.updates = int(start_step), int(start_updates)
         self._stopped = False
+        self.lr_scale = 1.0  # the finishing phase's factor (finish_steps), rank 0's on every rank
         if self.size > 1:  # every rank starts from rank 0's weights; each samples its own actions
             import torch.distributed as dist
 
@@ -116,6 +117,9 @@ class Synchronous:
 
     def stop(self):
         self._stopped = True
+
+    def scale_lr(self, factor: float):
+        self.lr_scale = float(factor)
 
     def close(self):
         self.vec.close()
@@ -177,7 +181,7 @@ class Synchronous:
             if self.size > 1:
                 all_reduce_gradients(model, config.loss_reduction, self.size)
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            lr = learning_rate(config, self.step)
+            lr = learning_rate(config, self.step) * self.lr_scale
             for group in optimizer.param_groups:
                 group["lr"] = lr
             optimizer.step()
@@ -203,11 +207,14 @@ class Synchronous:
         yield "done", 0, None
 
     def _stop_now(self) -> bool:
-        """Whether to stop: this process was told to, or (with several ranks) rank 0 was."""
+        """Whether to stop: this process was told to, or (with several ranks) rank 0 was; with
+        several ranks, every rank also takes the smallest learning-rate factor (rank 0's)."""
         if self.size == 1:
             return self._stopped
         import torch.distributed as dist
 
-        flag = torch.tensor([int(self._stopped)], device=self.device if self.device.type == "cuda" else "cpu")
+        flag = torch.tensor([float(self._stopped), -self.lr_scale], dtype=torch.float64,
+                            device=self.device if self.device.type == "cuda" else "cpu")
         dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-        return bool(flag.item())
+        self.lr_scale = -float(flag[1])
+        return bool(flag[0] > 0)

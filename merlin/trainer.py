@@ -267,12 +267,13 @@ def collect(model, episodes: Episodes, rollout: Rollout, environments, with_opti
     return finished
 
 
-def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop, queue, parent=None):
+def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop, queue, parent=None, lr_scale=None):
     """One A3C worker: acts and learns on the shared ``model`` (hogwild: its gradients are
     this process's own, the weights and the optimiser statistics are shared). It steps
     ``envs_per_worker`` episodes in lockstep and learns from all their n-step rollouts at once.
     ``parent``: the main process's pid, given by it: a worker that is still starting when the
-    main process is killed outright would otherwise take its new parent (init) for it."""
+    main process is killed outright would otherwise take its new parent (init) for it.
+    ``lr_scale``: a shared factor on the learning rate, set by the main process (finish_steps)."""
     from gridnav.env import Environment, GridNavEnv
 
     torch.set_num_threads(1)
@@ -299,7 +300,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
             optimizer.zero_grad(set_to_none=False)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            lr = learning_rate(config, step)
+            lr = learning_rate(config, step) * (1.0 if lr_scale is None else lr_scale.get_obj().value)
             for group in optimizer.param_groups:
                 group["lr"] = lr
             optimizer.step()
@@ -561,11 +562,13 @@ class _Workers:
         self.config = config
         self.counter = context.Value("q", start_step)
         self.done_updates = context.Value("q", start_updates)  # optimiser steps, all workers together
+        self.lr_scale = context.Value("d", 1.0)  # the finishing phase's factor on the learning rate
         self._stop = context.Event()
         self.queue = context.Queue()
         self.processes = [context.Process(target=_worker, daemon=True,
                                           args=(rank, config.to_dict(), payload, model, optimizer, self.counter,
-                                                self.done_updates, self._stop, self.queue, os.getpid()))
+                                                self.done_updates, self._stop, self.queue, os.getpid(),
+                                                self.lr_scale))
                           for rank in range(config.workers)]
 
     # read without taking the counters' locks: a main process killed outright while holding one
@@ -600,6 +603,9 @@ class _Workers:
 
     def stop(self):
         self._stop.set()
+
+    def scale_lr(self, factor: float):
+        self.lr_scale.get_obj().value = float(factor)
 
     def close(self):
         self._stop.set()
@@ -674,6 +680,17 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     started, last_log, last_step, last_checkpoint = time.perf_counter(), start_step, start_step, start_step
     last_evaluation, evaluation = start_step, None
     first_seen = None  # (time, step) of the first report: the rate after start-up is measured from there
+
+    def finishing():
+        """Once converged: lower the learning rate for the finishing phase (finish_steps), if any."""
+        if config.finish_steps and tracker.converged:
+            engine.scale_lr(config.finish_lr_factor)
+
+    def finished(step) -> bool:
+        """Converged, and the finishing phase (if any) done: where stop_at_convergence stops."""
+        return bool(tracker.converged) and step >= tracker.converged["step"] + config.finish_steps
+
+    finishing()  # a resumed run that had converged goes on finishing
     engine.start()
     try:
         for kind, env, data in engine.reports():
@@ -684,7 +701,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                 if tracker.converged and "updates" not in tracker.converged:  # as the main process sees it
                     tracker.converged["updates"] = int(engine.updates)
                     tracker.converged["seconds"] = so_far()
-                if tracker.converged and config.stop_at_convergence:
+                    finishing()
+                if config.stop_at_convergence and finished(engine.step):
                     engine.stop()
             elif kind == "losses":
                 tracker.add_losses(env, data)
@@ -710,7 +728,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                     tracker.converged = {"step": int(step), "episodes": int(sum(tracker.episodes)),
                                          "episodes_per_env": list(tracker.episodes), "updates": int(done),
                                          "seconds": so_far(), "on": "frozen evaluation"}
-                    if config.stop_at_convergence:
+                    finishing()
+                    if config.stop_at_convergence and finished(step):
                         engine.stop()
     finally:
         engine.close()
@@ -733,6 +752,9 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                "steps_per_s_after_startup": None if first_seen is None else
                round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1),
                "workers": config.workers, "resumed_from_step": start_step if resume else None,
+               "finish": None if not (config.finish_steps and tracker.converged) else {
+                   "from_step": tracker.converged["step"], "steps": config.finish_steps,
+                   "lr_factor": config.finish_lr_factor, "done": finished(step)},
                "last_evaluation": evaluation and {"step": evaluation["step"], "success_pct": [
                    round(e["success_pct"], 2) for e in evaluation["environments"]]}}
     with atomic_output(run / "summary.json") as tmp:

@@ -499,6 +499,34 @@ def test_a_frozen_evaluation_leaves_the_learners_random_stream_alone(tmp_path, c
     assert torch.equal(torch.rand(3), expected)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["a3c", "a2c"])
+def test_a_finishing_phase_trains_on_at_a_lower_learning_rate_after_convergence(tmp_path, corridor, algo):
+    """finish_steps: at convergence the learning rate drops to lr x finish_lr_factor (every A3C
+    worker's, through a shared value), and stop_at_convergence stops finish_steps later; a
+    converged run resumed with it goes on finishing (the results' probe of the random-target run)."""
+    import csv
+
+    run = tmp_path / "run"
+    config = small([corridor], algo=algo, steps=80000, targets=[[13]], stop_at_convergence=True, log_every=1000)
+    first = train(config, run, progress=False, echo=lambda *_: None)
+    converged = first["converged"]
+    assert converged is not None and first["finish"] is None, first
+    finished = train(dataclasses.replace(config, finish_steps=4000), run, resume=True, progress=False,
+                     echo=lambda *_: None)
+    assert finished["converged"]["step"] == converged["step"] and finished["steps"] >= converged["step"] + 4000
+    assert finished["finish"] == {"from_step": converged["step"], "steps": 4000, "lr_factor": 0.1, "done": True}
+    rows = [r for r in csv.DictReader((run / "metrics.csv").read_text().splitlines())
+            if int(r["step"]) > first["steps"] + 2000 and r["lr"] not in ("", "nan")]
+    assert rows and all(float(r["lr"]) == pytest.approx(0.1 * config.lr) for r in rows)
+    if algo == "a3c":  # and live, in one run: it trains past its convergence step, then stops
+        live = train(dataclasses.replace(config, finish_steps=3000, seed=1), tmp_path / "live", progress=False,
+                     echo=lambda *_: None)
+        assert live["converged"] and live["finish"]["done"] and live["steps"] >= live["converged"]["step"] + 3000
+        last = list(csv.DictReader((tmp_path / "live" / "metrics.csv").read_text().splitlines()))[-1]
+        assert float(last["lr"]) == pytest.approx(0.1 * config.lr)
+
+
 def test_a_runs_relative_data_paths_are_found_from_another_folder(tmp_path, monkeypatch):
     from merlin.evaluate import locate_data
 
