@@ -170,7 +170,9 @@ def run_state(run: Path, config: TrainConfig) -> str:
         summary = json.loads((run / "summary.json").read_text())
     except (OSError, ValueError):
         summary = None
-    if summary and (summary["steps"] >= config.steps or (config.stop_at_convergence and summary.get("converged"))):
+    done_at_convergence = config.stop_at_convergence and summary and summary.get("converged") and \
+        (not config.finish_steps or (summary.get("finish") or {}).get("done"))  # and its finishing phase
+    if summary and (summary["steps"] >= config.steps or done_at_convergence):
         return "finished"
     try:
         checkpoint = load_checkpoint(run) if (run / CHECKPOINT).exists() else None

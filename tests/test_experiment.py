@@ -302,3 +302,6 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     (run / "config.json").write_text(json.dumps(stopping.to_dict()))
     assert run_state(run, stopping) == "finished"
     assert run_state(run, replace(stopping, stop_at_convergence=False)) == "other"
+    finishing = replace(stopping, finish_steps=100)  # converged, its finishing phase not run: resumed for it
+    (run / "config.json").write_text(json.dumps(finishing.to_dict()))
+    assert run_state(run, finishing) == "stopped"
