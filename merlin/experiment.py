@@ -144,8 +144,16 @@ def _other_run(run: Path, config: TrainConfig) -> str | None:
         saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
     except (OSError, ValueError, GridnavError):
         return "holds files that are not a gridnav run (no readable config.json)"
-    differ = [k for k, v in saved.to_dict().items() if k not in IDENTITY_FREE and v != getattr(config, k)]
+    differ = _differing(saved, config)
     return f"holds a run with other options ({', '.join(differ)})" if differ else None
+
+
+def _differing(saved: TrainConfig, config: TrainConfig) -> list[str]:
+    """The options, other than :data:`IDENTITY_FREE`, in which two configurations differ (an
+    option added since a run was made takes the value it had before it existed, so an old run
+    does not differ in it); the budget and how often metrics and checkpoints are written do
+    not change what a run learns."""
+    return [k for k, v in saved.to_dict().items() if k not in IDENTITY_FREE and v != getattr(config, k)]
 
 
 def run_state(run: Path, config: TrainConfig) -> str:
@@ -160,11 +168,7 @@ def run_state(run: Path, config: TrainConfig) -> str:
         saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
     except (OSError, ValueError, GridnavError):
         return "other"
-    # an option added since the run was made takes the value it had before it existed; the budget
-    # and how often metrics and checkpoints are written do not change what a run learns
-    same = {k: v for k, v in saved.to_dict().items() if k not in IDENTITY_FREE} == \
-        {k: v for k, v in config.to_dict().items() if k not in IDENTITY_FREE}
-    if not same:
+    if _differing(saved, config):
         return "other"
     try:
         summary = json.loads((run / "summary.json").read_text())
