@@ -520,11 +520,13 @@ def test_a_finishing_phase_trains_on_at_a_lower_learning_rate_after_convergence(
             if int(r["step"]) > first["steps"] + 2000 and r["lr"] not in ("", "nan")]
     assert rows and all(float(r["lr"]) == pytest.approx(0.1 * config.lr) for r in rows)
     if algo == "a3c":  # and live, in one run: it trains past its convergence step, then stops
-        live = train(dataclasses.replace(config, finish_steps=3000, seed=1), tmp_path / "live", progress=False,
+        live = train(dataclasses.replace(config, finish_steps=4000, seed=1), tmp_path / "live", progress=False,
                      echo=lambda *_: None)
-        assert live["converged"] and live["finish"]["done"] and live["steps"] >= live["converged"]["step"] + 3000
-        last = list(csv.DictReader((tmp_path / "live" / "metrics.csv").read_text().splitlines()))[-1]
-        assert float(last["lr"]) == pytest.approx(0.1 * config.lr)
+        assert live["converged"] and live["finish"]["done"] and live["steps"] >= live["converged"]["step"] + 4000
+        # the rows a whole loss report after the convergence step (a row without a report has no lr)
+        after = [r for r in csv.DictReader((tmp_path / "live" / "metrics.csv").read_text().splitlines())
+                 if int(r["step"]) > live["converged"]["step"] + 1500 and r["lr"] not in ("", "nan")]
+        assert after and all(float(r["lr"]) == pytest.approx(0.1 * config.lr) for r in after)
 
 
 def test_a_runs_relative_data_paths_are_found_from_another_folder(tmp_path, monkeypatch):
