@@ -276,7 +276,9 @@ def write_tables(stem: Path, note: str, header: list, rows: list, payload: dict)
 
 
 def write_curves(path: Path, results):
-    """Rolling success (mean over a model's training environments) against env steps."""
+    """Rolling success (mean over a model's training environments) against env steps; beside it,
+    where runs made frozen evaluations during training (``--eval-every``), the frozen weights'
+    success (mean over the evaluated environments): on random targets the two differ."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -284,17 +286,23 @@ def write_curves(path: Path, results):
 
     from gridnav.outputs import atomic_output
 
-    figure, axes = plt.subplots(figsize=(7, 4.2))
-    for label in dict.fromkeys(r["label"] for r in results if r["run"]):
-        for k, r in enumerate(x for x in results if x["label"] == label):
-            steps, success = _curve(Path(r["run"]) / "metrics.csv")
-            axes.plot(steps, success, label=label if k == 0 else None,
-                      color=_colour(label), alpha=0.9 if k == 0 else 0.5)
-    axes.set_xlabel("env steps")
-    axes.set_ylabel("rolling success (last 100 episodes)")
-    axes.set_ylim(0, 1.02)
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize=8)
+    labels = list(dict.fromkeys(r["label"] for r in results if r["run"]))
+    frozen = {id(r): _frozen_curve(Path(r["run"])) for r in results if r["run"]}
+    panels = [("rolling success (last 100 training episodes)", None, lambda r: _curve(Path(r["run"]) / "metrics.csv"))]
+    if any(curve[0] for curve in frozen.values()):
+        panels.append(("frozen weights' success (RUN/evaluations.csv)", ".", lambda r: frozen[id(r)]))
+    figure, all_axes = plt.subplots(1, len(panels), figsize=(7 * len(panels), 4.2), squeeze=False)
+    for axes, (ylabel, marker, curve) in zip(all_axes[0], panels):
+        for label in labels:
+            for k, r in enumerate(x for x in results if x["label"] == label):
+                steps, success = curve(r)
+                axes.plot(steps, success, label=label if k == 0 else None, marker=marker, color=_colour(label),
+                          alpha=0.9 if k == 0 else 0.5)
+        axes.set_xlabel("env steps")
+        axes.set_ylabel(ylabel)
+        axes.set_ylim(0, 1.02)
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize=8)
     figure.tight_layout()
     with atomic_output(path) as tmp:
         figure.savefig(tmp, format="png", dpi=120)
@@ -306,6 +314,19 @@ def _curve(metrics: Path):
     with open(metrics, newline="") as stream:
         for row in csv.DictReader(stream):
             by_step.setdefault(int(row["step"]), []).append(float(row["rolling_success"]))
+    steps = sorted(by_step)
+    return steps, [float(np.mean(by_step[s])) for s in steps]
+
+
+def _frozen_curve(run: Path):
+    """(steps, mean success as a fraction) of the run's frozen evaluations; empty without any."""
+    from .trainer import EVALUATIONS
+
+    by_step = {}
+    if (run / EVALUATIONS).is_file():
+        with open(run / EVALUATIONS, newline="") as stream:
+            for row in csv.DictReader(stream):
+                by_step.setdefault(int(row["step"]), []).append(float(row["success_pct"]) / 100)
     steps = sorted(by_step)
     return steps, [float(np.mean(by_step[s])) for s in steps]
 

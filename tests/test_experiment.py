@@ -305,3 +305,27 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     finishing = replace(stopping, finish_steps=100)  # converged, its finishing phase not run: resumed for it
     (run / "config.json").write_text(json.dumps(finishing.to_dict()))
     assert run_state(run, finishing) == "stopped"
+
+
+def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path):
+    from merlin.experiment import write_curves
+
+    def run(name, evaluations):
+        folder = tmp_path / name
+        folder.mkdir()
+        steps = [(s, e) for s in (1000, 2000) for e in (0, 1)]
+        rows = ["step,env,rolling_success"] + [f"{s},{e},{0.1 * s / 1000 + e / 10}" for s, e in steps]
+        (folder / "metrics.csv").write_text("\n".join(rows) + "\n")
+        if evaluations:
+            rows = ["step,env,success_pct"] + [f"{s},{e},{10 * e + s / 100}" for s, e in steps]
+            (folder / "evaluations.csv").write_text("\n".join(rows) + "\n")
+        return {"label": name, "run": str(folder)}
+
+    write_curves(tmp_path / "one.png", [run("a", False), {"label": "Random walk", "run": None}])
+    write_curves(tmp_path / "two.png", [run("b", True), run("c", False)])
+    one, two = cv2.imread(str(tmp_path / "one.png")), cv2.imread(str(tmp_path / "two.png"))
+    assert one.shape[0] == two.shape[0] and two.shape[1] == 2 * one.shape[1]  # a second panel: the frozen weights
+
+    from merlin.experiment import _frozen_curve
+    assert _frozen_curve(tmp_path / "b") == ([1000, 2000], [pytest.approx(0.15), pytest.approx(0.25)])
+    assert _frozen_curve(tmp_path / "c") == ([], [])
