@@ -329,3 +329,31 @@ def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path
     from merlin.experiment import _frozen_curve
     assert _frozen_curve(tmp_path / "b") == ([1000, 2000], [pytest.approx(0.15), pytest.approx(0.25)])
     assert _frozen_curve(tmp_path / "c") == ([], [])
+
+
+def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    def run(name, every, rows):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "config.json").write_text(json.dumps({"eval_every": every}))
+        lines = ["step,env,success_pct"] + [f"{step},{env},{success}" for step, env, success in rows]
+        (folder / "evaluations.csv").write_text("\n".join(lines) + "\n")
+
+    run("a_seed0", 100, [(100, 0, 10), (100, 1, 30), (200, 0, 50), (200, 1, 70)])
+    run("a_seed1", 100, [(104, 0, 30), (104, 1, 50)])  # stopped (converged) before the second evaluation
+    run("b_seed0", 100, [(100, 0, 0), (100, 1, 100)])
+    tool = Path(__file__).resolve().parents[1] / "tools" / "frozen_table.py"
+    result = subprocess.run([sys.executable, str(tool), f"A={tmp_path}/a_seed*", f"B={tmp_path}/b_seed*"],
+                            capture_output=True, text=True, check=True)
+    header, _, a, b = result.stdout.splitlines()
+    assert header == "| frozen success %, mean over rooms | 100 steps | 200 steps |"
+    assert a == "| A (2 runs) | 30.0 ± 127.1 | 60.0 (1/2) |"  # 20 and 40: t(1) 12.706 x 10
+    assert b == "| B (1 run) | 50.0 | – |"
+    run("c_seed0", 50, [(50, 0, 10)])
+    result = subprocess.run([sys.executable, str(tool), f"A={tmp_path}/a_seed*", f"C={tmp_path}/c_seed*"],
+                            capture_output=True, text=True)
+    assert result.returncode != 0 and "different intervals" in result.stderr

@@ -1,0 +1,69 @@
+"""Frozen-weights success at equal env steps, groups of runs side by side, as Markdown.
+
+    python tools/frozen_table.py "MERLIN=results/random-targets-4rooms/runs/merlin_seed*" ...
+
+Each argument is a label and a glob of run folders trained with ``--eval-every`` (each with
+``evaluations.csv``, as ``gridnav train`` writes it). A run's frozen evaluations are taken at
+multiples of its ``eval_every`` (the evaluation after step k·eval_every is column k); a cell
+is the success averaged over the evaluated environments, mean ± 95% CI over the group's runs
+that reached that column (Student's t, ``merlin.ablation.mean_ci``), with the number of runs
+when some had stopped before it (a run stopped at convergence has no later evaluations).
+Training-episode success is not in it: on random targets it overstates what the weights do.
+"""
+
+import csv
+import glob
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def frozen_success(run: Path) -> dict[int, float]:
+    """{column k: mean success % over the environments} of the run's frozen evaluations."""
+    every = json.loads((run / "config.json").read_text()).get("eval_every") or 0
+    if not every or not (run / "evaluations.csv").is_file():
+        return {}
+    by_step = {}
+    with open(run / "evaluations.csv", newline="") as stream:
+        for row in csv.DictReader(stream):
+            by_step.setdefault(int(row["step"]), []).append(float(row["success_pct"]))
+    return {step // every: sum(values) / len(values) for step, values in by_step.items()}
+
+
+def _cell(values, runs: int) -> str:
+    from merlin.ablation import mean_ci
+
+    stat = mean_ci(values)
+    if stat is None:
+        return "–"
+    text = f"{stat['mean']:.1f}" if stat["ci95"] is None else f"{stat['mean']:.1f} ± {stat['ci95']:.1f}"
+    return text if len(values) == runs else f"{text} ({len(values)}/{runs})"
+
+
+def main(arguments):
+    if not arguments or any("=" not in a for a in arguments):
+        sys.exit(__doc__)
+    groups, every = [], set()
+    for argument in arguments:
+        label, pattern = argument.split("=", 1)
+        runs = [Path(d) for d in sorted(glob.glob(pattern)) if (Path(d) / "config.json").is_file()]
+        curves = [frozen_success(run) for run in runs]
+        if not any(curves):
+            sys.exit(f"{pattern}: no run folder with frozen evaluations (trained with --eval-every)")
+        every |= {json.loads((run / "config.json").read_text())["eval_every"] for run, c in zip(runs, curves) if c}
+        groups.append((label, curves))
+    if len(every) != 1:
+        sys.exit(f"the runs evaluate at different intervals ({sorted(every)} env steps): columns would not match")
+    (every,) = every
+    columns = sorted({k for _, curves in groups for curve in curves for k in curve})
+    print("| frozen success %, mean over rooms | " + " | ".join(f"{k * every:,} steps" for k in columns) + " |")
+    print("| --- |" + " --- |" * len(columns))
+    for label, curves in groups:
+        cells = [_cell([c[k] for c in curves if k in c], len(curves)) for k in columns]
+        print(f"| {label} ({len(curves)} run{'s' * (len(curves) != 1)}) | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
