@@ -28,7 +28,9 @@ from .config import TrainConfig
 
 RANDOM = "Random walk"
 #: Options that do not make a run another run: a finished or stopped run is reused whatever they are.
-IDENTITY_FREE = ("steps", "log_every", "checkpoint_every")
+#: The budget and the stop at convergence end a run without changing what it learnt up to its end:
+#: a run that stopped at convergence is resumed to the budget when it should not have stopped.
+IDENTITY_FREE = ("steps", "stop_at_convergence", "log_every", "checkpoint_every")
 
 
 def models_for(n_files: int) -> list[tuple[str, str, list[int]]]:
@@ -151,8 +153,8 @@ def _other_run(run: Path, config: TrainConfig) -> str | None:
 def _differing(saved: TrainConfig, config: TrainConfig) -> list[str]:
     """The options, other than :data:`IDENTITY_FREE`, in which two configurations differ (an
     option added since a run was made takes the value it had before it existed, so an old run
-    does not differ in it); the budget and how often metrics and checkpoints are written do
-    not change what a run learns."""
+    does not differ in it); the budget, the stop at convergence and how often metrics and
+    checkpoints are written do not change what a run learns."""
     return [k for k, v in saved.to_dict().items() if k not in IDENTITY_FREE and v != getattr(config, k)]
 
 

@@ -301,7 +301,9 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     stopping = replace(config, steps=10_000, stop_at_convergence=True)
     (run / "config.json").write_text(json.dumps(stopping.to_dict()))
     assert run_state(run, stopping) == "finished"
-    assert run_state(run, replace(stopping, stop_at_convergence=False)) == "other"
+    # the stop is a budget, not another run: without it the converged run goes on to its budget ...
+    assert run_state(run, replace(stopping, stop_at_convergence=False)) == "stopped"
+    assert run_state(run, replace(stopping, stop_at_convergence=False, steps=first["steps"])) == "finished"
     finishing = replace(stopping, finish_steps=100)  # converged, its finishing phase not run: resumed for it
     (run / "config.json").write_text(json.dumps(finishing.to_dict()))
     assert run_state(run, finishing) == "stopped"
