@@ -511,23 +511,25 @@ def _metrics_up_to(path: Path, step: int, columns_now=None):
     """Drop the metrics rows after ``step``: a run killed while saving its checkpoint wrote rows
     the checkpoint does not hold, and the resumed run writes them again (the step column stays
     monotonic). A file of an older gridnav gets today's columns (blank where it had none).
-    Rewritten atomically."""
+    Rewritten atomically. Returns the step of the last row kept (None: none)."""
     from gridnav.outputs import atomic_output
 
     if not path.is_file():
-        return
+        return None
     with open(path, newline="") as stream:
         reader = csv.DictReader(stream)
         rows = list(reader)
         columns = tuple(reader.fieldnames or ())
     kept = [row for row in rows if row.get("step", "").isdigit() and int(row["step"]) <= step]
+    last = int(kept[-1]["step"]) if kept else None
     columns_now = columns_now or METRICS_COLUMNS
     if len(kept) == len(rows) and columns == columns_now:
-        return
+        return last
     with atomic_output(path) as tmp, open(tmp, "w", newline="") as stream:
         writer = csv.DictWriter(stream, fieldnames=columns_now, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(kept)
+    return last
 
 
 def _follow(config: TrainConfig, run: Path, resume: bool, device) -> None:
@@ -658,9 +660,10 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                            f"--steps to continue it")
     with atomic_output(run / "config.json") as tmp:
         tmp.write_text(json.dumps(config.to_dict(), indent=2))
+    last_evaluation = start_step  # frozen evaluations fall on the multiples of eval_every, resumed or not
     if resume:
         _metrics_up_to(run / "metrics.csv", start_step)
-        _metrics_up_to(run / EVALUATIONS, start_step, EVALUATION_COLUMNS)
+        last_evaluation = _metrics_up_to(run / EVALUATIONS, start_step, EVALUATION_COLUMNS) or start_step
 
     if config.algo == "a3c":
         engine = _Workers(config, payload, model, optimizer, start_step, start_updates)
@@ -678,7 +681,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=None if progress is None else not progress)
     started, last_log, last_step, last_checkpoint = time.perf_counter(), start_step, start_step, start_step
-    last_evaluation, evaluation = start_step, None
+    evaluation = None
     first_seen = None  # (time, step) of the first report: the rate after start-up is measured from there
 
     def finishing():
@@ -719,7 +722,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                     _save_checkpoint(run, model, optimizer, config, step, tracker, done, so_far())
                     last_checkpoint = step
                 last_log = step
-            if config.eval_every and step - last_evaluation >= config.eval_every:
+            if config.eval_every and step // config.eval_every > last_evaluation // config.eval_every:
                 evaluation = _frozen_evaluation(run, model, config, environments, step, done, so_far(), board,
                                                 echo if bar.disable else None)
                 last_evaluation = step

@@ -471,8 +471,8 @@ def test_frozen_evaluations_during_training_and_convergence_judged_on_them(tmp_p
     summary = train(config, run, progress=False, echo=lambda *_: None)
     rows = list(csv.DictReader((run / "evaluations.csv").read_text().splitlines()))
     assert rows and all(0 <= float(r["success_pct"]) <= 100 and r["env_name"] == "corridor" for r in rows)
-    steps = [int(r["step"]) for r in rows]
-    assert steps == sorted(steps) and all(b - a >= 1500 for a, b in itertools.pairwise(steps))
+    steps = sorted({int(r["step"]) for r in rows})
+    assert [s // 1500 for s in steps] == list(range(1, len(steps) + 1))  # one at each multiple of eval_every
     converged = summary["converged"]
     assert converged is not None and converged["on"] == "frozen evaluation", summary
     at = [r for r in rows if int(r["step"]) == converged["step"]]
@@ -573,3 +573,21 @@ def test_a3c_refuses_a_gpu_and_a2c_names_a_missing_one(tmp_path, corridor):
             train(small([corridor], algo="a2c", steps=100), tmp_path / "b", progress=False, echo=lambda *_: None,
                   device="cuda")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_resumed_run_evaluates_on_the_same_multiples_of_eval_every(tmp_path, corridor):
+    """Frozen evaluations fall at the multiples of eval_every whether or not the run was resumed
+    (a run resumed off that grid, e.g. after stopping at convergence, would otherwise evaluate at
+    steps no other run shares): runs are compared at equal env steps."""
+    import csv
+
+    run = tmp_path / "run"
+    config = small([corridor], steps=2500, targets=[[13]], eval_every=1000, eval_episodes=4, workers=1,
+                   log_every=250, checkpoint_every=250)
+    train(config, run, progress=False, echo=lambda *_: None)
+    stopped = load_checkpoint(run)["step"]
+    assert stopped % 1000 > 0  # resumed off the grid
+    train(dataclasses.replace(config, steps=5000), run, resume=True, progress=False, echo=lambda *_: None)
+    steps = sorted({int(r["step"]) for r in csv.DictReader((run / "evaluations.csv").read_text().splitlines())})
+    assert [s // 1000 for s in steps] == list(range(1, len(steps) + 1)) and steps[-1] >= 4000, steps
+    assert all(s % 1000 < 200 for s in steps), steps  # at the first report past each multiple (20 steps a rollout)

@@ -3,8 +3,9 @@
     python tools/frozen_table.py "MERLIN=results/random-targets-4rooms/runs/merlin_seed*" ...
 
 Each argument is a label and a glob of run folders trained with ``--eval-every`` (each with
-``evaluations.csv``, as ``gridnav train`` writes it). A run's frozen evaluations are taken at
-multiples of its ``eval_every`` (the evaluation after step k·eval_every is column k); a cell
+``evaluations.csv``, as ``gridnav train`` writes it). A run's frozen evaluations fall at the
+multiples of its ``eval_every`` (column k: the evaluation nearest k·eval_every; runs resumed
+by older versions of the trainer evaluated off that grid); a cell
 is the success averaged over the evaluated environments, mean ± 95% CI over the group's runs
 that reached that column (Student's t, ``merlin.ablation.mean_ci``), with the number of runs
 when some had stopped before it (a run stopped at convergence has no later evaluations).
@@ -29,7 +30,7 @@ def frozen_success(run: Path) -> dict[int, float]:
     with open(run / "evaluations.csv", newline="") as stream:
         for row in csv.DictReader(stream):
             by_step.setdefault(int(row["step"]), []).append(float(row["success_pct"]))
-    return {step // every: sum(values) / len(values) for step, values in by_step.items()}
+    return {round(step / every): sum(values) / len(values) for step, values in by_step.items()}
 
 
 def _cell(values, runs: int) -> str:
