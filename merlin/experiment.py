@@ -289,6 +289,7 @@ def write_curves(path: Path, results):
     from gridnav.outputs import atomic_output
 
     labels = list(dict.fromkeys(r["label"] for r in results if r["run"]))
+    colours = _colours(labels)
     frozen = {id(r): _frozen_curve(Path(r["run"])) for r in results if r["run"]}
     panels = [("rolling success (last 100 training episodes)", None, lambda r: _curve(Path(r["run"]) / "metrics.csv"))]
     if any(curve[0] for curve in frozen.values()):
@@ -298,7 +299,7 @@ def write_curves(path: Path, results):
         for label in labels:
             for k, r in enumerate(x for x in results if x["label"] == label):
                 steps, success = curve(r)
-                axes.plot(steps, success, label=label if k == 0 else None, marker=marker, color=_colour(label),
+                axes.plot(steps, success, label=label if k == 0 else None, marker=marker, color=colours[label],
                           alpha=0.9 if k == 0 else 0.5)
         axes.set_xlabel("env steps")
         axes.set_ylabel(ylabel)
@@ -333,15 +334,24 @@ def _frozen_curve(run: Path):
     return steps, [float(np.mean(by_step[s])) for s in steps]
 
 
-def _colour(label: str):
-    """MERLIN red, the Joint Expert blue, the Expert_i in distinct greys."""
-    if label == "MERLIN":
-        return "tab:red"
-    if label == "Joint Expert":
-        return "tab:blue"
-    if label.startswith("Expert_") and label[7:].isdigit():
-        return str(0.25 + 0.5 * ((int(label[7:]) - 1) % 4) / 3)
-    return None  # other rows (the ablation's): matplotlib's colour cycle
+#: colours of the rows other than MERLIN, the Joint Expert and the Expert_i, in order of appearance
+_OTHERS = ("tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "black")
+
+
+def _colours(labels) -> dict:
+    """MERLIN red, the Joint Expert blue, the Expert_i in distinct greys, every other label its
+    own colour (matplotlib's cycle would start again at MERLIN's and the Joint Expert's)."""
+    colours, others = {}, iter(_OTHERS * (1 + len(labels) // len(_OTHERS)))
+    for label in labels:
+        if label == "MERLIN":
+            colours[label] = "tab:red"
+        elif label == "Joint Expert":
+            colours[label] = "tab:blue"
+        elif label.startswith("Expert_") and label[7:].isdigit():
+            colours[label] = str(0.25 + 0.5 * ((int(label[7:]) - 1) % 4) / 3)
+        else:
+            colours[label] = next(others)
+    return colours
 
 
 def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0), samples: int = 50,
@@ -399,10 +409,12 @@ def _noise_plot(path: Path, rows):
     from gridnav.outputs import atomic_output
 
     figure, axes = plt.subplots(figsize=(6, 4))
-    for label in dict.fromkeys(r["model"] for r in rows):
+    labels = list(dict.fromkeys(r["model"] for r in rows))
+    colours = _colours(labels)
+    for label in labels:
         mine = [r for r in rows if r["model"] == label]
         axes.plot([100 * r["ratio"] for r in mine], [r["success_pct"] for r in mine], marker="o", label=label,
-                  color=_colour(label) if label in ("MERLIN", "Joint Expert") else None)
+                  color=colours[label])
     axes.set_xlabel("uniform position noise (% of the grid step)")
     axes.set_ylabel("success %")
     axes.set_ylim(0, 102)
