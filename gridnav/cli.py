@@ -232,6 +232,7 @@ def console():
     except SystemExit as exit:
         code = exit.code if isinstance(exit.code, int) else (0 if exit.code is None else 1)
     if outputs.hdf5_unclosed(failed=code != 0):
+        outputs.release_multiprocessing()
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

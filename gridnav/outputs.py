@@ -253,6 +253,16 @@ def hold_until_exit(error: BaseException):
         _hdf5["held"].append(error)
 
 
+def release_multiprocessing():
+    """For an exit through ``os._exit``: what the interpreter's own exit does for
+    multiprocessing (stop the child processes, unlink the semaphores of its queues, events and
+    shared values). Without it its resource tracker prints a warning of "leaked semaphore
+    objects" after the one-line error of an interrupted training."""
+    util = sys.modules.get("multiprocessing.util")
+    if util is not None:
+        util._exit_function()
+
+
 def mark_hdf5_unclosed():
     """Record that HDF5 failed to close a file (after a failed write): see :func:`gridnav.cli.console`."""
     _hdf5["unclosed"] = True

@@ -304,3 +304,22 @@ def test_killing_render_scene_with_workers_leaves_no_process_and_no_output(tmp_p
         assert partials(tmp_path)
         write_grid(out, make_grid())
         assert partials(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_an_interrupted_training_says_one_line_and_nothing_about_leaked_semaphores(tmp_path):
+    """Ctrl-C on a training: exit 130 and the one-line error only. The script leaves through
+    os._exit once h5py is loaded (a failed command, see gridnav.cli.console), which skipped
+    multiprocessing's clean-up, and its resource tracker then warned of leaked semaphores."""
+    data = tmp_path / "grid.h5"
+    write_grid(data, make_grid(np.ones((3, 3), bool), views=1, size=36))
+    process = subprocess.Popen([sys.executable, "-m", "gridnav", "train", "--data", str(data), "--out",
+                                str(tmp_path / "run"), "--steps", "1000000", "--image-size", "36", "--workers", "2",
+                                "--log-every", "200", "--no-progress"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert process.stdout.readline().startswith("step ")  # the workers are running and reporting
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert stderr.strip().splitlines() == ["Error: interrupted by SIGINT; temporaries removed, no output was left "
+                                           "half-written"], stderr

@@ -266,6 +266,8 @@ def run_signal_case(folder: Path, command: str, signum: int) -> list[str]:
         broken.append(f"exit {process.returncode}, expected {expected}")
     if "Traceback" in stderr:
         broken.append("traceback")
+    if "leaked" in stderr or "Warning" in stderr:
+        broken.append("warnings after the error")
     alive = [c for c in children if Path(f"/proc/{c}").exists()
              and Path(f"/proc/{c}/stat").read_text().split()[2] != "Z"]
     if alive:
