@@ -290,7 +290,7 @@ def write_curves(path: Path, results):
 
     labels = list(dict.fromkeys(r["label"] for r in results if r["run"]))
     colours = _colours(labels)
-    frozen = {id(r): _frozen_curve(Path(r["run"])) for r in results if r["run"]}
+    frozen = {id(r): frozen_curve(Path(r["run"])) for r in results if r["run"]}
     panels = [("rolling success (last 100 training episodes)", None, lambda r: _curve(Path(r["run"]) / "metrics.csv"))]
     if any(curve[0] for curve in frozen.values()):
         panels.append(("frozen weights' success (RUN/evaluations.csv)", ".", lambda r: frozen[id(r)]))
@@ -321,7 +321,7 @@ def _curve(metrics: Path):
     return steps, [float(np.mean(by_step[s])) for s in steps]
 
 
-def _frozen_curve(run: Path):
+def frozen_curve(run: Path):
     """(steps, mean success as a fraction) of the run's frozen evaluations; empty without any."""
     from .trainer import EVALUATIONS
 

@@ -328,15 +328,15 @@ def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path
     one, two = cv2.imread(str(tmp_path / "one.png")), cv2.imread(str(tmp_path / "two.png"))
     assert one.shape[0] == two.shape[0] and two.shape[1] == 2 * one.shape[1]  # a second panel: the frozen weights
 
-    from merlin.experiment import _colours, _frozen_curve
+    from merlin.experiment import _colours, frozen_curve
 
     labels = ["MERLIN", "Joint Expert", "Zhu2017 + MERLIN's LayerNorm", "Expert_1", "Expert_2", *"abcdefg"]
     colours = _colours(labels)
     assert colours["MERLIN"] == "tab:red" and colours["Joint Expert"] == "tab:blue"
     assert len(set(colours.values())) == len(labels)  # every row its own: none shares MERLIN's or the JE's
     assert len(_colours([*labels, *"hijklmnop"])) == len(labels) + 9  # more rows than colours: they repeat
-    assert _frozen_curve(tmp_path / "b") == ([1000, 2000], [pytest.approx(0.15), pytest.approx(0.25)])
-    assert _frozen_curve(tmp_path / "c") == ([], [])
+    assert frozen_curve(tmp_path / "b") == ([1000, 2000], [pytest.approx(0.15), pytest.approx(0.25)])
+    assert frozen_curve(tmp_path / "c") == ([], [])
 
 
 def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):

@@ -12,7 +12,6 @@ when some had stopped before it (a run stopped at convergence has no later evalu
 Training-episode success is not in it: on random targets it overstates what the weights do.
 """
 
-import csv
 import glob
 import json
 import sys
@@ -23,14 +22,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def frozen_success(run: Path) -> dict[int, float]:
     """{column k: mean success % over the environments} of the run's frozen evaluations."""
+    from merlin.experiment import frozen_curve
+
     every = json.loads((run / "config.json").read_text()).get("eval_every") or 0
-    if not every or not (run / "evaluations.csv").is_file():
-        return {}
-    by_step = {}
-    with open(run / "evaluations.csv", newline="") as stream:
-        for row in csv.DictReader(stream):
-            by_step.setdefault(int(row["step"]), []).append(float(row["success_pct"]))
-    return {round(step / every): sum(values) / len(values) for step, values in by_step.items()}
+    steps, success = frozen_curve(run) if every else ([], [])
+    return {round(step / every): 100 * value for step, value in zip(steps, success)}
 
 
 def _cell(values, runs: int) -> str:
