@@ -354,6 +354,7 @@ def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
     run("a_seed0", 100, [(100, 0, 10), (100, 1, 30), (200, 0, 50), (200, 1, 70)])
     run("a_seed1", 100, [(104, 0, 30), (104, 1, 50)])  # stopped (converged) before the second evaluation
     run("b_seed0", 100, [(100, 0, 0), (100, 1, 100)])
+    run("b_seed1", 100, [])  # just started: not evaluated yet, so not a run that stopped early
     tool = Path(__file__).resolve().parents[1] / "tools" / "frozen_table.py"
     result = subprocess.run([sys.executable, str(tool), f"A={tmp_path}/a_seed*", f"B={tmp_path}/b_seed*"],
                             capture_output=True, text=True, check=True)

@@ -46,10 +46,11 @@ def main(arguments):
     for argument in arguments:
         label, pattern = argument.split("=", 1)
         runs = [Path(d) for d in sorted(glob.glob(pattern)) if (Path(d) / "config.json").is_file()]
-        curves = [frozen_success(run) for run in runs]
-        if not any(curves):
+        evaluated = [(run, curve) for run in runs if (curve := frozen_success(run))]  # not yet: left out
+        if not evaluated:
             sys.exit(f"{pattern}: no run folder with frozen evaluations (trained with --eval-every)")
-        every |= {json.loads((run / "config.json").read_text())["eval_every"] for run, c in zip(runs, curves) if c}
+        every |= {json.loads((run / "config.json").read_text())["eval_every"] for run, _ in evaluated}
+        curves = [curve for _, curve in evaluated]
         groups.append((label, curves))
     if len(every) != 1:
         sys.exit(f"the runs evaluate at different intervals ({sorted(every)} env steps): columns would not match")
