@@ -136,18 +136,25 @@ def evaluated(run: Path, files, **options) -> dict:
 def _other_run(run: Path, config: TrainConfig) -> str | None:
     """Why the folder ``run`` is not this configuration's run to replace, or None (empty, or a
     run of the same options whose checkpoint is missing or unusable)."""
+    if not any(run.iterdir()):
+        return None
+    saved = _saved_config(run)
+    if saved is None:
+        return "holds files that are not a gridnav run (no readable config.json)"
+    differ = _differing(saved, config)
+    return f"holds a run with other options ({', '.join(differ)})" if differ else None
+
+
+def _saved_config(run: Path) -> TrainConfig | None:
+    """The configuration in ``RUN/config.json``; None when there is none readable."""
     from gridnav.errors import GridnavError
 
     from .config import saved_config
 
-    if not any(run.iterdir()):
-        return None
     try:
-        saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
+        return saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
     except (OSError, ValueError, GridnavError):
-        return "holds files that are not a gridnav run (no readable config.json)"
-    differ = _differing(saved, config)
-    return f"holds a run with other options ({', '.join(differ)})" if differ else None
+        return None
 
 
 def _differing(saved: TrainConfig, config: TrainConfig) -> list[str]:
@@ -164,13 +171,9 @@ def run_state(run: Path, config: TrainConfig) -> str:
     from gridnav.errors import GridnavError
 
     from .checkpoint import CHECKPOINT, load_checkpoint
-    from .config import saved_config
 
-    try:
-        saved = saved_config(json.loads((run / "config.json").read_text()), str(run / "config.json"))
-    except (OSError, ValueError, GridnavError):
-        return "other"
-    if _differing(saved, config):
+    saved = _saved_config(run)
+    if saved is None or _differing(saved, config):
         return "other"
     try:
         summary = json.loads((run / "summary.json").read_text())
@@ -313,23 +316,23 @@ def write_curves(path: Path, results):
 
 
 def _curve(metrics: Path):
-    by_step = {}
-    with open(metrics, newline="") as stream:
-        for row in csv.DictReader(stream):
-            by_step.setdefault(int(row["step"]), []).append(float(row["rolling_success"]))
-    steps = sorted(by_step)
-    return steps, [float(np.mean(by_step[s])) for s in steps]
+    """(steps, rolling success averaged over the environments) of a run's metrics.csv."""
+    return _mean_by_step(metrics, "rolling_success")
 
 
 def frozen_curve(run: Path):
     """(steps, mean success as a fraction) of the run's frozen evaluations; empty without any."""
     from .trainer import EVALUATIONS
 
+    return _mean_by_step(run / EVALUATIONS, "success_pct", 0.01) if (run / EVALUATIONS).is_file() else ([], [])
+
+
+def _mean_by_step(path: Path, column: str, scale: float = 1.0):
+    """(sorted steps, the mean of ``column`` times ``scale`` over each step's rows) of a CSV file."""
     by_step = {}
-    if (run / EVALUATIONS).is_file():
-        with open(run / EVALUATIONS, newline="") as stream:
-            for row in csv.DictReader(stream):
-                by_step.setdefault(int(row["step"]), []).append(float(row["success_pct"]) / 100)
+    with open(path, newline="") as stream:
+        for row in csv.DictReader(stream):
+            by_step.setdefault(int(row["step"]), []).append(float(row[column]) * scale)
     steps = sorted(by_step)
     return steps, [float(np.mean(by_step[s])) for s in steps]
 
