@@ -259,7 +259,7 @@ def _write(out: Path, table: dict, results):
             f"sampled actions). Converge step: the first step at which every training environment's rolling "
             f"success over 100 episodes reached 99%. {RANDOM}: uniform random actions on the same starts and "
             f"targets, untrained, for reference.")
-    runs = [{"model": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
+    runs = [{"label": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
              "evaluation": r["evaluation"]} for r in results]  # per environment: success, SPL, collisions
     write_tables(out / "table", note, header, csv_rows, table | {"runs": runs})
 

@@ -30,6 +30,7 @@ def test_experiment_table(tmp_path):
     assert table["environments"] == ["left", "right"]
     assert len(table["runs"]) == 10 and [e["env"] for e in table["runs"][0]["evaluation"]["environments"]] == \
         ["left", "right"]
+    assert [r["label"] for r in table["runs"][:2]] == ["Expert_1", "Expert_1"]  # the ablation's key for a run
     merlin, walk = table["rows"][-2:]
     assert merlin["seeds"] == 2 and merlin["rc_accuracy_pct"] is not None and merlin["success_pct"]["n"] == 2
     assert table["rows"][0]["rc_accuracy_pct"] is None  # zhu2017 has no room classifier
