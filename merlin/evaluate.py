@@ -3,7 +3,9 @@
 Per environment and overall (the mean over environments): average episode length (every
 episode, capped at t_lm), success %, collisions per episode, SPL (the mean over episodes of
 success · shortest / max(length, shortest)), and for MERLIN the room classifier's accuracy
-over every step. Episodes are split equally across the environments; the i-th file is
+over every step; and the same success % and SPL by the start–target distance (the shortest
+path in actions, in the bins of ``DISTANCE_BINS``), per environment and pooled over them.
+Episodes are split equally across the environments; the i-th file is
 taken to be the i-th training environment (its room label, and its fixed targets when the
 run was trained with ``targets``), so files other than the training files, such as a
 noisier rendering of the same scenes, are evaluated in order. A zhu2017 model with one
@@ -22,6 +24,14 @@ from gridnav.errors import GridnavError
 
 from .checkpoint import load_checkpoint, restore_model
 from .models import build_model, images
+
+#: The version of a report's contents: kept reports of another version are made again
+#: (2: ``by_distance`` added).
+REPORT_FORMAT = 2
+
+#: Bins of the start–target shortest path (actions) for the success-by-distance breakdown:
+#: (lowest, highest), ``None`` for no upper end. Fixed, so that runs and models compare.
+DISTANCE_BINS = ((1, 5), (6, 10), (11, 15), (16, 20), (21, None))
 
 
 def load_run(run):
@@ -134,7 +144,7 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
         raise GridnavError(f"{episodes} episodes cannot cover {n_envs} environments; pass --episodes {n_envs} or more")
     per_env = [episodes // n_envs + (1 if e < episodes % n_envs else 0) for e in range(n_envs)]
     rng = np.random.default_rng(seed)
-    results = []
+    results, pooled = [], []
     with torch.no_grad():
         for e, count in enumerate(per_env):
             episode_seeds = [int(x) for x in rng.integers(2**31, size=count)][::-1]
@@ -164,24 +174,52 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
                     if terminated or truncated:
                         shortest = info["shortest_path"]
                         outcomes.append((info["steps"], terminated, info["collisions"],
-                                         terminated * shortest / max(info["steps"], shortest)))
+                                         terminated * shortest / max(info["steps"], shortest), shortest))
                         del observations[j]
                         if episode_seeds:
                             begin(j)
-            lengths, successes, collisions, spl = (np.array(column, dtype=float) for column in zip(*outcomes))
+            lengths, successes, collisions, spl, distances = (np.array(c, dtype=float) for c in zip(*outcomes))
+            pooled.append((successes, spl, distances))
             results.append({
                 "env": first.environments[e].name, "file": str(data[e]), "episodes": count,
                 "episode_length": float(lengths.mean()), "success_pct": 100 * float(successes.mean()),
                 "collisions": float(collisions.mean()), "spl": float(spl.mean()),
                 "rc_accuracy_pct": 100 * rc_right / rc_steps if rc_steps else None,
+                "by_distance": by_distance(successes, spl, distances),
             })
     overall = {key: float(np.mean([r[key] for r in results])) for key in
                ("episode_length", "success_pct", "collisions", "spl")}
     rc = [r["rc_accuracy_pct"] for r in results if r["rc_accuracy_pct"] is not None]
     overall.update(env="overall", file="", episodes=int(sum(per_env)),
-                   rc_accuracy_pct=float(np.mean(rc)) if rc else None)
+                   rc_accuracy_pct=float(np.mean(rc)) if rc else None,
+                   by_distance=by_distance(*(np.concatenate(c) for c in zip(*pooled))))
     return {"greedy": greedy, "seed": seed, "max_steps": max_steps, "batch": len(slots), "environments": results,
             "overall": overall}
+
+
+def by_distance(successes, spl, distances) -> list[dict]:
+    """Success % and SPL of the episodes in each of ``DISTANCE_BINS`` (start–target shortest
+    path); ``None`` for a bin without episodes."""
+    rows = []
+    for low, high in DISTANCE_BINS:
+        inside = (distances >= low) & (distances <= (np.inf if high is None else high))
+        n = int(inside.sum())
+        rows.append({"distance": f"{low}–{high}" if high else f"{low}+", "low": low, "high": high, "episodes": n,
+                     "success_pct": 100 * float(successes[inside].mean()) if n else None,
+                     "spl": float(spl[inside].mean()) if n else None})
+    return rows
+
+
+def distance_table(report: dict) -> str:
+    """Success % (episodes) by start–target distance, one column per environment and pooled."""
+    columns = report["environments"] + [report["overall"]]
+    rows = ["| shortest path (actions) | " + " | ".join(c["env"] for c in columns) + " |",
+            "|" + " --- |" * (len(columns) + 1)]
+    for k in range(len(DISTANCE_BINS)):
+        bins = [c["by_distance"][k] for c in columns]
+        cells = ["–" if b["episodes"] == 0 else f"{b['success_pct']:.1f} ({b['episodes']})" for b in bins]
+        rows.append(f"| {bins[0]['distance']} | " + " | ".join(cells) + " |")
+    return "Success % (episodes) by start–target distance\n\n" + "\n".join(rows) + "\n"
 
 
 def markdown_table(report: dict) -> str:
@@ -198,7 +236,10 @@ def markdown_table(report: dict) -> str:
     else:
         policy = "greedy" if report["greedy"] else "sampled"
         title = f"{report['model']} after {report['steps']} steps, {policy} actions"
-    return f"{title}, seed {report['seed']}, t_lm {report['max_steps']}\n\n" + "\n".join(rows) + "\n"
+    table = f"{title}, seed {report['seed']}, t_lm {report['max_steps']}\n\n" + "\n".join(rows) + "\n"
+    if "by_distance" in report["overall"]:  # reports kept before the breakdown have none
+        table += "\n" + distance_table(report)
+    return table
 
 
 def write_report(report: dict, out: Path):

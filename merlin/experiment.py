@@ -103,13 +103,13 @@ def trained(run: Path, config: TrainConfig, label: str, echo=print, device="cpu"
 def evaluated(run: Path, files, **options) -> dict:
     """:func:`merlin.evaluate.evaluate` of ``run`` on ``files``, kept in ``RUN/evaluations/``
     and reused while the checkpoint, the files and the options are the same (an evaluation
-    depends on them alone: its seed fixes every draw)."""
+    depends on them alone: its seed fixes every draw) and the report's format is current."""
     import hashlib
 
     from gridnav.outputs import atomic_output
 
     from .checkpoint import CHECKPOINT
-    from .evaluate import evaluate
+    from .evaluate import REPORT_FORMAT, evaluate
 
     def identity(source: str):
         if source.lower().startswith(("http://", "https://")):
@@ -119,7 +119,7 @@ def evaluated(run: Path, files, **options) -> dict:
 
     with open(run / CHECKPOINT, "rb") as handle:
         weights = hashlib.file_digest(handle, "sha256").hexdigest()
-    key = json.dumps({"checkpoint": weights, "files": [identity(str(f)) for f in files],
+    key = json.dumps({"checkpoint": weights, "files": [identity(str(f)) for f in files], "format": REPORT_FORMAT,
                       **{k: str(v) if k == "device" else v for k, v in sorted(options.items())}}, sort_keys=True)
     path = run / "evaluations" / f"{hashlib.sha256(key.encode()).hexdigest()[:16]}.json"
     try:

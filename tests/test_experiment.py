@@ -1,5 +1,6 @@
 import csv
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -177,6 +178,8 @@ def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 4}
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 4} and len(calls) == 4
     assert len(list((run / "evaluations").glob("*.json"))) == 4 and not list(run.rglob("*partial*"))
+    monkeypatch.setattr(merlin.evaluate, "REPORT_FORMAT", merlin.evaluate.REPORT_FORMAT + 1)  # reports gain a field
+    assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5}  # a kept one is made again
 
 
 def test_only_an_empty_folder_or_a_run_without_a_checkpoint_is_replaced(tmp_path):
@@ -263,6 +266,23 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     trainings = [line for line in result.output.splitlines() if line.startswith("training ")]
     assert len(trainings) == 3 and not any("Joint Expert" in line for line in trainings)
     assert not (tmp_path / "table" / "runs").exists() and (out / "runs" / "expert_1_seed0").is_dir()
+    # success by start–target distance, from either report (both name a run's row "label")
+    import subprocess
+    import sys
+
+    tool = Path(__file__).resolve().parents[1] / "tools" / "distance_table.py"
+    ablation_rows = ["Joint Expert (3 runs)", "Zhu2017 + RC (3 runs)"]
+    table_rows = ["Expert_1 (1 run)", "Expert_2 (1 run)", "Joint Expert (1 run)", "MERLIN (1 run)"]
+    for report, options, rows in ((out / "ablation.json", ["--greedy"], ablation_rows),
+                                  (tmp_path / "table" / "table.json", ["--env", "right"], table_rows)):
+        result = subprocess.run([sys.executable, str(tool), str(report), *options], capture_output=True, text=True)
+        assert result.returncode == 0, result.stderr
+        header, _, *lines = result.stdout.splitlines()
+        assert header.startswith("| reach goal % by shortest path, ") and "1–5 (" in header
+        assert [line.split(" | ")[0].lstrip("| ") for line in lines] == rows
+    result = subprocess.run([sys.executable, str(tool), str(out / "ablation.json"), "--env", "kitchen"],
+                            capture_output=True, text=True)
+    assert result.returncode != 0 and "no environment 'kitchen'" in result.stderr and "left, right" in result.stderr
 
 
 @pytest.mark.slow
@@ -343,7 +363,6 @@ def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path
 def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
     import subprocess
     import sys
-    from pathlib import Path
 
     def run(name, every, rows):
         folder = tmp_path / name

@@ -14,7 +14,7 @@ from gridnav.dataset import write_grid
 from gridnav.errors import GridnavError
 from merlin.checkpoint import load_checkpoint
 from merlin.config import TrainConfig, config_from_dict, read_config_file
-from merlin.evaluate import evaluate
+from merlin.evaluate import evaluate, markdown_table
 from merlin.models import build_model
 from merlin.trainer import (
     build_optimizer,
@@ -223,12 +223,8 @@ def test_batched_evaluation_matches_one_episode_at_a_time(tmp_path, corridor):
     assert report["environments"][0]["episodes"] == 10
 
 
-def test_random_walk_reference_matches_the_markov_chain(corridor):
-    from gridnav.dataset import load_grid
-    from merlin.evaluate import random_walk
-
-    grid, target, horizon = load_grid(corridor, depth=False), 13, 30
-    # exact: the uniform policy is a Markov chain (a blocked move stays), the target absorbing
+def random_walk_chain(grid, target):
+    """The uniform random policy on ``grid`` as a Markov chain (a blocked move stays), ``target`` absorbing."""
     n = grid.num_states
     chain = np.zeros((n, n))
     for s in range(n):
@@ -236,6 +232,44 @@ def test_random_walk_reference_matches_the_markov_chain(corridor):
             chain[s, s if nxt < 0 else nxt] += 0.25
     chain[target] = 0
     chain[target, target] = 1
+    return chain
+
+
+def test_success_by_distance_matches_the_markov_chain_start_by_start(tmp_path):
+    from gridnav.dataset import load_grid
+    from merlin.evaluate import DISTANCE_BINS, random_walk
+
+    path = tmp_path / "long.h5"
+    write_grid(path, make_grid(np.ones((12, 1), bool), views=1, size=8, seed=0, name="long"))
+    grid, target, horizon, episodes = load_grid(path, depth=False), 1, 40, 4000
+    starts = np.flatnonzero(grid.shortest_path[:, target] > 0)
+    reached = (np.eye(grid.num_states)[starts] @ np.linalg.matrix_power(random_walk_chain(grid, target), horizon))
+    reached, distance = reached[:, target], grid.shortest_path[starts, target]
+    report = random_walk([path], episodes=episodes, seed=0, max_steps=horizon, targets=[[target]])
+    pooled = report["overall"]["by_distance"]
+    assert pooled == report["environments"][0]["by_distance"]  # one environment: pooled is its own
+    assert [(b["low"], b["high"]) for b in pooled] == list(DISTANCE_BINS)
+    assert sum(b["episodes"] for b in pooled) == episodes
+    for b in pooled:  # starts are uniform, so a bin's share of the episodes is its share of the starts
+        inside = (distance >= b["low"]) & (distance <= (b["high"] or np.inf))
+        assert abs(b["episodes"] / episodes - inside.mean()) < 0.03, (b, inside.mean())
+        if inside.any():
+            expected = 100 * reached[inside].mean()
+            assert abs(b["success_pct"] - expected) < 4 * 50 / np.sqrt(b["episodes"]), (b, expected)
+        else:
+            assert b["success_pct"] is None and b["spl"] is None
+    near, far = pooled[0]["success_pct"], pooled[2]["success_pct"]
+    assert near > far + 20, pooled  # the figure separates near targets from far ones
+    assert "by start–target distance" in markdown_table(report)
+
+
+def test_random_walk_reference_matches_the_markov_chain(corridor):
+    from gridnav.dataset import load_grid
+    from merlin.evaluate import random_walk
+
+    grid, target, horizon = load_grid(corridor, depth=False), 13, 30
+    # exact: the uniform policy is a Markov chain (a blocked move stays), the target absorbing
+    n, chain = grid.num_states, random_walk_chain(grid, target)
     starts = np.flatnonzero(grid.shortest_path[:, target] > 0)
     occupancy = np.full(len(starts), 1.0 / len(starts)) @ np.eye(n)[starts]
     not_yet = []  # P(target not reached after k steps), k = 0 .. horizon
