@@ -3,7 +3,9 @@
 Per environment and overall (the mean over environments): average episode length (every
 episode, capped at t_lm), success %, collisions per episode, SPL (the mean over episodes of
 success · shortest / max(length, shortest)), and for MERLIN the room classifier's accuracy
-over every step; and the same success % and SPL by the start–target distance (the shortest
+over every step and its attention (per expert, the mean weight over every step and the
+share of steps it weighs most: whether the experts divide the rooms); and success % and SPL
+by the start–target distance (the shortest
 path in actions, in the bins of ``DISTANCE_BINS``), per environment and pooled over them.
 Episodes are split equally across the environments; the i-th file is
 taken to be the i-th training environment (its room label, and its fixed targets when the
@@ -26,8 +28,8 @@ from .checkpoint import load_checkpoint, restore_model
 from .models import build_model, images
 
 #: The version of a report's contents: kept reports of another version are made again
-#: (2: ``by_distance`` added).
-REPORT_FORMAT = 2
+#: (2: ``by_distance`` added; 3: ``attention``).
+REPORT_FORMAT = 3
 
 #: Bins of the start–target shortest path (actions) for the success-by-distance breakdown:
 #: (lowest, highest), ``None`` for no upper end. Fixed, so that runs and models compare.
@@ -149,6 +151,7 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
         for e, count in enumerate(per_env):
             episode_seeds = [int(x) for x in rng.integers(2**31, size=count)][::-1]
             outcomes, rc_right, rc_steps = [], 0, 0
+            weight_sum, first_choice = 0, 0  # MERLIN's attention: summed weights, argmax counts per expert
             observations, codes = {}, {}  # per busy slot: its observation, its target's code
 
             def begin(j, e=e, episode_seeds=episode_seeds, observations=observations, codes=codes):
@@ -166,6 +169,10 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
                 if "room_logits" in out:
                     rc_right += int((out["room_logits"].argmax(1) == e).sum())
                     rc_steps += len(active)
+                if "weights" in out:
+                    weights = out["weights"].cpu()
+                    weight_sum = weight_sum + weights.sum(0)
+                    first_choice = first_choice + torch.bincount(weights.argmax(1), minlength=weights.shape[1])
                 policy = out["policy"]
                 actions = policy.argmax(1) if greedy else torch.multinomial(policy, 1).squeeze(1)
                 for j, action in zip(active, actions.tolist()):
@@ -186,6 +193,9 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
                 "collisions": float(collisions.mean()), "spl": float(spl.mean()),
                 "rc_accuracy_pct": 100 * rc_right / rc_steps if rc_steps else None,
                 "by_distance": by_distance(successes, spl, distances),
+                "attention": None if not torch.is_tensor(weight_sum) else {
+                    "mean_weight": (weight_sum / int(first_choice.sum())).tolist(),
+                    "first_choice_pct": (100 * first_choice / first_choice.sum()).tolist()},
             })
     overall = {key: float(np.mean([r[key] for r in results])) for key in
                ("episode_length", "success_pct", "collisions", "spl")}
@@ -239,7 +249,21 @@ def markdown_table(report: dict) -> str:
     table = f"{title}, seed {report['seed']}, t_lm {report['max_steps']}\n\n" + "\n".join(rows) + "\n"
     if "by_distance" in report["overall"]:  # reports kept before the breakdown have none
         table += "\n" + distance_table(report)
+    if any(r.get("attention") for r in report["environments"]):
+        table += "\n" + attention_table(report)
     return table
+
+
+def attention_table(report: dict) -> str:
+    """MERLIN's attention per environment: each expert's mean weight and first-choice share."""
+    n = len(next(r["attention"] for r in report["environments"] if r["attention"])["mean_weight"])
+    rows = ["| environment | " + " | ".join(f"expert {i + 1}" for i in range(n)) + " |", "|" + " --- |" * (n + 1)]
+    for r in report["environments"]:
+        a = r["attention"]
+        rows.append(f"| {r['env']} | " + " | ".join(f"{w:.2f} ({c:.0f}%)" for w, c in
+                                                   zip(a["mean_weight"], a["first_choice_pct"])) + " |")
+    return ("Attention: mean weight of each expert over every step (share of steps it weighs most)\n\n"
+            + "\n".join(rows) + "\n")
 
 
 def write_report(report: dict, out: Path):

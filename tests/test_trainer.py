@@ -200,6 +200,33 @@ def test_targets_option_and_mismatched_evaluation(tmp_path, corridor):
     assert result.exit_code == 1 and "trained on 1 environments but 2 files" in result.output
 
 
+def test_evaluation_reports_merlins_attention_per_environment(corridor):
+    from merlin.evaluate import evaluate_policy
+    from merlin.models import Merlin, Zhu2017
+
+    torch.manual_seed(0)
+    model = Merlin(n_experts=3, n_rooms=2, image_size=40, feature_dim=16, hidden=16)
+    last = model.attention[-1]
+    with torch.no_grad():  # weights independent of the views: softmax([1, 0, 0]) at every step
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([1.0, 0.0, 0.0]))
+    report = evaluate_policy(model, [corridor, corridor], image_size=40, max_steps=10, episodes=8, batch=4)
+    expected = np.exp([1.0, 0.0, 0.0]) / np.exp([1.0, 0.0, 0.0]).sum()
+    for environment in report["environments"]:
+        assert environment["attention"]["mean_weight"] == pytest.approx(expected, abs=1e-6)
+        assert environment["attention"]["first_choice_pct"] == pytest.approx([100, 0, 0])
+    with torch.no_grad():
+        last.bias.copy_(torch.tensor([0.0, 30.0, 0.0]))  # all on expert 2
+    report = evaluate_policy(model, [corridor, corridor], image_size=40, max_steps=10, episodes=8, batch=4)
+    assert report["environments"][1]["attention"]["mean_weight"] == pytest.approx([0, 1, 0], abs=1e-6)
+    assert report["environments"][1]["attention"]["first_choice_pct"] == pytest.approx([0, 100, 0])
+    assert "| corridor | 0.00 (0%) | 1.00 (100%) | 0.00 (0%) |" in markdown_table(
+        {"run": "r", "model": "merlin", "steps": 0, **report})
+    zhu = evaluate_policy(Zhu2017(image_size=40, feature_dim=16, width=16), [corridor], image_size=40,
+                          max_steps=10, episodes=4, batch=4)
+    assert zhu["environments"][0]["attention"] is None  # no experts to weigh
+
+
 @pytest.mark.slow
 def test_batched_evaluation_matches_one_episode_at_a_time(tmp_path, corridor):
     run = tmp_path / "run"
