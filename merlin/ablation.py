@@ -192,4 +192,28 @@ def _write(out: Path, table: dict, results):
             f"updates: the first step at which every environment's rolling success over {base['window']} episodes "
             f"reached {base['converged_at']:.0%}, over the runs that converged.")
     runs = [{k: r[k] for k in ("label", "seed", "run", "parameters", "summary", "sampled", "greedy")} for r in results]
-    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs})
+    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs}, more=_runs_table(results))
+
+
+def _runs_table(results) -> str:
+    """Every run on its own: the final evaluation per environment, and when it met the criterion."""
+    from .experiment import markdown
+
+    names = [e["env"] for e in results[0]["sampled"]["environments"]] if results else []
+    header = (["model", "seed", "reach goal % (sampled)", "reach goal % (greedy)", "SPL (sampled)"]
+              + [f"{n} % (sampled)" for n in names] + ["met the criterion at", "updates then", "minutes then",
+                                                       "minutes in all"])
+    rows = []
+    for r in results:
+        sampled, greedy, summary = r["sampled"], r["greedy"], r["summary"]
+        converged = summary.get("converged") or {}
+        total = summary.get("training_seconds") or summary["seconds"]
+        cells = [r["label"], str(r["seed"]), f"{sampled['overall']['success_pct']:.1f}",
+                 f"{greedy['overall']['success_pct']:.1f}", f"{sampled['overall']['spl']:.3f}",
+                 *(f"{e['success_pct']:.1f}" for e in sampled["environments"]),
+                 f"{converged['step']:,}" if converged else "–",
+                 f"{converged['updates']:,}" if converged.get("updates") is not None else "–",
+                 f"{converged['seconds'] / 60:.0f}" if converged.get("seconds") is not None else "–",
+                 f"{total / 60:.0f}"]
+        rows.append(dict(zip(header, cells)))
+    return f"Each run ({len(rows)}):\n\n" + markdown(header, rows)

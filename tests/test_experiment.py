@@ -248,6 +248,10 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert joint["success_pct"]["n"] == 2 and joint["greedy_success_pct"]["ci95"] is not None
     assert joint["rc_accuracy_pct"] is None and rc["rc_accuracy_pct"] is not None
     assert "± 95% confidence interval" in (out / "ablation.md").read_text()
+    per_run = (out / "ablation.md").read_text().split("Each run (4):")[1].splitlines()
+    assert per_run[2].startswith("| model | seed | reach goal % (sampled) |") and "| left % (sampled) |" in per_run[2]
+    assert [line.split(" | ")[:2] for line in per_run[4:]] == [["| Joint Expert", "0"], ["| Joint Expert", "1"],
+                                                                ["| Zhu2017 + RC", "0"], ["| Zhu2017 + RC", "1"]]
     assert cv2.imread(str(out / "curves.png")) is not None
     # one more seed: only the new seed's runs are trained
     result = CliRunner().invoke(main, [*args[:args.index("--seeds") + 1], "3", *args[args.index("--seeds") + 2:]])
