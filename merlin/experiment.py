@@ -130,7 +130,24 @@ def evaluated(run: Path, files, **options) -> dict:
     path.parent.mkdir(exist_ok=True)
     with atomic_output(path) as tmp:
         tmp.write_text(json.dumps({"key": json.loads(key), "report": report}, indent=1))
+    drop_superseded(path)
     return report
+
+
+def drop_superseded(path: Path):
+    """Remove the kept evaluations that ``path`` (a kept evaluation) makes again in a newer
+    report format: the same key but for ``format``, so they would never be read again."""
+    mine = json.loads(path.read_text())["key"]
+    same = {k: v for k, v in mine.items() if k != "format"}
+    for other in path.parent.glob("*.json"):
+        if other == path:
+            continue
+        try:
+            key = json.loads(other.read_text())["key"]
+        except (OSError, ValueError, KeyError):
+            continue
+        if key.get("format") != mine.get("format") and {k: v for k, v in key.items() if k != "format"} == same:
+            other.unlink()
 
 
 def _other_run(run: Path, config: TrainConfig) -> str | None:

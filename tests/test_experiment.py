@@ -180,6 +180,8 @@ def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_
     assert len(list((run / "evaluations").glob("*.json"))) == 4 and not list(run.rglob("*partial*"))
     monkeypatch.setattr(merlin.evaluate, "REPORT_FORMAT", merlin.evaluate.REPORT_FORMAT + 1)  # reports gain a field
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5}  # a kept one is made again
+    assert len(list((run / "evaluations").glob("*.json"))) == 4  # and the one it replaces is gone
+    assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5} and len(calls) == 5
 
 
 def test_only_an_empty_folder_or_a_run_without_a_checkpoint_is_replaced(tmp_path):
