@@ -5,9 +5,9 @@ episode, capped at t_lm), success %, collisions per episode, SPL (the mean over 
 success · shortest / max(length, shortest)), and for MERLIN the room classifier's accuracy
 over every step and its attention (per expert, the mean weight over every step and the
 share of steps it weighs most: whether the experts divide the rooms); and success % and SPL
-by the start–target distance (the shortest
-path in actions, in the bins of ``DISTANCE_BINS``), per environment and pooled over them.
-Episodes are split equally across the environments; the i-th file is
+by the start–target distance (the shortest path in actions, in the bins of
+``DISTANCE_BINS``), per environment and pooled over them. Episodes are split equally
+across the environments; the i-th file is
 taken to be the i-th training environment (its room label, and its fixed targets when the
 run was trained with ``targets``), so files other than the training files, such as a
 noisier rendering of the same scenes, are evaluated in order. A zhu2017 model with one
