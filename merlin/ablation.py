@@ -197,7 +197,7 @@ def _write(out: Path, table: dict, results):
 
 def _runs_table(results) -> str:
     """Every run on its own: the final evaluation per environment, and when it met the criterion."""
-    from .experiment import markdown
+    from .evaluate import markdown
 
     names = [e["env"] for e in results[0]["sampled"]["environments"]] if results else []
     header = (["model", "seed", "reach goal % (sampled)", "reach goal % (greedy)", "SPL (sampled)"]

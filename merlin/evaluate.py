@@ -220,16 +220,22 @@ def by_distance(successes, spl, distances) -> list[dict]:
     return rows
 
 
+def markdown(header: list, rows: list) -> str:
+    """A Markdown table of ``rows`` (dicts keyed by ``header``)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(row[h] for h in header) + " |" for row in rows]) + "\n"
+
+
 def distance_table(report: dict) -> str:
     """Success % (episodes) by start–target distance, one column per environment and pooled."""
     columns = report["environments"] + [report["overall"]]
-    rows = ["| shortest path (actions) | " + " | ".join(c["env"] for c in columns) + " |",
-            "|" + " --- |" * (len(columns) + 1)]
+    header = ["shortest path (actions)"] + [c["env"] for c in columns]
+    rows = []
     for k in range(len(DISTANCE_BINS)):
         bins = [c["by_distance"][k] for c in columns]
         cells = ["–" if b["episodes"] == 0 else f"{b['success_pct']:.1f} ({b['episodes']})" for b in bins]
-        rows.append(f"| {bins[0]['distance']} | " + " | ".join(cells) + " |")
-    return "Success % (episodes) by start–target distance\n\n" + "\n".join(rows) + "\n"
+        rows.append(dict(zip(header, [bins[0]["distance"], *cells])))
+    return "Success % (episodes) by start–target distance\n\n" + markdown(header, rows)
 
 
 def markdown_table(report: dict) -> str:
@@ -257,13 +263,12 @@ def markdown_table(report: dict) -> str:
 def attention_table(report: dict) -> str:
     """MERLIN's attention per environment: each expert's mean weight and first-choice share."""
     n = len(next(r["attention"] for r in report["environments"] if r["attention"])["mean_weight"])
-    rows = ["| environment | " + " | ".join(f"expert {i + 1}" for i in range(n)) + " |", "|" + " --- |" * (n + 1)]
-    for r in report["environments"]:
-        a = r["attention"]
-        rows.append(f"| {r['env']} | " + " | ".join(f"{w:.2f} ({c:.0f}%)" for w, c in
-                                                   zip(a["mean_weight"], a["first_choice_pct"])) + " |")
+    header = ["environment"] + [f"expert {i + 1}" for i in range(n)]
+    rows = [dict(zip(header, [r["env"], *(f"{w:.2f} ({c:.0f}%)" for w, c in
+                                          zip(r["attention"]["mean_weight"], r["attention"]["first_choice_pct"]))]))
+            for r in report["environments"]]
     return ("Attention: mean weight of each expert over every step (share of steps it weighs most)\n\n"
-            + "\n".join(rows) + "\n")
+            + markdown(header, rows))
 
 
 def write_report(report: dict, out: Path):

@@ -281,15 +281,11 @@ def _write(out: Path, table: dict, results):
     write_tables(out / "table", note, header, csv_rows, table | {"runs": runs})
 
 
-def markdown(header: list, rows: list) -> str:
-    """A Markdown table of ``rows`` (dicts keyed by ``header``)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(row[h] for h in header) + " |" for row in rows]) + "\n"
-
-
 def write_tables(stem: Path, note: str, header: list, rows: list, payload: dict, more: str = ""):
     """STEM.md (the note, a Markdown table and ``more``), STEM.csv and STEM.json, published together."""
     from gridnav.outputs import atomic_outputs
+
+    from .evaluate import markdown
 
     paths = [stem.with_suffix(suffix) for suffix in (".md", ".csv", ".json")]
     with atomic_outputs(paths) as (md, csv_tmp, json_tmp):

@@ -40,7 +40,7 @@ def _bins(report: dict, env: str) -> list | None:
 
 def main(argv=None):
     from merlin.ablation import mean_ci
-    from merlin.evaluate import DISTANCE_BINS
+    from merlin.evaluate import DISTANCE_BINS, markdown
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("report", type=Path, help="ablation.json or table.json")
@@ -65,19 +65,20 @@ def main(argv=None):
     if not rows:
         sys.exit(f"{args.report}: no run with a{' greedy' if args.greedy else ''} evaluation")
     first = next(iter(rows.values()))[0]
-    header = [f"{b['distance']} ({b['episodes']} ep.)" for b in first]
     policy = "greedy" if args.greedy else "sampled"
-    print(f"| reach goal % by shortest path, {args.env}, {policy} | " + " | ".join(header) + " |")
-    print("| --- |" + " --- |" * len(DISTANCE_BINS))
+    header = [f"reach goal % by shortest path, {args.env}, {policy}"] + [
+        f"{b['distance']} ({b['episodes']} ep.)" for b in first]
+    lines = []
     for label, per_run in rows.items():
-        cells = []
+        cells = [f"{label} ({len(per_run)} run{'s' * (len(per_run) != 1)})"]
         for k in range(len(DISTANCE_BINS)):
             stat = mean_ci([bins[k]["success_pct"] for bins in per_run if bins[k]["episodes"]])
             if stat is None:
                 cells.append("–")
             else:
                 cells.append(f"{stat['mean']:.1f}" + ("" if stat["ci95"] is None else f" ± {stat['ci95']:.1f}"))
-        print(f"| {label} ({len(per_run)} run{'s' * (len(per_run) != 1)}) | " + " | ".join(cells) + " |")
+        lines.append(dict(zip(header, cells)))
+    print(markdown(header, lines), end="")
 
 
 if __name__ == "__main__":
