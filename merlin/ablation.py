@@ -157,7 +157,8 @@ def _tabulate(results, base: TrainConfig, episodes: int) -> dict:
     return {"files": list(base.data), "task": task, "episodes": episodes, "base": base.to_dict(), "rows": rows}
 
 
-def _text(value, digits=1) -> str:
+def mean_ci_text(value, digits=1) -> str:
+    """A :func:`mean_ci` figure as text: 'mean ± half-width', the mean alone for one value, '–' for none."""
     if value is None:
         return "–"
     if value["ci95"] is None:
@@ -177,11 +178,12 @@ def _write(out: Path, table: dict, results):
     for row in table["rows"]:
         minutes = row["seconds"] and {**row["seconds"], "mean": row["seconds"]["mean"] / 60,
                                       "ci95": row["seconds"]["ci95"] and row["seconds"]["ci95"] / 60}
-        cells = [row["model"], f"{row['parameters'] / 1e6:.2f}M", _text(row["success_pct"]),
-                 _text(row["greedy_success_pct"]), _text(row["spl"], 3), _text(row["greedy_spl"], 3),
-                 _text(row["episode_length"]), _text(row["rc_accuracy_pct"]), f"{row['converged_runs']}/{row['seeds']}",
-                 _text(row["converge_step"], 0), _text(row["converge_updates"], 0), _text(row["updates"], 0),
-                 _text(minutes)]
+        text = mean_ci_text
+        cells = [row["model"], f"{row['parameters'] / 1e6:.2f}M", text(row["success_pct"]),
+                 text(row["greedy_success_pct"]), text(row["spl"], 3), text(row["greedy_spl"], 3),
+                 text(row["episode_length"]), text(row["rc_accuracy_pct"]), f"{row['converged_runs']}/{row['seeds']}",
+                 text(row["converge_step"], 0), text(row["converge_updates"], 0), text(row["updates"], 0),
+                 text(minutes)]
         rows.append(dict(zip(HEADER, cells)))
     base = table["base"]
     seeds = sorted({r["seed"] for r in results})

@@ -290,13 +290,14 @@ def _ablation_rows(value):
 
 @experiment.command("noise")
 @click.argument("scenes", nargs=-1, required=True, type=existing_file)
-@click.option("--merlin", "merlin_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="A MERLIN run trained on these scenes, in this order.")
-@click.option("--joint", "joint_run", type=click.Path(exists=True, file_okay=False, path_type=Path),
-              help="A Joint Expert (zhu2017) run trained on these scenes, in this order.")
+@click.option("--merlin", "merlin_runs", multiple=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A MERLIN run trained on these scenes, in this order (repeat it for more seeds).")
+@click.option("--joint", "joint_runs", multiple=True, type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A Joint Expert (zhu2017) run trained on these scenes, in this order (repeatable, as --merlin).")
 @click.option("--run", "more_runs", multiple=True, metavar="LABEL=RUN",
-              help="Another run trained on these scenes, in this order, under its label (repeatable), "
-                   "e.g. --run 'Zhu2017 + LayerNorm=runs/zhu_norm'.")
+              help="Another run trained on these scenes, in this order, under its label, e.g. --run "
+                   "'Zhu2017 + LayerNorm=runs/zhu_norm'; runs given under one label are seeds of one "
+                   "configuration, reported as their mean ± 95% CI.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
 @click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True,
               help="Noise ratios ρ (fractions of the grid step), comma-separated.")
@@ -306,21 +307,21 @@ def _ablation_rows(value):
 @click.option("--size", default=64, show_default=True, type=click.IntRange(8, 1024), help="Render size (square).")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 64), help="Rendering processes.")
 @click.option("--seed", default=0, show_default=True, type=SEED)
-def experiment_noise(scenes, merlin_run, joint_run, more_runs, out, ratios, samples, episodes, max_steps, size,
+def experiment_noise(scenes, merlin_runs, joint_runs, more_runs, out, ratios, samples, episodes, max_steps, size,
                      workers, seed):
-    """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4)."""
+    """Success against uniform position noise for MERLIN and the Joint Expert (Figure 4); several
+    runs under one label (their seeds) give its mean and 95% confidence interval."""
     from .experiment import run_noise
 
-    runs = {label: run for label, run in (("MERLIN", merlin_run), ("Joint Expert", joint_run)) if run}
+    runs = {label: list(folders) for label, folders in (("MERLIN", merlin_runs), ("Joint Expert", joint_runs))
+            if folders}
     for item in more_runs:
         label, _, folder = item.partition("=")
         if not label.strip() or not folder:
             raise click.BadParameter(f"expected LABEL=RUN, got {item!r}", param_hint="--run")
-        if label.strip() in runs:
-            raise click.BadParameter(f"{label.strip()!r} names two runs; give each its own label", param_hint="--run")
         if not Path(folder).is_dir():
             raise click.BadParameter(f"{folder}: no such run folder", param_hint="--run")
-        runs[label.strip()] = Path(folder)
+        runs.setdefault(label.strip(), []).append(Path(folder))
     if not runs:
         raise click.UsageError("pass --merlin RUN, --joint RUN and/or --run LABEL=RUN (runs trained on the scenes, "
                                "in order)")
@@ -330,7 +331,7 @@ def experiment_noise(scenes, merlin_run, joint_run, more_runs, out, ratios, samp
         raise click.BadParameter(f"expected numbers such as 0,0.5,1, got {ratios!r}", param_hint="--ratios") from None
     run_noise(list(scenes), runs, out, ratios=levels, samples=samples, episodes=episodes, max_steps=max_steps,
               size=size, workers=workers, seed=seed, echo=click.echo)
-    click.echo(f"wrote {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
+    click.echo(f"wrote {out / 'noise.md'}, {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
 
 
 @click.command("plot-policy")

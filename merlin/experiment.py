@@ -374,6 +374,42 @@ def _colours(labels) -> dict:
     return colours
 
 
+#: Options that do not change what a run learns or how long it trains, beside its seed: the runs
+#: averaged under one label of the noise figure may differ in these alone.
+SEED_FREE = ("seed", "log_every", "checkpoint_every", "eval_every", "eval_episodes")
+
+#: the overall figures of an evaluation that the noise figure reports: key -> (heading, digits)
+NOISE_FIGURES = {"success_pct": ("success %", 1), "episode_length": ("episode length", 1), "spl": ("SPL", 3)}
+
+
+def seed_groups(runs: dict) -> dict:
+    """``runs`` (label -> a run folder or a list of them) as label -> list of folders, checked:
+    a folder given twice, a folder that is not a run, or runs under one label trained with
+    options other than those in :data:`SEED_FREE` raise :class:`~gridnav.errors.GridnavError`."""
+    from gridnav.errors import GridnavError
+
+    groups, seen = {}, {}
+    for label, folders in runs.items():
+        folders = [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
+        configs = []
+        for folder in folders:
+            if folder.resolve() in seen:
+                raise GridnavError(f"{folder}: given twice (under {seen[folder.resolve()]!r} and {label!r}); "
+                                   "give each run once")
+            seen[folder.resolve()] = label
+            configs.append(_saved_config(folder))
+            if configs[-1] is None:
+                raise GridnavError(f"{folder}: not a gridnav run (no readable config.json); pass a run folder")
+        for folder, config in zip(folders[1:], configs[1:]):
+            differ = [k for k, v in configs[0].to_dict().items() if k not in SEED_FREE and v != getattr(config, k)]
+            if differ:
+                raise GridnavError(f"{folders[0]} and {folder}, both under {label!r}, were trained with different "
+                                   f"options ({', '.join(differ)}); a label averages the seeds of one "
+                                   "configuration: give the other run its own label")
+        groups[label] = folders
+    return groups
+
+
 def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0), samples: int = 50,
               episodes: int = 1000, max_steps: int | None = None, size: int = 64, workers: int = 1, seed: int = 0,
               echo=print) -> dict:
@@ -381,15 +417,20 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
 
     At each ratio ρ every scene is rendered with ``samples`` views per state whose x, y
     offsets are uniform in ±ρ·α (view 0 stays nominal; the environment draws a random view
-    each step), and each run in ``runs`` (label -> run folder, trained on the scenes in the
-    same order) is evaluated on the renders. Renders are cached under ``REPORT/renders/``, each
-    evaluation in its run folder (:func:`evaluated`).
-    Writes ``noise.csv``, ``noise.json`` and ``noise.png``.
+    each step), and each run in ``runs`` (label -> a run folder, or a list of run folders of
+    one configuration, e.g. its seeds, trained on the scenes in the same order) is evaluated
+    on the renders; a label's figures are the mean over its runs with the 95% confidence
+    interval (Student's t; none for one run). Renders are cached under ``REPORT/renders/``,
+    each evaluation in its run folder (:func:`evaluated`).
+    Writes ``noise.md``, ``noise.csv``, ``noise.json`` and ``noise.png``.
     """
     from gridnav.bundled import rendered
-    from gridnav.outputs import atomic_output
+    from gridnav.outputs import atomic_outputs
     from gridnav.render_scene import RenderConfig
 
+    from .ablation import mean_ci
+
+    groups = seed_groups(runs)
     out = Path(out)
     renders = out / "renders"
     renders.mkdir(parents=True, exist_ok=True)
@@ -402,22 +443,53 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
                                   noise="uniform", noise_ratio=ratio, seed=seed, workers=workers),
                      progress=False, echo=echo)
             files.append(str(path))
-        for label, run in runs.items():
-            report = evaluated(Path(run), files, episodes=episodes, seed=seed, max_steps=max_steps)
-            rows.append({"ratio": ratio, "model": label, "success_pct": report["overall"]["success_pct"],
-                         "episode_length": report["overall"]["episode_length"], "spl": report["overall"]["spl"],
-                         "episodes": report["overall"]["episodes"], "max_steps": report["max_steps"]})
-            echo(f"noise ratio {ratio:g}: {label} {report['overall']['success_pct']:.1f}% success")
-    with atomic_output(out / "noise.json") as tmp:
-        tmp.write_text(json.dumps({"scenes": [str(s) for s in scenes], "runs": {k: str(v) for k, v in runs.items()},
-                                   "samples": samples, "rows": rows}, indent=2))
-    with atomic_output(out / "noise.csv") as tmp:
-        with open(tmp, "w", newline="") as stream:
-            writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+        for label, folders in groups.items():
+            reports = [evaluated(folder, files, episodes=episodes, seed=seed, max_steps=max_steps)
+                       for folder in folders]
+            row = {"ratio": ratio, "model": label, "runs": len(folders)}
+            for key in NOISE_FIGURES:
+                figure = mean_ci(report["overall"][key] for report in reports)
+                row |= {key: figure["mean"], f"{key}_ci95": figure["ci95"]}
+            row |= {"episodes": reports[0]["overall"]["episodes"], "max_steps": reports[0]["max_steps"],
+                    "per_run": [{"run": str(folder), **{key: report["overall"][key] for key in NOISE_FIGURES}}
+                                for folder, report in zip(folders, reports)]}
+            rows.append(row)
+            spread = "" if row["success_pct_ci95"] is None else f" ± {row['success_pct_ci95']:.1f}"
+            echo(f"noise ratio {ratio:g}: {label} {row['success_pct']:.1f}{spread}% success "
+                 f"({len(folders)} run{'s' if len(folders) > 1 else ''})")
+    paths = [out / f"noise.{suffix}" for suffix in ("md", "csv", "json")]
+    with atomic_outputs(paths) as (md, csv_tmp, json_tmp):
+        md.write_text(_noise_markdown(rows, episodes))
+        with open(csv_tmp, "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=[key for key in rows[0] if key != "per_run"],
+                                    extrasaction="ignore")
             writer.writeheader()
             writer.writerows(rows)
+        json_tmp.write_text(json.dumps({"scenes": [str(s) for s in scenes],
+                                        "runs": {k: [str(f) for f in v] for k, v in groups.items()},
+                                        "samples": samples, "rows": rows}, indent=2))
     _noise_plot(out / "noise.png", rows)
     return {"rows": rows}
+
+
+def _noise_markdown(rows, episodes: int) -> str:
+    """The note and one table row per label and figure, one column per noise ratio: mean ± 95% CI."""
+    from .ablation import mean_ci_text
+    from .evaluate import markdown
+
+    ratios = list(dict.fromkeys(r["ratio"] for r in rows))
+    columns = [f"ρ = {ratio:g}" for ratio in ratios]
+    lines = []
+    for label in dict.fromkeys(r["model"] for r in rows):
+        mine = [r for r in rows if r["model"] == label]
+        for key, (heading, digits) in NOISE_FIGURES.items():
+            cells = [mean_ci_text({"mean": r[key], "ci95": r[f"{key}_ci95"]}, digits) for r in mine]
+            lines.append({"model (runs)": f"{label} ({mine[0]['runs']})", "figure": heading,
+                          **dict(zip(columns, cells))})
+    note = (f"Success against uniform position noise of ρ times the grid step; {episodes} episodes per run and "
+            "noise level, sampled actions; mean ± 95% confidence interval over a label's runs (Student's t; "
+            "one run has none).")
+    return note + "\n\n" + markdown(["model (runs)", "figure", *columns], lines)
 
 
 def _noise_plot(path: Path, rows):
@@ -433,8 +505,11 @@ def _noise_plot(path: Path, rows):
     colours = _colours(labels)
     for label in labels:
         mine = [r for r in rows if r["model"] == label]
-        axes.plot([100 * r["ratio"] for r in mine], [r["success_pct"] for r in mine], marker="o", label=label,
-                  color=colours[label])
+        spread = [r["success_pct_ci95"] or 0.0 for r in mine]
+        runs = mine[0]["runs"]
+        axes.errorbar([100 * r["ratio"] for r in mine], [r["success_pct"] for r in mine],
+                      yerr=spread if runs > 1 else None, marker="o", capsize=3, color=colours[label],
+                      label=label if runs == 1 else f"{label} ({runs} runs, 95% CI)")
     axes.set_xlabel("uniform position noise (% of the grid step)")
     axes.set_ylabel("success %")
     axes.set_ylim(0, 102)

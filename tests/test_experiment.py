@@ -99,10 +99,11 @@ def test_experiment_noise(tmp_path):
                                          "--samples", "1", "--no-progress"]).exit_code == 0
         files.append(str(out))
     runs = {}
-    for model in ("merlin", "zhu2017"):
-        runs[model] = tmp_path / model
+    for name, model, seed in (("merlin", "merlin", 0), ("zhu2017", "zhu2017", 0), ("merlin_seed1", "merlin", 1)):
+        runs[name] = tmp_path / name
         train(TrainConfig(data=files, model=model, steps=300, workers=1, envs_per_worker=2, image_size=40,
-                          feature_dim=32, hidden=32, max_steps=20), runs[model], progress=False, echo=lambda *_: None)
+                          feature_dim=32, hidden=32, max_steps=20, seed=seed), runs[name], progress=False,
+              echo=lambda *_: None)
     out = tmp_path / "noise"
     result = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
                                        "--joint", str(runs["zhu2017"]), "--out", str(out), "--ratios", "0,1",
@@ -129,10 +130,33 @@ def test_experiment_noise(tmp_path):
     rows_again = json.loads((out / "noise.json").read_text())["rows"]
     assert [r["model"] for r in rows_again] == ["MERLIN", "Zhu2017, again"]
     assert rows_again[1]["success_pct"] == rows[1]["success_pct"]  # the same run, renders and seed: the same figure
-    for bad in ("no-label", f"MERLIN={runs['zhu2017']}", "label=/no/such/run"):
+    for bad in ("no-label", "label=/no/such/run"):
         refused = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
                                             "--run", bad, "--out", str(out)])
         assert refused.exit_code == 2 and "--run" in refused.output and "Traceback" not in refused.output, bad
+    # runs under one label are seeds of one configuration: another model under MERLIN's label, or a run
+    # given twice, is refused before anything is rendered or evaluated
+    for bad, why in ((f"MERLIN={runs['zhu2017']}", "different options (model"),
+                     (f"again={runs['merlin']}", "given twice")):
+        refused = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
+                                            "--run", bad, "--out", str(tmp_path / "refused")])
+        assert refused.exit_code == 1 and why in refused.output and "Traceback" not in refused.output, refused.output
+        assert not (tmp_path / "refused" / "noise.json").exists()
+    # two seeds under one label: their mean and Student's t interval, each run's figure the one it has alone
+    seeds = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
+                                      "--merlin", str(runs["merlin_seed1"]), "--out", str(tmp_path / "seeds"),
+                                      "--ratios", "0,1", "--samples", "3", "--episodes", "6", "--size", "40",
+                                      "--workers", "1"])
+    assert seeds.exit_code == 0 and "(2 runs)" in seeds.output, seeds.output
+    grouped = json.loads((tmp_path / "seeds" / "noise.json").read_text())["rows"]
+    assert [(r["ratio"], r["model"], r["runs"]) for r in grouped] == [(0.0, "MERLIN", 2), (1.0, "MERLIN", 2)]
+    for row, alone in zip(grouped, [r for r in rows if r["model"] == "MERLIN"]):
+        first, second = (r["success_pct"] for r in row["per_run"])
+        assert first == alone["success_pct"]
+        assert row["success_pct"] == pytest.approx((first + second) / 2)
+        assert row["success_pct_ci95"] == pytest.approx(12.706 * abs(first - second) / 2)  # t(1) · s / √2
+    table = (tmp_path / "seeds" / "noise.md").read_text()
+    assert "| MERLIN (2) | success % |" in table and " ± " in table
     larger = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
                                        "--out", str(out), "--ratios", "0", "--samples", "3", "--episodes", "6",
                                        "--size", "48", "--workers", "1"])
