@@ -374,9 +374,10 @@ def _colours(labels) -> dict:
     return colours
 
 
-#: Options that do not change what a run learns or how long it trains, beside its seed: the runs
-#: averaged under one label of the noise figure may differ in these alone.
-SEED_FREE = ("seed", "log_every", "checkpoint_every", "eval_every", "eval_episodes")
+#: Options in which the runs averaged under one label of the noise figure may differ: the seed,
+#: how often they were evaluated, and :data:`IDENTITY_FREE` (their budget is compared on the steps
+#: they trained, from ``summary.json``).
+SEED_FREE = (*IDENTITY_FREE, "seed", "eval_every", "eval_episodes")
 
 #: the overall figures of an evaluation that the noise figure reports: key -> (heading, digits)
 NOISE_FIGURES = {"success_pct": ("success %", 1), "episode_length": ("episode length", 1), "spl": ("SPL", 3)}
@@ -384,8 +385,10 @@ NOISE_FIGURES = {"success_pct": ("success %", 1), "episode_length": ("episode le
 
 def seed_groups(runs: dict) -> dict:
     """``runs`` (label -> a run folder or a list of them) as label -> list of folders, checked:
-    a folder given twice, a folder that is not a run, or runs under one label trained with
-    options other than those in :data:`SEED_FREE` raise :class:`~gridnav.errors.GridnavError`."""
+    a folder given twice, a folder that is not a run, or runs under one label that differ in
+    options other than :data:`SEED_FREE` or in the env steps they trained (by more than one
+    round of rollouts) raise
+    :class:`~gridnav.errors.GridnavError`."""
     from gridnav.errors import GridnavError
 
     groups, seen = {}, {}
@@ -406,8 +409,24 @@ def seed_groups(runs: dict) -> dict:
                 raise GridnavError(f"{folders[0]} and {folder}, both under {label!r}, were trained with different "
                                    f"options ({', '.join(differ)}); a label averages the seeds of one "
                                    "configuration: give the other run its own label")
+        steps = {folder: _trained_steps(folder) for folder in folders}
+        known = [n for n in steps.values() if n is not None]
+        # the workers stop at their first update past the budget: equal budgets differ by < one round of rollouts
+        round_ = configs[0].workers * configs[0].envs_per_worker * configs[0].t_max
+        if known and (len(known) < len(steps) or max(known) - min(known) > round_):
+            raise GridnavError(f"the runs under {label!r} trained for different numbers of env steps ("
+                               + ", ".join(f"{folder}: {n}" for folder, n in steps.items()) + "); a label "
+                               "averages the seeds of one budget: give the others their own labels")
         groups[label] = folders
     return groups
+
+
+def _trained_steps(run: Path) -> int | None:
+    """The env steps ``RUN/summary.json`` says the run trained; None without a readable one."""
+    try:
+        return int(json.loads((run / "summary.json").read_text())["steps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0), samples: int = 50,

@@ -416,3 +416,33 @@ def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
     result = subprocess.run([sys.executable, str(tool), f"A={tmp_path}/a_seed*", f"C={tmp_path}/c_seed*"],
                             capture_output=True, text=True)
     assert result.returncode != 0 and "different intervals" in result.stderr
+
+
+def test_noise_labels_average_only_seeds_of_one_configuration(tmp_path):
+    from gridnav.errors import GridnavError
+    from merlin.config import TrainConfig
+    from merlin.experiment import seed_groups
+
+    def run(name, trained, **options):
+        folder = tmp_path / name
+        folder.mkdir()
+        config = TrainConfig(data=["a.h5", "b.h5"], steps=1000, **options)
+        (folder / "config.json").write_text(json.dumps(config.to_dict()))
+        if trained is not None:
+            (folder / "summary.json").write_text(json.dumps({"steps": trained}))
+        return folder
+
+    defaults = TrainConfig(data=["a.h5"])
+    rollouts = defaults.workers * defaults.envs_per_worker * defaults.t_max
+    a = run("a", 1000)
+    # the seed, logging, evaluation and stop options may differ, and the steps by the workers' last round
+    b = run("b", 1000 + rollouts, seed=1, log_every=7, eval_every=100, stop_at_convergence=False)
+    assert seed_groups({"MERLIN": [a, b], "one": str(run("c", 5))}) == {"MERLIN": [a, b], "one": [tmp_path / "c"]}
+    refusals = (({"MERLIN": [a, run("lr", 1000, lr=1e-3)]}, r"different options \(lr\)"),
+                ({"MERLIN": [a, run("more", 1001 + rollouts)]}, "different numbers of env steps"),
+                ({"MERLIN": [a, run("unfinished", None)]}, "different numbers of env steps"),
+                ({"MERLIN": [a], "again": [tmp_path / "a"]}, "given twice"),
+                ({"MERLIN": [a, tmp_path]}, "not a gridnav run"))
+    for runs, why in refusals:
+        with pytest.raises(GridnavError, match=why):
+            seed_groups(runs)
