@@ -391,6 +391,8 @@ def seed_groups(runs: dict) -> dict:
     :class:`~gridnav.errors.GridnavError`."""
     from gridnav.errors import GridnavError
 
+    from .checkpoint import CHECKPOINT
+
     groups, seen = {}, {}
     for label, folders in runs.items():
         folders = [Path(folders)] if isinstance(folders, (str, Path)) else [Path(f) for f in folders]
@@ -403,6 +405,9 @@ def seed_groups(runs: dict) -> dict:
             configs.append(_saved_config(folder))
             if configs[-1] is None:
                 raise GridnavError(f"{folder}: not a gridnav run (no readable config.json); pass a run folder")
+            if not (folder / CHECKPOINT).is_file():
+                raise GridnavError(f"{folder}: no {CHECKPOINT} (the weights to evaluate); pass the run's own "
+                                   "folder, not a copy of its logs")
         for folder, config in zip(folders[1:], configs[1:]):
             differ = [k for k, v in configs[0].to_dict().items() if k not in SEED_FREE and v != getattr(config, k)]
             if differ:

@@ -428,8 +428,11 @@ def test_noise_labels_average_only_seeds_of_one_configuration(tmp_path):
         folder.mkdir()
         config = TrainConfig(data=["a.h5", "b.h5"], steps=1000, **options)
         (folder / "config.json").write_text(json.dumps(config.to_dict()))
+        (folder / "checkpoint.pt").write_bytes(b"")  # its presence is checked here, its weights when evaluated
         if trained is not None:
             (folder / "summary.json").write_text(json.dumps({"steps": trained}))
+        if name == "logs only":
+            (folder / "checkpoint.pt").unlink()
         return folder
 
     defaults = TrainConfig(data=["a.h5"])
@@ -442,7 +445,8 @@ def test_noise_labels_average_only_seeds_of_one_configuration(tmp_path):
                 ({"MERLIN": [a, run("more", 1001 + rollouts)]}, "different numbers of env steps"),
                 ({"MERLIN": [a, run("unfinished", None)]}, "different numbers of env steps"),
                 ({"MERLIN": [a], "again": [tmp_path / "a"]}, "given twice"),
-                ({"MERLIN": [a, tmp_path]}, "not a gridnav run"))
+                ({"MERLIN": [a, tmp_path]}, "not a gridnav run"),
+                ({"MERLIN": [a, run("logs only", 1000)]}, "no checkpoint.pt"))
     for runs, why in refusals:
         with pytest.raises(GridnavError, match=why):
             seed_groups(runs)
