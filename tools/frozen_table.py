@@ -30,16 +30,15 @@ def frozen_success(run: Path) -> dict[int, float]:
 
 
 def _cell(values, runs: int) -> str:
-    from merlin.ablation import mean_ci
+    from merlin.ablation import mean_ci, mean_ci_text
 
-    stat = mean_ci(values)
-    if stat is None:
-        return "–"
-    text = f"{stat['mean']:.1f}" if stat["ci95"] is None else f"{stat['mean']:.1f} ± {stat['ci95']:.1f}"
-    return text if len(values) == runs else f"{text} ({len(values)}/{runs})"
+    text = mean_ci_text(mean_ci(values))
+    return text if len(values) in (0, runs) else f"{text} ({len(values)}/{runs})"
 
 
 def main(arguments):
+    from merlin.evaluate import markdown
+
     if not arguments or any("=" not in a for a in arguments):
         sys.exit(__doc__)
     groups, every = [], set()
@@ -56,12 +55,10 @@ def main(arguments):
         sys.exit(f"the runs evaluate at different intervals ({sorted(every)} env steps): columns would not match")
     (every,) = every
     columns = sorted({k for _, curves in groups for curve in curves for k in curve})
-    print("| frozen success %, mean over rooms | " + " | ".join(f"{k * every:,} steps" for k in columns) + " |")
-    print("| --- |" + " --- |" * len(columns))
-    for label, curves in groups:
-        cells = [_cell([c[k] for c in curves if k in c], len(curves)) for k in columns]
-        print(f"| {label} ({len(curves)} run{'s' * (len(curves) != 1)}) | " + " | ".join(cells) + " |")
-
+    header = ["frozen success %, mean over rooms"] + [f"{k * every:,} steps" for k in columns]
+    rows = [[f"{label} ({len(curves)} run{'s' * (len(curves) != 1)})"]
+            + [_cell([c[k] for c in curves if k in c], len(curves)) for k in columns] for label, curves in groups]
+    print(markdown(header, [dict(zip(header, row)) for row in rows]), end="")
 
 if __name__ == "__main__":
     main(sys.argv[1:])
