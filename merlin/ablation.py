@@ -174,11 +174,10 @@ HEADER = ["model", "parameters", "reach goal % (sampled)", "reach goal % (greedy
 def _write(out: Path, table: dict, results):
     from .experiment import write_tables
 
-    rows = []
+    rows, text = [], mean_ci_text
     for row in table["rows"]:
         minutes = row["seconds"] and {**row["seconds"], "mean": row["seconds"]["mean"] / 60,
                                       "ci95": row["seconds"]["ci95"] and row["seconds"]["ci95"] / 60}
-        text = mean_ci_text
         cells = [row["model"], f"{row['parameters'] / 1e6:.2f}M", text(row["success_pct"]),
                  text(row["greedy_success_pct"]), text(row["spl"], 3), text(row["greedy_spl"], 3),
                  text(row["episode_length"]), text(row["rc_accuracy_pct"]), f"{row['converged_runs']}/{row['seeds']}",

@@ -385,10 +385,9 @@ NOISE_FIGURES = {"success_pct": ("success %", 1), "episode_length": ("episode le
 
 def seed_groups(runs: dict) -> dict:
     """``runs`` (label -> a run folder or a list of them) as label -> list of folders, checked:
-    a folder given twice, a folder that is not a run, or runs under one label that differ in
-    options other than :data:`SEED_FREE` or in the env steps they trained (by more than one
-    round of rollouts) raise
-    :class:`~gridnav.errors.GridnavError`."""
+    a folder given twice, a folder that is not a run (or has no checkpoint), or runs under one
+    label that differ in options other than :data:`SEED_FREE` or in the env steps they trained
+    (by more than one round of rollouts) raise :class:`~gridnav.errors.GridnavError`."""
     from gridnav.errors import GridnavError
 
     from .checkpoint import CHECKPOINT
