@@ -143,16 +143,23 @@ def test_experiment_noise(tmp_path):
         assert refused.exit_code == 1 and why in refused.output and "Traceback" not in refused.output, refused.output
         assert not (tmp_path / "refused" / "noise.json").exists()
     # two seeds under one label: their mean and Student's t interval, each run's figure the one it has alone
+    # (a 200-step limit, so that the untrained runs reach some targets and the two seeds' figures differ)
+    options = ["--ratios", "0,1", "--samples", "3", "--episodes", "20", "--max-steps", "200", "--size", "40",
+               "--workers", "1"]
     seeds = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
                                       "--merlin", str(runs["merlin_seed1"]), "--out", str(tmp_path / "seeds"),
-                                      "--ratios", "0,1", "--samples", "3", "--episodes", "6", "--size", "40",
-                                      "--workers", "1"])
+                                      *options])
     assert seeds.exit_code == 0 and "(2 runs)" in seeds.output, seeds.output
+    alone = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin",
+                                      str(runs["merlin_seed1"]), "--out", str(tmp_path / "alone"), *options])
+    assert alone.exit_code == 0, alone.output
     grouped = json.loads((tmp_path / "seeds" / "noise.json").read_text())["rows"]
+    singles = json.loads((tmp_path / "alone" / "noise.json").read_text())["rows"]
     assert [(r["ratio"], r["model"], r["runs"]) for r in grouped] == [(0.0, "MERLIN", 2), (1.0, "MERLIN", 2)]
-    for row, alone in zip(grouped, [r for r in rows if r["model"] == "MERLIN"]):
+    for row, single in zip(grouped, singles):
         first, second = (r["success_pct"] for r in row["per_run"])
-        assert first == alone["success_pct"]
+        assert first != second  # else the mean and interval below would hold for any averaging
+        assert second == single["success_pct"] and single["runs"] == 1 and single["success_pct_ci95"] is None
         assert row["success_pct"] == pytest.approx((first + second) / 2)
         assert row["success_pct_ci95"] == pytest.approx(12.706 * abs(first - second) / 2)  # t(1) · s / √2
     table = (tmp_path / "seeds" / "noise.md").read_text()
