@@ -153,6 +153,41 @@ class GridSource(click.ParamType):
 
 #: A grid file or URL that must exist.
 GRID_SOURCE = GridSource()
+
+
+class DataTail(click.Argument):
+    """The files after the first of ``--data A.h5 B.h5 ...``: click gives an option one value,
+    so the rest arrive as arguments. Left out of the usage line, where ``--data`` names them."""
+
+    def get_usage_pieces(self, ctx):
+        return []
+
+
+def data_tail(type_=None):
+    """The :class:`DataTail` argument ``more_data`` of a command that takes ``--data``."""
+    return click.argument("more_data", nargs=-1, type=type_ or GRID_SOURCE, cls=DataTail)
+
+
+def hidden_alias(old: str, parameter: str, **option):
+    """Keep ``old`` (a former spelling of the option ``parameter``) working, out of ``--help``:
+    the command receives its value as ``parameter`` when the new spelling is not given, and a
+    usage error when both are, with different values."""
+    import functools
+
+    def decorate(command):
+        @functools.wraps(command)
+        def wrapper(*args, **kwargs):
+            value = kwargs.pop(f"{parameter}__alias")
+            if value is not None:
+                if kwargs.get(parameter) not in (None, value):
+                    raise click.UsageError(f"{old} is the old spelling of --{parameter.replace('_', '-')}; give one "
+                                           f"of them")
+                kwargs[parameter] = value
+            return command(*args, **kwargs)
+
+        return click.option(old, f"{parameter}__alias", hidden=True, **option)(wrapper)
+
+    return decorate
 #: Seeds: what numpy, torch and the file format all take.
 SEED = click.IntRange(0, 2**31 - 1)
 #: The options of the dataset card (gridnav.card), as (option, parameter, help).

@@ -133,6 +133,41 @@ def check_output(path) -> Path:
     return path
 
 
+def check_output_folder(folder) -> Path:
+    """Refuse, before any work and without creating anything, an output folder that cannot be
+    made or written: a file at its path or above it, or a read-only or forbidden nearest
+    existing folder. :func:`output_folder` makes it when the outputs are written."""
+    folder = Path(folder)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise GridnavError(f"{folder}: {existing} is a file, not a folder; give another output folder")
+    check_writable(existing, folder)
+    return folder
+
+
+@contextmanager
+def output_folder(folder):
+    """Make ``folder`` (and its parents) for the outputs written inside the block; on an error,
+    remove again every folder it made that is still empty, so that a command that fails leaves
+    no empty output folder behind."""
+    folder = Path(folder)
+    made = []
+    for level in [folder, *folder.parents]:
+        if level.exists():
+            break
+        made.append(level)
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        yield folder
+    except BaseException:
+        for level in made:  # deepest first
+            with suppress(OSError):
+                level.rmdir()  # only while empty
+        raise
+
+
 def partial_path(path) -> Path:
     """The temporary name ``path`` is written under (:func:`check_output` first); removes
     stale temporaries of ``path`` left by dead processes."""

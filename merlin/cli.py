@@ -12,7 +12,16 @@ from pathlib import Path
 
 import click
 
-from gridnav.cli import GRID_SOURCE, SEED, FiniteRange, GridSource, existing_file, output_path
+from gridnav.cli import (
+    GRID_SOURCE,
+    SEED,
+    FiniteRange,
+    GridSource,
+    data_tail,
+    existing_file,
+    hidden_alias,
+    output_path,
+)
 
 from .config import CHOICES, LIMITS, SWITCHES, TrainConfig
 from .demo import DemoConfig
@@ -132,7 +141,7 @@ def _cache(ctx, param, value):
 
 @click.command(context_settings={"ignore_unknown_options": False},
                short_help="Train MERLIN or the Zhu et al. 2017 baseline with multi-process A3C.")
-@click.argument("more_data", nargs=-1, type=GridSource(must_exist=False), metavar="[FILES]...")
+@data_tail(GridSource(must_exist=False))
 @click.option("--data", multiple=True, type=GridSource(must_exist=False),
               help="Grid files, one environment each: --data A.h5 B.h5 ... (or --data repeated).")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), help="Run folder to create.")
@@ -174,8 +183,7 @@ def train(more_data, data, out, resume, config_file, progress, cache, device, **
 
 @click.command()
 @click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
-@click.argument("more_data", nargs=-1, type=GRID_SOURCE,
-                metavar="[FILES]...")
+@data_tail()
 @click.option("--data", multiple=True, type=GRID_SOURCE,
               help="Grid files in the training order [default: the run's training files].")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
@@ -183,24 +191,31 @@ def train(more_data, data, out, resume, config_file, progress, cache, device, **
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--max-steps", type=click.IntRange(1), help="Episode step limit [default: the run's].")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path),
-              help="Report path without suffix; .json and .md are written [default: RUN/evaluation].")
+              help="Report path without suffix; .json and .md are written [default: RUN/evaluation, named for the "
+                   "options that differ from these defaults, e.g. RUN/evaluation-episodes40].")
+@click.option("--replace", is_flag=True,
+              help="Replace a report of other options or another checkpoint at the report path (by default it is "
+                   "kept, and the new one goes beside it or is refused).")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache, help=CACHE_HELP)
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda (cuda:N) or auto.")
-def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out, cache, device):
+def evaluate(run, more_data, data, episodes, greedy, seed, max_steps, out, replace, cache, device):
     """Evaluate a trained run: episode length, success, collisions, SPL, RC accuracy."""
-    from gridnav.outputs import refuse_inputs
+    from gridnav.outputs import check_output, refuse_inputs
 
     from .evaluate import evaluate as measure
-    from .evaluate import markdown_table, write_report
+    from .evaluate import markdown_table, planned_identity, report_path, write_report
 
-    out = out or run / "evaluation"
+    files = [str(p) for p in (*data, *more_data)] or None
+    planned = planned_identity(run, files, episodes=episodes, greedy=greedy, seed=seed, max_steps=max_steps)
+    out, note = report_path(run, planned, out, replace=replace)
     for suffix in (".json", ".md"):
-        refuse_inputs(Path(out).with_suffix(suffix), [*data, *more_data, run / "checkpoint.pt"], "--out")
-    report = measure(run, [str(p) for p in (*data, *more_data)] or None, episodes=episodes, greedy=greedy,
-                     seed=seed, max_steps=max_steps, device=device)
+        target = out.with_suffix(suffix)
+        refuse_inputs(target, [*data, *more_data, run / "checkpoint.pt"], "--out")
+        check_output(target)
+    report = measure(run, files, episodes=episodes, greedy=greedy, seed=seed, max_steps=max_steps, device=device)
     write_report(report, out)
     click.echo(markdown_table(report))
-    click.echo(f"wrote {Path(out).with_suffix('.json')} and {Path(out).with_suffix('.md')}")
+    click.echo(f"wrote {out.with_suffix('.json')} and {out.with_suffix('.md')}{note}")
 
 
 @click.group()
@@ -211,8 +226,7 @@ def experiment():
 def _experiment_inputs(command):
     """The files, report folder and config file of an experiment."""
     for option in reversed((
-            click.argument("more_data", nargs=-1, type=GRID_SOURCE,
-                           metavar="[FILES]..."),
+            data_tail(),
             click.option("--data", multiple=True, type=GRID_SOURCE,
                          help="Grid files, one environment each: --data A.h5 B.h5 ..."),
             click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
@@ -337,27 +351,34 @@ def experiment_noise(scenes, merlin_runs, joint_runs, more_runs, out, ratios, sa
 @click.command("plot-policy")
 @click.argument("run", type=click.Path(exists=True, file_okay=False, path_type=Path))
 @click.option("--data", required=True, type=existing_file, help="The grid file to draw.")
-@click.option("--target", required=True, type=click.IntRange(0), help="The target state.")
+@click.option("--target", type=click.IntRange(0),
+              help="The target state [default: the run's own target for this environment; a run trained on "
+                   "random targets needs it].")
 @click.option("-o", "--output", type=click.Path(path_type=Path), callback=output_path,
               help="The PNG [default: RUN/policy_<target>.png].")
 @click.option("--start", type=click.IntRange(0), help="Start of the example episode [default: farthest state].")
 @click.option("--greedy", is_flag=True, help="Take the most likely action in the example episode.")
 @click.option("--video", type=click.Path(path_type=Path), callback=output_path,
               help="Also write the episode as an MP4: current view | target view | map.")
-@click.option("--env-index", type=click.IntRange(0), help="Room label of the file [default: its training position].")
+@click.option("--env-index", type=click.IntRange(0),
+              help="The file's position in the run's training files (its room label) [default: by its path, else 0].")
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda (cuda:N) or auto.")
 def plot_policy(run, data, target, output, start, greedy, video, env_index, seed, device):
     """Draw where a trained policy sends the agent toward a target (the paper's Figure 3)."""
     from gridnav.outputs import refuse_inputs
 
-    from .plot_policy import policy_map, write_outputs
+    from .evaluate import load_run
+    from .plot_policy import policy_map, resolve_target, write_outputs
 
+    loaded = load_run(run)
+    target, env_index, chosen = resolve_target(run, loaded[0], data, target, env_index)
     output = output or run / f"policy_{target}.png"
     refuse_inputs(output, [data, run / "checkpoint.pt"])
     refuse_inputs(video, [data, run / "checkpoint.pt", output], "--video")
+    click.echo(f"{chosen}, environment {env_index}")
     image, states, frames, reached = policy_map(run, data, target, start=start, greedy=greedy, seed=seed,
-                                                env_index=env_index, device=device)
+                                                env_index=env_index, device=device, loaded=loaded)
     write_outputs(image, frames, output, video)
     click.echo(f"wrote {output}" + (f" and {video}" if video else "") + f": episode of {len(states) - 1} actions, "
                + ("reached the target" if reached else "did not reach the target"))
@@ -399,14 +420,18 @@ def demo(out, data_dir, quick, scenes, **options):
               help="The MuJoCo scene the run's grid file was rendered from.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="Report folder (drive.json, drive.md, drive.png; drive.mp4 with --video).")
-@click.option("--episodes", default=20, show_default=True, type=click.IntRange(1))
+@click.option("--episodes", default=20, show_default=True, type=click.IntRange(1, 10_000),
+              help="Drives per drift level.")
 @click.option("--drift", default="0,1,2", show_default=True,
               help="Drift levels, comma-separated: each scales every actuation error (0 exact, 1 the defaults).")
 @click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
-@click.option("--env", "env_index", type=click.IntRange(0),
-              help="The scene's environment in the run [default: by name].")
+@click.option("--env-index", type=click.IntRange(0),
+              help="The scene's position in the run's training files [default: by name].")
 @click.option("--start", type=click.IntRange(0), help="Start state [default: a random one that reaches the target].")
-@click.option("--target", type=click.IntRange(0), help="Target state [default: a random one].")
+@click.option("--target", type=click.IntRange(0),
+              help="Target state [default: one of the run's own targets for this environment, else any state].")
+@click.option("--any-target", is_flag=True,
+              help="Draw each target from every state, even for a run trained toward fixed targets.")
 @click.option("--pos-tolerance", type=FiniteRange(min=0, min_open=True), help="Metres [default: α/2].")
 @click.option("--yaw-tolerance", default=45.0, show_default=True, type=FiniteRange(0, 180), help="Degrees.")
 @click.option("--max-steps", type=click.IntRange(1), help="Action limit [default: the run's t_lm].")
@@ -414,8 +439,9 @@ def demo(out, data_dir, quick, scenes, **options):
 @click.option("--video", is_flag=True, help="Also write drive.mp4: live view | target view | map, a frame an action.")
 @click.option("--video-drives", default=5, show_default=True, type=click.IntRange(1),
               help="With --video: the first N drives of every drift level.")
-def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, pos_tolerance, yaw_tolerance,
-          max_steps, seed, video, video_drives):
+@hidden_alias("--env", "env_index", type=click.IntRange(0))
+def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, any_target, pos_tolerance,
+          yaw_tolerance, max_steps, seed, video, video_drives):
     """Drive a trained policy in the live MuJoCo scene, with actuation error (the paper's live run)."""
     from .drive import run_drive
 
@@ -426,6 +452,6 @@ def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, po
     if any(not (v >= 0) or v != v or v == float("inf") for v in levels):
         raise click.BadParameter(f"drift levels must be finite numbers >= 0, got {drift!r}", param_hint="--drift")
     run_drive(run, scene, out, episodes=episodes, drift=levels, seed=seed, greedy=greedy, env=env_index, start=start,
-              target=target, pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, max_steps=max_steps,
-              video=video_drives if video else 0, echo=click.echo)
+              target=target, any_target=any_target, pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance,
+              max_steps=max_steps, video=video_drives if video else 0, echo=click.echo)
     click.echo((out / "drive.md").read_text())

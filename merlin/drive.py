@@ -282,20 +282,78 @@ def open_grid(path):
     return GridFile(path)
 
 
+#: The most drives ``gridnav drive`` makes per drift level (each renders up to t_lm live views).
+MAX_EPISODES = 10_000
+
+
+def drive_pairs(grid, episodes: int, rng, *, start: int | None = None, target: int | None = None,
+                targets=None) -> list[tuple[int, int]]:
+    """``episodes`` (start, target) pairs of ``grid``: each target ``target`` when given, else
+    drawn from ``targets`` (the run's own for this environment) when given, else from every
+    state; each start ``start`` when given, else a random state that reaches the target.
+    Refused (:class:`GridnavError`, naming the option and the fix): a state outside the file,
+    a start that is the target or cannot reach it, a target list no start reaches."""
+    n = grid.num_states
+    for option, value in (("--start", start), ("--target", target)):
+        if value is not None and not 0 <= value < n:
+            raise GridnavError(f"{option} {value}: {grid.path} has {n} states (0..{n - 1}); pass one of them")
+    if targets is not None:
+        outside = [t for t in targets if not 0 <= t < n]
+        if outside:
+            raise GridnavError(f"{grid.path}: the run's targets {outside} are not states of this file (0..{n - 1}); "
+                               f"pass --target S or --any-target")
+    if start is not None and start == target:
+        raise GridnavError(f"--start {start} is the --target: a drive must start elsewhere; pass another --start "
+                           f"or --target")
+    distances = grid.shortest_path[()]
+    if target is not None:
+        pool = [int(target)]
+    elif targets is not None:
+        pool = [int(t) for t in targets]
+    else:
+        pool = list(range(n))
+    if start is not None:
+        pool = [g for g in pool if distances[start, g] > 0]
+        if not pool:
+            goal = target if target is not None else targets
+            raise GridnavError(f"{grid.path}: state {goal} cannot be reached from --start {start}; pass a start "
+                               f"that reaches it")
+    else:
+        pool = [g for g in pool if (distances[:, g] > 0).any()]
+        if not pool:
+            raise GridnavError(f"{grid.path}: no state can reach target {target if target is not None else targets}")
+    pairs = []
+    for _ in range(episodes):
+        goal = pool[int(rng.integers(len(pool)))]
+        if start is not None:
+            begin = int(start)
+        else:
+            reachable = np.flatnonzero(distances[:, goal] > 0)
+            begin = int(reachable[rng.integers(len(reachable))])
+        pairs.append((begin, goal))
+    return pairs
+
+
 def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), actuation=None, seed: int = 0,
               greedy: bool = False, env: int | None = None, start: int | None = None, target: int | None = None,
-              pos_tolerance: float | None = None, yaw_tolerance: float = 45.0, max_steps: int | None = None,
-              video: int = 0, echo=print) -> dict:
+              any_target: bool = False, pos_tolerance: float | None = None, yaw_tolerance: float = 45.0,
+              max_steps: int | None = None, video: int = 0, echo=print) -> dict:
     """``episodes`` drives of the run's policy in ``scene`` at each drift level (the same starts
     and targets at every level), written as OUT/drive.json, OUT/drive.md and OUT/drive.png, and
     with ``video`` > 0 the first ``video`` drives of every level as OUT/drive.mp4; returns the
-    report."""
+    report. Targets: ``target`` when given, else the run's own fixed targets for this
+    environment (a run trained with ``targets``) unless ``any_target``, else any state
+    (:func:`drive_pairs`). Everything is checked before anything is made: a refused drive
+    leaves no ``out`` folder."""
     from gridnav.dataset import GridFile
     from gridnav.motion import Actuation
-    from gridnav.outputs import atomic_outputs, check_output
+    from gridnav.outputs import atomic_outputs, check_output, check_output_folder, output_folder
 
     from .policy import Policy
 
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise GridnavError(f"--episodes {episodes}: drive makes 1..{MAX_EPISODES:,} drives per drift level (each "
+                           f"renders up to t_lm live views); pass fewer")
     actuation = actuation or Actuation()
     policy = Policy.load(run, greedy=greedy, seed=seed)
     files = list(policy.config.data)
@@ -306,36 +364,36 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     if env is None:
         if Path(scene).stem not in names:
             raise GridnavError(f"{scene}: the run {run} was trained on {', '.join(names)}, none named like this "
-                               f"scene; pass --env I (the environment's position in the run's training files)")
+                               f"scene; pass --env-index I (the environment's position in the run's training files)")
         env = names.index(Path(scene).stem)
     if not 0 <= env < len(files):
-        raise GridnavError(f"--env {env}: the run {run} has {len(files)} environments (0..{len(files) - 1})")
+        raise GridnavError(f"--env-index {env}: the run {run} has {len(files)} environments (0..{len(files) - 1})")
     policy.env_index = env
+    own = policy.config.targets[env] if policy.config.targets else None
     out = Path(out)
     outputs = [out / "drive.json", out / "drive.md", out / "drive.png"] + ([out / "drive.mp4"] if video else [])
-    out.mkdir(parents=True, exist_ok=True)
-    for path in outputs:  # before minutes of driving, not after
-        check_output(path)
+    check_output_folder(out)
+    if out.is_dir():
+        for path in outputs:  # before minutes of driving, not after
+            check_output(path)
     grid = open_grid(files[env])
-    live = LiveScene(scene, grid)
-    recorder = DriveVideo(grid) if video else None
+    live = recorder = None
     try:
-        distances = grid.shortest_path[()]
         rng = np.random.default_rng(seed)
-        pairs = []
-        for _ in range(episodes):
-            goal = int(target if target is not None else rng.integers(grid.num_states))
-            if start is not None:
-                begin = int(start)
-            else:
-                reachable = np.flatnonzero(distances[:, goal] > 0)
-                if not len(reachable):
-                    raise GridnavError(f"{files[env]}: no state can reach target {goal}")
-                begin = int(reachable[rng.integers(len(reachable))])
-            if distances[begin, goal] <= 0:
-                raise GridnavError(f"{files[env]}: state {goal} cannot be reached from state {begin}")
-            pairs.append((begin, goal))
+        pairs = drive_pairs(grid, episodes, rng, start=start, target=target,
+                            targets=None if any_target else own)
+        if target is not None:
+            chosen = {"source": "--target", "states": [int(target)]}
+        elif own is not None and not any_target:
+            chosen = {"source": "the run's", "states": [int(t) for t in own]}
+        else:
+            chosen = {"source": "any state", "states": None}
+        live = LiveScene(scene, grid)
+        distances = grid.shortest_path[()]
+        echo(_targets_line(chosen, own, any_target))
+        recorder = DriveVideo(grid) if video else None
         levels = []
+        every = max(1, len(pairs) // 10) if len(pairs) >= 50 else 0
         for level in drift:
             moving = np.random.default_rng([seed, round(1000 * level)])
             drives = []
@@ -347,6 +405,8 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
                 drives.append(drive_episode(policy, live, grid, b, g, actuation=actuation.scaled(level), rng=moving,
                                             max_steps=max_steps or policy.config.max_steps,
                                             pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, record=record))
+                if every and (i + 1) % every == 0 and i + 1 < len(pairs):
+                    echo(f"drift {level:g}: {i + 1:,} of {len(pairs):,} drives")
             shortest = [int(distances[e.start, e.target]) for e in drives]
             moved = [behaviour(e.actions, e.poses) for e in drives]
             levels.append({
@@ -369,22 +429,36 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
             echo(f"drift {level:g}: {levels[-1]['success_pct']:.1f}% success, {levels[-1]['collisions']:.2f} "
                  f"collisions per episode")
         report = {"run": str(run), "scene": str(scene), "env": env, "env_name": names[env], "greedy": greedy,
-                  "seed": seed, "actuation": {"translation": actuation.translation,
-                                              "heading_deg": actuation.heading_deg, "bias_deg": actuation.bias_deg},
+                  "seed": seed, "targets": chosen, "run_targets": own,
+                  "actuation": {"translation": actuation.translation,
+                                "heading_deg": actuation.heading_deg, "bias_deg": actuation.bias_deg},
                   "pos_tolerance_m": pos_tolerance if pos_tolerance is not None else grid.grid_step_m / 2,
                   "yaw_tolerance_deg": yaw_tolerance, "turn_burst": TURN_BURST, "pinned": PINNED, "video_drives": video,
                   "levels": levels}
         plot = trajectory_plot(grid, levels)
-        with atomic_outputs(outputs) as temps:
+        with output_folder(out), atomic_outputs(outputs) as temps:
             write_report(report, plot, *temps[:3])
             if recorder is not None:
                 recorder.finish(temps[3])
     finally:
         if recorder is not None:
             recorder.close()
-        live.close()
+        if live is not None:
+            live.close()
         grid.close()
     return report
+
+
+def _targets_line(chosen: dict, own, any_target: bool) -> str:
+    """Which targets the drives go to, and why, for the console."""
+    if chosen["source"] == "--target":
+        return f"targets: state {chosen['states'][0]} (--target)"
+    if chosen["source"] == "the run's":
+        return (f"targets: the run's own for this environment ({', '.join(map(str, chosen['states']))}); "
+                "--any-target for any state")
+    if any_target and own is not None:
+        return f"targets: any state (--any-target; the run was trained toward {', '.join(map(str, own))})"
+    return "targets: any state (the run was trained on a random target every episode)"
 
 
 def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path, png_path: Path):

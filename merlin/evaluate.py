@@ -271,6 +271,105 @@ def attention_table(report: dict) -> str:
             + markdown(header, rows))
 
 
+#: ``gridnav evaluate``'s default number of episodes: a report of another number is named for it.
+DEFAULT_EPISODES = 1000
+
+#: What makes two evaluations of a run the same report (:func:`report_identity`).
+IDENTITY = ("steps", "files", "episodes", "greedy", "seed", "max_steps")
+
+
+def _file_identity(path: str) -> str:
+    from gridnav.remote import is_url
+
+    return path if is_url(path) else str(Path(path).resolve())
+
+
+def report_identity(report: dict) -> dict:
+    """The checkpoint's step, the files, the episodes, greedy or sampled, the seed and the
+    step limit of an evaluation report: two reports that agree on these hold the same figures."""
+    return {"steps": report.get("steps"), "files": [_file_identity(e["file"]) for e in report["environments"]],
+            "episodes": report["overall"]["episodes"], "greedy": report["greedy"], "seed": report["seed"],
+            "max_steps": report["max_steps"]}
+
+
+def planned_identity(run, data=None, *, episodes: int = DEFAULT_EPISODES, greedy: bool = False, seed: int = 0,
+                     max_steps: int | None = None) -> dict:
+    """:func:`report_identity` of the evaluation :func:`evaluate` would make, known before it runs."""
+    from merlin.config import saved_config
+
+    checkpoint = load_checkpoint(run)
+    config = saved_config(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
+    files = [str(f) for f in data] if data else locate_data(config.data, run)
+    return {"steps": int(checkpoint["step"]), "files": [_file_identity(f) for f in files], "episodes": episodes,
+            "greedy": greedy, "seed": seed, "max_steps": max_steps or config.max_steps,
+            "_training": [_file_identity(f) for f in locate_data(config.data, run)],
+            "_t_lm": config.max_steps}
+
+
+def _kept_identity(json_path: Path) -> dict | None:
+    """The identity of the report at ``json_path``; None when it cannot be read as a report."""
+    try:
+        return report_identity(json.loads(json_path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def _differences(kept: dict | None, planned: dict) -> str:
+    if kept is None:
+        return "a file that is not a gridnav evaluation report"
+    names = {"steps": "checkpoint step", "files": "files", "episodes": "episodes", "greedy": "greedy",
+             "seed": "seed", "max_steps": "step limit"}
+    return ", ".join(f"{names[k]} {kept[k] if k != 'files' else ' '.join(Path(f).name for f in kept[k])}"
+                     for k in IDENTITY if kept[k] != planned[k])
+
+
+def report_path(run, planned: dict, out=None, *, replace: bool = False) -> tuple[Path, str]:
+    """Where ``gridnav evaluate`` writes a report (the stem; .json and .md are written) and a
+    note of what that does to the reports already there. A report is never silently replaced
+    by one of other figures: ``out`` (or the default) is replaced only when it holds the same
+    evaluation (:func:`report_identity`) or with ``replace``. The default is
+    ``RUN/evaluation``, named for the options that differ from evaluate's defaults
+    (``-episodes40``, ``-greedy``, ``-seed3``, ``-maxsteps100``, ``-on-NAME+NAME`` for other
+    files) and, when that name holds another checkpoint's report, ``-stepN`` besides."""
+    planned_key = {k: planned[k] for k in IDENTITY}
+    if out is not None:
+        candidates = [Path(out)]
+    else:
+        parts = []
+        if planned["episodes"] != DEFAULT_EPISODES:
+            parts.append(f"episodes{planned['episodes']}")
+        if planned["greedy"]:
+            parts.append("greedy")
+        if planned["seed"]:
+            parts.append(f"seed{planned['seed']}")
+        if planned["max_steps"] != planned["_t_lm"]:
+            parts.append(f"maxsteps{planned['max_steps']}")
+        if planned["files"] != planned["_training"]:
+            import hashlib
+
+            names = "+".join(Path(f).stem for f in planned["files"]).replace(".", "_")  # no suffix in the stem
+            parts.append("on-" + (names if len(names) <= 60 and "/" not in names else
+                                  hashlib.sha256("\n".join(planned["files"]).encode()).hexdigest()[:12]))
+        stem = Path(run) / "-".join(["evaluation", *parts])
+        candidates = [stem, stem.with_name(f"{stem.name}-step{planned['steps']}")]
+    taken = []
+    for stem in candidates:
+        json_path, md_path = stem.with_suffix(".json"), stem.with_suffix(".md")
+        if not json_path.exists() and not md_path.exists():
+            return stem, ("" if not taken else f" (beside {taken[0][0].with_suffix('.md')}, which holds another "
+                                                f"evaluation: {taken[0][1]})")
+        kept = _kept_identity(json_path)
+        if kept == planned_key:
+            return stem, " (replacing the same evaluation made before)"
+        if replace:
+            return stem, f" (replacing, as --replace asked, a report of {_differences(kept, planned_key)})"
+        taken.append((stem, _differences(kept, planned_key)))
+    stem, differs = taken[-1]
+    hint = "another --out" if out is not None else "--out REPORT for another path"
+    raise GridnavError(f"{stem.with_suffix('.json')}: holds another evaluation ({differs}); pass --replace to "
+                       f"replace it, or {hint}")
+
+
 def write_report(report: dict, out: Path):
     """``out``.json and ``out``.md, each written atomically."""
     from gridnav.outputs import atomic_outputs

@@ -27,20 +27,42 @@ PATH = (30, 30, 220)
 TARGET = (20, 160, 20)
 
 
-def policy_map(run, data, target: int, *, start: int | None = None, greedy: bool = False, seed: int = 0,
-               env_index: int | None = None, cell_px: int | None = None, device="cpu"):
-    """(map image BGR, trajectory states, video frames) for ``target`` in the grid file ``data``."""
-    from gridnav.dataset import GridFile
-    from gridnav.env import GridNavEnv, resolve_device
-    from gridnav.preview import fitting_cell_px, top_down_map
-
-    config, model, _ = load_run(run)
-    device = resolve_device(device)
-    model.to(device)
+def resolve_target(run, config, data, target: int | None = None, env_index: int | None = None):
+    """(target, env_index, how the target was chosen) for drawing the run's policy on ``data``:
+    the room label is the file's position in the run's training files (else 0) unless
+    ``env_index`` is given; the target is ``target`` when given, else the run's own first
+    fixed target for that environment; a run trained on random targets needs ``target``."""
     data = Path(data)
     if env_index is None:  # the room label: the file's position in the training data, else 0
         names = [Path(p).resolve() for p in config.data]
         env_index = names.index(data.resolve()) if data.resolve() in names else 0
+    if not 0 <= env_index < len(config.data):
+        raise GridnavError(f"--env-index {env_index}: the run {run} has {len(config.data)} environments "
+                           f"(0..{len(config.data) - 1})")
+    if target is not None:
+        return int(target), env_index, f"target state {target} (--target)"
+    own = config.targets[env_index] if config.targets and env_index < len(config.targets) else None
+    if not own:
+        raise GridnavError(f"{run}: was trained on a random target every episode, so it has no target of its own "
+                           f"for environment {env_index}; pass --target S, a state of {data}")
+    more = f" (its targets there: {', '.join(map(str, own))})" if len(own) > 1 else ""
+    return int(own[0]), env_index, f"target state {own[0]}, the run's own{more}"
+
+
+def policy_map(run, data, target: int | None = None, *, start: int | None = None, greedy: bool = False,
+               seed: int = 0, env_index: int | None = None, cell_px: int | None = None, device="cpu", loaded=None):
+    """(map image BGR, trajectory states, video frames, reached) for ``target`` in the grid
+    file ``data`` (:func:`resolve_target` when None). ``loaded``: :func:`load_run`'s result,
+    when the caller has it."""
+    from gridnav.dataset import GridFile
+    from gridnav.env import GridNavEnv, resolve_device
+    from gridnav.preview import fitting_cell_px, top_down_map
+
+    config, model, _ = loaded or load_run(run)
+    device = resolve_device(device)
+    model.to(device)
+    data = Path(data)
+    target, env_index, _ = resolve_target(run, config, data, target, env_index)
     env = GridNavEnv([data], image_size=config.image_size, max_steps=config.max_steps,
                      rewards=config.rewards(shaped=False))
     grid = env.environments[0]

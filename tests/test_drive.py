@@ -109,3 +109,61 @@ def test_behaviour_counts_turn_bursts_straight_strides_and_pushes():
     assert behaviour(moves, poses) == {"turns_pct": 50.0, "turn_bursts": 1, "longest_stride": 2, "longest_push": 3}
     assert behaviour([], [(0.0, 0.0, 0.0)])["turns_pct"] == 0.0
     assert behaviour([TURN_LEFT] * 7, [(0.0, 0.0, 0.0)] * 8)["turn_bursts"] == 1  # one burst, however long
+
+
+def test_drive_pairs_go_to_the_runs_targets_and_refuse_bad_states_naming_the_option(grid_file):
+    from gridnav.dataset import GridFile
+    from gridnav.errors import GridnavError
+    from merlin.drive import drive_pairs
+
+    with GridFile(grid_file) as grid:
+        n, distance = grid.num_states, grid.shortest_path[()]
+        rng = np.random.default_rng(0)
+        own = drive_pairs(grid, 40, rng, targets=[3, 7])
+        assert {g for _, g in own} == {3, 7} and all(distance[b, g] > 0 for b, g in own)
+        anywhere = drive_pairs(grid, 200, rng)
+        assert len({g for _, g in anywhere}) > n // 2 and all(distance[b, g] > 0 for b, g in anywhere)
+        fixed = drive_pairs(grid, 5, rng, start=0, targets=[0, 3])  # the start is no target of its own
+        assert fixed == [(0, 3)] * 5
+        for options, words in (({"start": n}, f"--start {n}: {grid_file} has {n} states (0..{n - 1})"),
+                               ({"target": 99999}, "--target 99999"),
+                               ({"start": 5, "target": 5}, "--start 5 is the --target"),
+                               ({"targets": [n + 1]}, "the run's targets")):
+            with pytest.raises(GridnavError, match=words.replace("(", r"\(").replace(")", r"\)")):
+                drive_pairs(grid, 3, rng, **options)
+
+
+@pytest.mark.slow
+def test_drive_goes_to_the_runs_own_target_says_so_and_a_refused_drive_leaves_no_folder(tmp_path):
+    import json
+
+    from merlin.trainer import train
+
+    scene = write_scene(tmp_path)
+    path = tmp_path / "room.h5"
+    assert CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(path), "--size", "40x40", "--samples",
+                                     "1", "--no-progress"]).exit_code == 0
+    run = tmp_path / "run"
+    train(TrainConfig(data=[str(path)], steps=100, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
+                      hidden=16, max_steps=6, targets=[[9]]), run, progress=False, echo=lambda *_: None)
+    common = ["drive", str(run), "--scene", str(scene), "--episodes", "6", "--drift", "0", "--max-steps", "3"]
+    own = CliRunner().invoke(main, [*common, "--out", str(tmp_path / "own")])
+    assert own.exit_code == 0, own.output
+    assert "targets: the run's own for this environment (9)" in own.output
+    report = json.loads((tmp_path / "own" / "drive.json").read_text())
+    assert {d["target"] for d in report["levels"][0]["drives"]} == {9} and report["targets"]["source"] == "the run's"
+    anywhere = CliRunner().invoke(main, [*common, "--out", str(tmp_path / "any"), "--any-target", "--env", "0"])
+    assert anywhere.exit_code == 0 and "--any-target; the run was trained toward 9" in anywhere.output
+    drives = json.loads((tmp_path / "any" / "drive.json").read_text())["levels"][0]["drives"]
+    assert len({d["target"] for d in drives}) > 1
+    for extra, words in ((["--target", "99999"], "--target 99999: "), (["--start", "4", "--target", "4"], "is the"),
+                         (["--episodes", "0"], "--episodes"), (["--env-index", "3"], "--env-index 3")):
+        out = tmp_path / "refused" / "deep"
+        result = CliRunner().invoke(main, [*common, *extra, "--out", str(out)])
+        assert result.exit_code in (1, 2) and words in result.output, result.output
+        assert not (tmp_path / "refused").exists()
+    changed = tmp_path / "changed"
+    changed.mkdir()
+    edited = write_scene(changed, scene.read_text().replace("<worldbody>", "<worldbody><!-- edited -->"))
+    result = CliRunner().invoke(main, ["drive", str(run), "--scene", str(edited), "--out", str(tmp_path / "refused")])
+    assert result.exit_code == 1 and "not the scene" in result.output and not (tmp_path / "refused").exists()

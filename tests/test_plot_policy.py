@@ -44,3 +44,22 @@ def test_plot_policy_bad_states(trained, tmp_path):
     assert result.exit_code == 1 and "--target must be a state" in result.output
     result = CliRunner().invoke(main, ["plot-policy", str(run), "--data", str(data), "--target", "3", "--start", "3"])
     assert result.exit_code == 1 and "--start must be a state that can reach the target" in result.output
+
+
+@pytest.mark.slow
+def test_plot_policy_draws_the_runs_own_target_unless_told_and_a_random_target_run_needs_one(target_run, trained,
+                                                                                           tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(target_run[0], run)
+    result = CliRunner().invoke(main, ["plot-policy", str(run), "--data", str(target_run[1])])
+    assert result.exit_code == 0, result.output
+    assert "target state 3, the run's own" in result.output and (run / "policy_3.png").is_file()
+    told = CliRunner().invoke(main, ["plot-policy", str(run), "--data", str(target_run[1]), "--target", "7"])
+    assert told.exit_code == 0 and "(--target)" in told.output and (run / "policy_7.png").is_file()
+    random_run, data = trained  # trained on a random target every episode
+    refused = CliRunner().invoke(main, ["plot-policy", str(random_run), "--data", str(data)])
+    assert refused.exit_code == 1 and "random target every episode" in refused.output and "--target S" in refused.output
+    wrong = CliRunner().invoke(main, ["plot-policy", str(run), "--data", str(target_run[1]), "--env-index", "4"])
+    assert wrong.exit_code == 1 and "has 1 environments" in wrong.output
