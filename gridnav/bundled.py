@@ -86,4 +86,10 @@ def _up_to_date(path: Path, config, scene_sha256: str) -> bool:
     wanted = asdict(config)
     for key in ("output", "shard", "workers", "max_states"):  # how it was made, not what it holds
         wanted.pop(key)
-    return provenance.get("scene_sha256") == scene_sha256 and provenance.get("options") == wanted
+    recorded = provenance.get("options")
+    if not isinstance(recorded, dict):
+        return False
+    # the scene by name (recorded with or without its folder, gridnav --full-paths); its SHA-256 says which
+    recorded = dict(recorded, scene=Path(str(recorded.get("scene"))).name)
+    wanted["scene"] = Path(wanted["scene"]).name
+    return provenance.get("scene_sha256") == scene_sha256 and recorded == wanted

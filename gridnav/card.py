@@ -241,15 +241,22 @@ def write_card(path, out):
     import cv2
 
     from .dataset import GridFile
-    from .outputs import atomic_outputs, file_sha256, refuse_inputs
+    from .outputs import atomic_outputs, check_output_folder, file_sha256, output_folder, refuse_inputs
     from .preview import render_preview
     from .remote import is_url, source_name
     from .summary import rows, summary
+    from .validate import validate
 
     path, out = source_name(path), Path(out)
     image_path = out.with_name(f"{out.stem}-preview.png")
     refuse_inputs(out, [path])
     refuse_inputs(image_path, [path], "the preview beside -o")
+    check_output_folder(out.parent)
+    problems = validate(path)  # a card describes a file to others: only a file that validates
+    if problems:
+        more = f" and {len(problems) - 1} more" if len(problems) > 1 else ""
+        raise GridnavError(f"{path}: does not validate ({problems[0]}{more}), so no card was written; "
+                           f"`gridnav validate {path}` lists every problem: mend the file or write it again")
     facts = summary(path)
     card = facts["card"]
     name = PurePath(urllib_path(path)).name if is_url(path) else path.name
@@ -260,9 +267,13 @@ def write_card(path, out):
     if not ok:
         raise GridnavError(f"{image_path}: OpenCV could not encode the preview as PNG")
     with GridFile(path) as grid:
-        provenance = grid.provenance
+        recorded = grid.provenance
+    provenance = shareable(recorded)
     made = _provenance_lines(provenance)
     provenance_json = json.dumps(provenance, indent=2, sort_keys=True)
+    local = (["", "The writer's local folders, which the file's provenance records (it was written by an older "
+              "gridnav, or with `gridnav --full-paths`), are left out here: names and SHA-256s say which files "
+              "were used."] if provenance != recorded else [])
     title = card.get("title") or f"{facts['env_name']}: a gridnav grid environment"
     lines = [f"# {title}", ""]
     if card.get("description"):
@@ -273,7 +284,7 @@ def write_card(path, out):
         lines.append(f"| authors | {'; '.join(card['authors'])} |")
     if card.get("url"):
         lines.append(f"| url | <{card['url']}> |")
-    lines += ["", "## How it was made", "", *made, "", "<details><summary>Provenance, as recorded in the file"
+    lines += ["", "## How it was made", "", *made, *local, "", "<details><summary>Provenance, as recorded in the file"
               "</summary>", "", "```json", provenance_json, "```", "", "</details>", "",
               "## Preview", "", f"![top-down map and views]({image_path.name})", "",
               "The map: each kept cell a square, a green line where a move joins two cells, a red wall where "
@@ -299,10 +310,26 @@ def write_card(path, out):
               '    next_state = f["graph/next_state"][()]    # (N, 4) int32',
               '    pose = f["states/pose"][()]               # (N, 3) x, y (m), yaw (rad)',
               "```", ""]
-    with atomic_outputs([out, image_path]) as (text_tmp, image_tmp):
+    with output_folder(out.parent), atomic_outputs([out, image_path]) as (text_tmp, image_tmp):
         text_tmp.write_text("\n".join(lines), encoding="utf-8")
         image_tmp.write_bytes(png.tobytes())
     return image_path
+
+
+#: An absolute local path as a provenance records it: /a/b, ~/a, C:\\a or C:/a.
+_LOCAL_PATH = re.compile(r"(/|~/|[A-Za-z]:[\\/])\S*")
+
+
+def shareable(value):
+    """A provenance (any JSON value) with every absolute local path, as a value or a key,
+    reduced to its name: what a card shows others of how a file was made."""
+    if isinstance(value, dict):
+        return {shareable(k) if isinstance(k, str) else k: shareable(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [shareable(v) for v in value]
+    if isinstance(value, str) and _LOCAL_PATH.fullmatch(value):
+        return PurePath(value.replace("\\", "/")).name or value
+    return value
 
 
 def urllib_path(url: str) -> str:

@@ -92,8 +92,11 @@ class GridnavGroup(click.Group):
 
 def _invocation() -> dict:
     """The command and its resolved options, for a file's provenance."""
+    from .outputs import provenance_path
+
     ctx = click.get_current_context()
-    return {"command": ctx.command_path, "options": {k: str(v) for k, v in ctx.params.items()},
+    return {"command": ctx.command_path,
+            "options": {k: provenance_path(v) if isinstance(v, Path) else str(v) for k, v in ctx.params.items()},
             "gridnav": __version__}
 
 
@@ -106,6 +109,23 @@ def output_path(ctx, param, value):
         raise click.BadParameter(f"{path} is a folder; give a file name such as {path / 'out.h5'}")
     if not path.parent.is_dir():
         raise click.BadParameter(f"the folder {path.parent} does not exist; create it first")
+    return path
+
+
+def output_in_new_folder(ctx, param, value):
+    """An output path whose folder is made when the output is written (and left unmade when the
+    command refuses): it must not be a folder itself, nor lie below a file."""
+    if value is None:
+        return value
+    from .outputs import check_output_folder
+
+    path = Path(value)
+    if path.is_dir():
+        raise click.BadParameter(f"{path} is a folder; give a file name such as {path / 'README.md'}")
+    try:
+        check_output_folder(path.parent)
+    except GridnavError as error:
+        raise click.BadParameter(str(error)) from None
     return path
 
 
@@ -244,11 +264,18 @@ def card_from_options(values: dict):
 @click.group(cls=GridnavGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="gridnav")
 @click.option("--debug", is_flag=True, help="Show the traceback of an unexpected error (also GRIDNAV_DEBUG=1).")
-def main(debug):
+@click.option("--full-paths", is_flag=True,
+              help="Record the full paths of inputs and outputs in a written file's provenance, not only their "
+                   "names (also GRIDNAV_FULL_PATHS=1).")
+def main(debug, full_paths):
     """Offline grid environments for multi-environment visual navigation (MERLIN).
 
     Grid files follow the HDF5 schema v1 documented in data/README.md.
     """
+    if full_paths:
+        from .outputs import FULL_PATHS_ENV
+
+        os.environ[FULL_PATHS_ENV] = "1"  # the rendering and import workers inherit it
 
 
 def console():
@@ -352,9 +379,9 @@ def annotate(file, card, clear):
 
 @main.command("card")
 @click.argument("file", type=GRID_SOURCE)
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path,
-              help="The Markdown card to write, e.g. README.md; its preview image goes beside it as "
-                   "NAME-preview.png.")
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_in_new_folder,
+              help="The Markdown card to write, e.g. DATASET/README.md (its folder is made if need be); its preview "
+                   "image goes beside it as NAME-preview.png.")
 def card_command(file, output):
     """Write a Markdown dataset card: contents, provenance, preview, licence, citation, loading."""
     from .card import write_card

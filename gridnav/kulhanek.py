@@ -35,7 +35,7 @@ import numpy as np
 from .dataset import Camera, GridWriter, Noise
 from .errors import GridnavError
 from .grid import build_grid
-from .outputs import check_output, file_sha256, refuse_inputs
+from .outputs import check_output, file_sha256, provenance_path, refuse_inputs
 from .validate import READ_ERRORS, open_problems, unreadable
 
 IMAGE_SETS = ("images", "augmented_images")
@@ -131,7 +131,7 @@ def _convert(f, source, out, size, images, renders, depth, depth_scale, grid_ste
     k = k_shots * renders
     h, w = pictures.shape[-3:-1]
     n = len(cell)
-    provenance = {**(invocation or {}), "imported_from": str(source), "format": "kulhanek2021",
+    provenance = {**(invocation or {}), "imported_from": provenance_path(source), "format": "kulhanek2021",
                   "input_sha256": file_sha256(source), "image_set": f"{size}/{images}", "renders": renders,
                   "grid_step_m": step, "origin": origin.tolist(),
                   "cells_in_file": int(shots.any(axis=(2, 3)).sum()), "cells_kept": len(np.unique(cell, axis=0)),

@@ -362,6 +362,23 @@ def atomic_outputs(paths):
                 raise
 
 
+#: Set (to anything but "" or "0") to record the full paths of a file's inputs in its provenance.
+FULL_PATHS_ENV = "GRIDNAV_FULL_PATHS"
+
+
+def provenance_path(path) -> str | None:
+    """How a file's provenance records the input or output ``path``: its name alone, so that a
+    file shared with others does not carry the writer's folders (its SHA-256 says which file it
+    was); the full path where the user asks for it (``gridnav --full-paths``, or
+    ``GRIDNAV_FULL_PATHS=1``). URLs are kept whole; None stays None."""
+    if path is None:
+        return None
+    text = str(path)
+    if text.lower().startswith(("http://", "https://")) or os.environ.get(FULL_PATHS_ENV, "") not in ("", "0"):
+        return text
+    return Path(text).name
+
+
 def file_sha256(path) -> str:
     """Hex SHA-256 of a file's bytes, for provenance."""
     digest = hashlib.sha256()

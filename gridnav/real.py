@@ -38,11 +38,15 @@ import numpy as np
 
 from .configs import ImportConfig
 from .errors import GridnavError, os_problem, read_text
-from .outputs import check_output, refuse_inputs
+from .outputs import check_output, provenance_path, refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
 INFO_COLUMNS = ("index", "grid_x", "grid_y", "grid_rot", "odom_x", "odom_y", "odom_yaw", "map_x", "map_y", "map_yaw")
+
+#: The import options that name files or folders: provenance records them by name
+#: (:func:`gridnav.outputs.provenance_path`).
+PATH_OPTIONS = ("folder", "output", "poses", "calibration", "blocked", "occupancy")
 
 
 @dataclass
@@ -653,10 +657,12 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
             if calibration else float("nan"))
     camera = Camera(config.width, config.height, fovy, transform.intrinsics, float("nan"), bool(calibration))
     provenance = {
-        "command": "gridnav import-real", "options": {key: str(v) for key, v in vars(config).items()},
+        "command": "gridnav import-real",
+        "options": {key: provenance_path(value) if key in PATH_OPTIONS and value else str(value)
+                    for key, value in vars(config).items()},
         "layout": layout, "images": len(kept), "images_sha256": hashlib.sha256(
             "".join(sorted(hashes.values())).encode()).hexdigest(),
-        "inputs_sha256": {str(p): file_sha256(p) for p in (config.poses, config.calibration, config.blocked,
+        "inputs_sha256": {provenance_path(p): file_sha256(p) for p in (config.poses, config.calibration, config.blocked,
                                                            config.occupancy) if p},
         "grid_origin": list(origin_xy), "cells_without_all_rotations": len(missing),
         "cells_not_connected": len(dropped),

@@ -64,7 +64,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
 
     from . import __version__
     from .grid import build_grid, nominal_poses
-    from .outputs import file_sha256
+    from .outputs import file_sha256, provenance_path
     from .scene import MUJOCO_WARNINGS, first_number, load_model, scene_grid, scene_numeric
 
     scene = Path(config.scene)
@@ -85,9 +85,10 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     options.pop("shard")
     options.pop("workers")  # neither changes the file's content
     options.pop("max_states")
+    options["scene"] = provenance_path(options["scene"])
     provenance = {
         "command": "gridnav render-scene", "options": options, "gridnav": __version__,
-        "scene_file": str(scene), "scene_sha256": file_sha256(scene), "mujoco": mujoco.__version__,
+        "scene_file": provenance_path(scene), "scene_sha256": file_sha256(scene), "mujoco": mujoco.__version__,
         "gl_backend": backend, "grid_step_m": step, "grid_origin": list(found.origin),
         "floor_geom": found.floor_geom, "free_cells": int(found.free.sum()),
         "blocked_moves": len(found.blocked), "cells_not_connected": graph.dropped_cells,
@@ -350,7 +351,7 @@ def merge_parts(parts, output, echo=print, card=None) -> dict:
     import h5py
 
     from .dataset import Camera, GridWriter, Noise
-    from .outputs import refuse_inputs
+    from .outputs import provenance_path, refuse_inputs
     from .validate import READ_ERRORS, open_problems, unreadable
 
     refuse_inputs(output, parts)
@@ -392,7 +393,7 @@ def merge_parts(parts, output, echo=print, card=None) -> dict:
         try:
             cam = header["camera"]
             camera = Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"])
-            provenance = dict(header["provenance"], merged_from=[str(p) for _, _, p in ranges])
+            provenance = dict(header["provenance"], merged_from=[provenance_path(p) for _, _, p in ranges])
             noise = Noise(**header["noise"])
             samples, depth = header["samples"], header["depth"]
             env_name, step = header["env_name"], header["grid_step_m"]

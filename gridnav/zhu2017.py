@@ -14,7 +14,7 @@ import numpy as np
 from .dataset import Camera, GridFile, GridWriter, read_rows
 from .errors import GridnavError
 from .grid import iter_shortest_paths
-from .outputs import atomic_output, file_sha256, refuse_inputs
+from .outputs import atomic_output, file_sha256, provenance_path, refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
 from .validate import open_problems, storage_problems
 
@@ -126,7 +126,7 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
                 for states, rows in iter_shortest_paths(cell, rotation, next_state):
                     mismatch += int((read_rows(theirs, states) != rows).sum())
         h, w = observation.shape[1:3]
-        provenance = {**(invocation or {}), "imported_from": str(source), "format": "zhu2017",
+        provenance = {**(invocation or {}), "imported_from": provenance_path(source), "format": "zhu2017",
                       "input_sha256": file_sha256(source),
                       "grid_step_m": step, "mirrored_y": mirrored,
                       "rotation_degrees_to_index": {str(d): int(r) for d, r in

@@ -174,3 +174,56 @@ def test_gridnav_card_writes_the_markdown_and_its_preview_together(tmp_path):
     before = digest(bare)
     refused = CliRunner().invoke(main, ["card", str(bare), "-o", str(bare)])
     assert refused.exit_code == 1 and digest(bare) == before
+
+
+def test_a_card_for_sharing_names_files_and_hashes_without_the_writers_folders(tmp_path, monkeypatch):
+    from scenes import write_scene
+
+    monkeypatch.delenv("GRIDNAV_FULL_PATHS", raising=False)
+    scene = write_scene(tmp_path)
+    out = tmp_path / "room.h5"
+    rendered = CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(out), "--size", "16x16", "--samples",
+                                         "1", "--no-progress"])
+    assert rendered.exit_code == 0, rendered.output
+    with GridFile(out) as grid:
+        provenance = grid.provenance
+    assert provenance["scene_file"] == provenance["options"]["scene"] == "room.xml"
+    assert len(provenance["scene_sha256"]) == 64 and str(tmp_path) not in str(provenance)
+    card = tmp_path / "shared" / "room" / "README.md"  # a folder that does not exist yet is made
+    result = CliRunner().invoke(main, ["card", str(out), "-o", str(card)])
+    assert result.exit_code == 0, result.output
+    assert str(tmp_path) not in card.read_text() and "room.xml" in card.read_text()
+    assert "local folders" not in card.read_text()
+    # the full paths only where asked for; a card of such a file (or an older one) leaves the folders out
+    full = tmp_path / "full.h5"
+    asked = CliRunner().invoke(main, ["--full-paths", "render-scene", str(scene), "-o", str(full), "--size", "16x16",
+                                      "--samples", "1", "--no-progress"])
+    assert asked.exit_code == 0, asked.output
+    with GridFile(full) as grid:
+        assert grid.provenance["scene_file"] == str(scene) and grid.provenance["options"]["scene"] == str(scene)
+    assert CliRunner().invoke(main, ["card", str(full), "-o", str(tmp_path / "full.md")]).exit_code == 0
+    text = (tmp_path / "full.md").read_text()
+    assert str(tmp_path) not in text and "room.xml" in text and "local folders" in text
+
+
+def test_card_refuses_a_file_that_does_not_validate_and_writes_nothing(tmp_path):
+    path = tmp_path / "g.h5"
+    write_grid(path, make_grid())
+    with h5py.File(path, "r+") as f:
+        f.attrs["license"] = "CC BY 4.0"  # malformed, as another tool might write it
+    out = tmp_path / "cards" / "README.md"
+    result = CliRunner().invoke(main, ["card", str(path), "-o", str(out)])
+    assert result.exit_code == 1 and "does not validate" in result.output and "gridnav validate" in result.output
+    assert not (tmp_path / "cards").exists()
+    corrupt = tmp_path / "c.h5"
+    write_grid(corrupt, make_grid())
+    with h5py.File(corrupt, "r") as f:
+        info = f["observations/pose"].id.get_chunk_info(0) if f["observations/pose"].chunks else None
+        offset = info.byte_offset if info else f["observations/pose"].id.get_offset()
+        size = info.size if info else 16
+    raw = bytearray(corrupt.read_bytes())
+    raw[offset:offset + size] = b"\x55" * size
+    corrupt.write_bytes(bytes(raw))
+    result = CliRunner().invoke(main, ["card", str(corrupt), "-o", str(out)])
+    assert result.exit_code == 1 and "does not validate" in result.output, result.output
+    assert not (tmp_path / "cards").exists()
