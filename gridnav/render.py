@@ -23,8 +23,28 @@ _INSTALL_HINT = ("install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or OSMesa
                  "or pick a backend that works with --gl")
 
 
+#: The library each headless backend loads, and the Debian packages that bring it.
+GL_LIBRARIES = {"egl": ("EGL", "libegl1 libgl1-mesa-dri"), "osmesa": ("OSMesa", "libosmesa6")}
+
+
+def missing_gl_library(backend: str) -> str | None:
+    """"libX is not installed (Debian: apt-get install P)" when the library the headless
+    ``backend`` loads cannot be found here; else None."""
+    import ctypes.util
+
+    library, package = GL_LIBRARIES.get(backend, (None, None))
+    if library and ctypes.util.find_library(library) is None:
+        return f"lib{library} is not installed (Debian: apt-get install {package})"
+    return None
+
+
 def probe_gl(backend: str) -> str | None:
-    """None when ``backend`` can create a GL context here, else the reason (tried in a subprocess)."""
+    """None when ``backend`` can create a GL context here, else the reason, as a user reads it:
+    the missing library and its package when it is not installed, else the probe's error (the
+    first one, not the noise of the clean-up after it). Tried in a subprocess."""
+    missing = missing_gl_library(backend)
+    if missing:
+        return missing
     env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
     try:
         result = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=120)
@@ -32,8 +52,19 @@ def probe_gl(backend: str) -> str | None:
         return "timed out creating a context"
     if result.returncode == 0 and result.stdout.strip() == "ok":
         return None
-    lines = [line for line in (result.stderr or result.stdout).strip().splitlines() if line.strip()]
-    return lines[-1] if lines else f"exit status {result.returncode}"
+    return _first_error(result.stderr or result.stdout) or f"exit status {result.returncode}"
+
+
+def _first_error(text: str) -> str | None:
+    """The first ``SomeError: message`` line of a traceback's output, before any "Exception
+    ignored" clean-up report (a failed context's destructor raises a second, unrelated error)."""
+    head = text.split("Exception ignored")[0]
+    errors = [line.strip() for line in head.splitlines() if line and not line.startswith(" ")
+              and ":" in line and line.split(":")[0].rsplit(".", 1)[-1].endswith(("Error", "Exception"))]
+    if errors:
+        return errors[0]
+    lines = [line.strip() for line in text.strip().splitlines() if line.strip()]
+    return lines[-1] if lines else None
 
 
 def select_gl(backend: str = "auto") -> str:
@@ -113,9 +144,10 @@ class ViewRenderer:
         self._renderer = None
         try:
             self._renderer = mujoco.Renderer(model, int(height), int(width))
-        except Exception as error:  # GL context creation failed: say what was tried
-            raise GridnavError(f"could not create a {os.environ.get('MUJOCO_GL', 'default')} GL context "
-                               f"({_one_line(error)}); {_INSTALL_HINT}") from None
+        except Exception as error:  # GL context creation failed: say what was tried, and why, as probe_gl does
+            backend = os.environ.get("MUJOCO_GL", "default")
+            reason = missing_gl_library(backend) or _one_line(error)
+            raise GridnavError(f"could not create a GL context with {backend} ({reason}); {_INSTALL_HINT}") from None
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self._camera.distance = 1e-3  # the camera sits at lookat, looking along azimuth

@@ -99,34 +99,36 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
     """Train, evaluate (sampled and greedy) and tabulate every row, or the rows whose keys
     ``rows`` lists (see the module docstring); the run folders go under ``runs`` (default
     OUT/runs), which another report may share."""
-    from .experiment import evaluated, trained
+    from gridnav.outputs import output_folder
+
+    from .experiment import check_inputs, evaluated, trained
     from .models import build_model, parameter_count
 
     out = Path(out)
     runs = Path(runs) if runs is not None else out / "runs"
-    for folder in (out, runs):
-        folder.mkdir(parents=True, exist_ok=True)
-    files = [str(f) for f in files]
-    base = replace(base, data=files)
-    results = []
-    for label, config in row_configs(base, len(files), rows):
-        for seed in range(base.seed, base.seed + seeds):
-            run = runs / f"{_slug(label)}_seed{seed}"
-            seeded = replace(config, seed=seed)
-            summary = trained(run, seeded, label, echo, device)
-            sampled = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
-            greedy = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True,
-                               device=device)
-            results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
-                            "parameters": parameter_count(build_model(seeded, len(files))),
-                            "sampled": sampled, "greedy": greedy})
-    table = _tabulate(results, base, episodes)
-    _write(out, table, results)
-    from .experiment import write_curves
+    check_inputs(files, out, runs)
+    with output_folder(out), output_folder(runs):  # made now; removed again if a refusal leaves them empty
+        files = [str(f) for f in files]
+        base = replace(base, data=files)
+        results = []
+        for label, config in row_configs(base, len(files), rows):
+            for seed in range(base.seed, base.seed + seeds):
+                run = runs / f"{_slug(label)}_seed{seed}"
+                seeded = replace(config, seed=seed)
+                summary = trained(run, seeded, label, echo, device)
+                sampled = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
+                greedy = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True,
+                                   device=device)
+                results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
+                                "parameters": parameter_count(build_model(seeded, len(files))),
+                                "sampled": sampled, "greedy": greedy})
+        table = _tabulate(results, base, episodes)
+        _write(out, table, results)
+        from .experiment import write_curves
 
-    write_curves(out / "curves.png", [dict(r, evaluation=r["sampled"]) for r in results])
-    echo((out / "ablation.md").read_text())
-    return table
+        write_curves(out / "curves.png", [dict(r, evaluation=r["sampled"]) for r in results])
+        echo((out / "ablation.md").read_text())
+        return table
 
 
 def _slug(label: str) -> str:

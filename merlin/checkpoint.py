@@ -24,6 +24,11 @@ def load_checkpoint(run) -> dict:
     path = Path(run) / CHECKPOINT
     if not path.is_file():
         raise GridnavError(f"{path}: no checkpoint (is {run} a gridnav train run folder?)")
+    import zipfile
+
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive: anything else is no checkpoint of ours
+        raise GridnavError(f"{path}: cannot load the checkpoint (not a PyTorch checkpoint archive); it is probably "
+                           f"truncated or not a gridnav checkpoint")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError:  # the restricted unpickler met a Python object: never run it

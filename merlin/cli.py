@@ -343,8 +343,11 @@ def experiment_noise(scenes, merlin_runs, joint_runs, more_runs, out, ratios, sa
         levels = [float(v) for v in ratios.split(",")]
     except ValueError:
         raise click.BadParameter(f"expected numbers such as 0,0.5,1, got {ratios!r}", param_hint="--ratios") from None
+    if any(not (v >= 0) or v == float("inf") for v in levels):  # NaN fails v >= 0
+        raise click.BadParameter(f"noise ratios must be finite numbers >= 0, got {ratios!r}", param_hint="--ratios")
     run_noise(list(scenes), runs, out, ratios=levels, samples=samples, episodes=episodes, max_steps=max_steps,
-              size=size, workers=workers, seed=seed, echo=click.echo)
+              size=size, workers=workers, seed=seed, models={"MERLIN": "merlin", "Joint Expert": "zhu2017"},
+              echo=click.echo)
     click.echo(f"wrote {out / 'noise.md'}, {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
 
 

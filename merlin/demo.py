@@ -17,6 +17,7 @@ under two, too few steps to learn the rooms.
 """
 
 import shutil
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
@@ -62,8 +63,10 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
 
     if config.targets not in ("central", "random"):
         raise GridnavError(f"targets must be central or random, got {config.targets!r}")
+    began = time.perf_counter()
     files = render_bundled(config.data, config.scenes, size=config.size, samples=config.samples,
                            workers=config.workers, seed=config.seed, echo=echo)
+    rendered = time.perf_counter()
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     write_preview(files[0], out / f"{files[0].stem}_preview.png")
@@ -80,8 +83,18 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
                       image_size=config.image_size, seed=config.seed, targets=targets,
                       log_every=max(2000, config.steps // 20)), run, echo=echo)
+    trained = time.perf_counter()
     report = evaluate(run, episodes=config.episodes, seed=config.seed)
     write_report(report, run / "evaluation")
     echo(markdown_table(report))
     echo(f"wrote {run / 'evaluation.md'}, {run / 'evaluation.json'} and {out / (files[0].stem + '_preview.png')}")
+    done = time.perf_counter()
+    echo(f"the main job took {_duration(done - began)}: renders {_duration(rendered - began)} (skipped when up to "
+         f"date), training {_duration(trained - rendered)}, evaluation {_duration(done - trained)}")
     return report
+
+
+def _duration(seconds: float) -> str:
+    """'12 min 58 s', '23 s'."""
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest} s" if minutes else f"{rest} s"

@@ -19,6 +19,7 @@ Expert_i trains on its own environment's targets, as in Zhu et al.'s per-scene t
 
 import csv
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,31 +46,49 @@ def run_table(files, out, base: TrainConfig, *, seeds: int = 1, episodes: int = 
               echo=print) -> dict:
     """Train, evaluate and tabulate every model (see the module docstring); the run folders
     go under ``runs`` (default OUT/runs), which another report may share."""
+    from gridnav.outputs import output_folder
+
     from .evaluate import random_walk
 
     out = Path(out)
     runs = Path(runs) if runs is not None else out / "runs"
+    check_inputs(files, out, runs)
+    with output_folder(out), output_folder(runs):  # made now; removed again if a refusal leaves them empty
+        files = [str(f) for f in files]
+        results = []
+        for label, model, own in models_for(len(files)):
+            data = [files[i] for i in own]
+            targets = None if base.targets is None else [base.targets[i] for i in own]  # an Expert_i: its own
+            for seed in range(base.seed, base.seed + seeds):
+                run = runs / f"{label.replace(' ', '_').lower()}_seed{seed}"
+                config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
+                summary = trained(run, config, label, echo, device)
+                report = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
+                results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
+                                "evaluation": report})
+        for seed in range(base.seed, base.seed + seeds):  # the reference: the same starts and targets, uniform actions
+            report = random_walk(files, episodes=episodes, seed=seed, max_steps=base.max_steps, targets=base.targets)
+            results.append({"label": RANDOM, "seed": seed, "run": None, "summary": None, "evaluation": report})
+        table = _tabulate(files, results)
+        _write(out, table, results)
+        write_curves(out / "curves.png", results)
+        echo((out / "table.md").read_text())
+        return table
+
+
+def check_inputs(files, out, runs=None):
+    """Before anything is trained, rendered or made: every grid file opens as a grid file (a
+    file that is not HDF5, truncated, of another schema, or a URL nobody serves is refused by
+    name), and the report and run folders can be made where they are asked for."""
+    from gridnav.dataset import GridFile
+    from gridnav.outputs import check_output_folder
+
+    for path in files:
+        with GridFile(path):
+            pass
     for folder in (out, runs):
-        folder.mkdir(parents=True, exist_ok=True)
-    files = [str(f) for f in files]
-    results = []
-    for label, model, own in models_for(len(files)):
-        data = [files[i] for i in own]
-        targets = None if base.targets is None else [base.targets[i] for i in own]  # an Expert_i: its own
-        for seed in range(base.seed, base.seed + seeds):
-            run = runs / f"{label.replace(' ', '_').lower()}_seed{seed}"
-            config = replace(base, model=model, data=data, seed=seed, zhu_heads="shared", targets=targets)
-            summary = trained(run, config, label, echo, device)
-            report = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
-            results.append({"label": label, "seed": seed, "run": str(run), "summary": summary, "evaluation": report})
-    for seed in range(base.seed, base.seed + seeds):  # the reference: the same starts and targets, uniform actions
-        report = random_walk(files, episodes=episodes, seed=seed, max_steps=base.max_steps, targets=base.targets)
-        results.append({"label": RANDOM, "seed": seed, "run": None, "summary": None, "evaluation": report})
-    table = _tabulate(files, results)
-    _write(out, table, results)
-    write_curves(out / "curves.png", results)
-    echo((out / "table.md").read_text())
-    return table
+        if folder is not None:
+            check_output_folder(folder)
 
 
 def trained(run: Path, config: TrainConfig, label: str, echo=print, device="cpu") -> dict:
@@ -435,7 +454,7 @@ def _trained_steps(run: Path) -> int | None:
 
 def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0), samples: int = 50,
               episodes: int = 1000, max_steps: int | None = None, size: int = 64, workers: int = 1, seed: int = 0,
-              echo=print) -> dict:
+              models: dict | None = None, echo=print) -> dict:
     """Success rate against uniform position noise, as in the paper's Figure 4.
 
     At each ratio ρ every scene is rendered with ``samples`` views per state whose x, y
@@ -444,17 +463,78 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
     one configuration, e.g. its seeds, trained on the scenes in the same order) is evaluated
     on the renders; a label's figures are the mean over its runs with the 95% confidence
     interval (Student's t; none for one run). Renders are cached under ``REPORT/renders/``,
-    each evaluation in its run folder (:func:`evaluated`).
+    each evaluation in its run folder (:func:`evaluated`), on the runs' own fixed targets when
+    they were trained toward some. Everything that can be checked is checked before the first
+    render (:func:`seed_groups`, :func:`check_noise_runs`, the ratios, the report folder), and
+    a refusal leaves no report folder. ``models``: label -> the model its runs must be.
     Writes ``noise.md``, ``noise.csv``, ``noise.json`` and ``noise.png``.
     """
+    from gridnav.errors import GridnavError
+    from gridnav.outputs import check_output_folder, output_folder
+
+    groups = seed_groups(runs)
+    targets = check_noise_runs(scenes, groups, models or {})
+    for label, own in targets.items():
+        echo(f"{label}: targets " + ("the runs' own fixed ones, " + "; ".join(
+            f"{Path(scene).stem} {', '.join(map(str, t))}" if t else f"{Path(scene).stem} any"
+            for scene, t in zip(scenes, own)) if own else "any state (trained on random targets)"))
+    if not ratios or any(not (math.isfinite(r) and r >= 0) for r in ratios):
+        raise GridnavError(f"--ratios {','.join(f'{r:g}' for r in ratios)}: the noise ratios must be finite numbers "
+                           ">= 0, such as 0,0.5,1")
+    out = Path(out)
+    check_output_folder(out)
+    with output_folder(out):
+        return _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, workers, seed, targets, echo)
+
+
+def check_noise_runs(scenes, groups: dict, models: dict) -> dict:
+    """Refuse, before anything renders, runs the noise figure cannot evaluate: a checkpoint that
+    does not load, a run of another model than its label asks for (``models``: label -> model,
+    e.g. MERLIN -> merlin), a run trained on another number of scenes, or on a scene other than
+    the one given in its place (the training file's recorded scene SHA-256, else its name).
+    Returns label -> the runs' fixed targets per scene (None: random targets)."""
+    from gridnav.dataset import GridFile
+    from gridnav.errors import GridnavError
+    from gridnav.outputs import file_sha256
+
+    from .checkpoint import load_checkpoint
+    from .config import saved_config
+    from .evaluate import locate_data
+
+    digests = [file_sha256(scene) for scene in scenes]
+    targets = {}
+    for label, folders in groups.items():
+        for folder in folders:
+            checkpoint = load_checkpoint(folder)  # a GridnavError naming the file when it is not a checkpoint
+            config = saved_config(checkpoint["config"], str(Path(folder) / "checkpoint.pt"))
+            wanted = models.get(label)
+            if wanted and config.model != wanted:
+                raise GridnavError(f"{folder}: a {config.model} run given as {label} (which takes {wanted} runs); "
+                                   f"pass it under its own label, --run 'NAME={folder}'")
+            if len(config.data) != len(scenes):
+                raise GridnavError(f"{folder}: trained on {len(config.data)} environments but {len(scenes)} scenes "
+                                   f"were given; pass the scenes of its training files, in order")
+            for i, (scene, path) in enumerate(zip(scenes, locate_data(config.data, folder))):
+                try:
+                    with GridFile(path) as grid:
+                        recorded, name = grid.provenance.get("scene_sha256"), grid.env_name
+                except GridnavError:
+                    continue  # the training file is not here: nothing to compare the scene with
+                if (recorded and recorded != digests[i]) or (not recorded and name != Path(scene).stem):
+                    raise GridnavError(f"{scene}: not the scene {folder} was trained on in place {i + 1} ({path}, "
+                                       f"environment {name}); pass the scenes of its training files, in order")
+            targets.setdefault(label, config.targets)
+    return targets
+
+
+def _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, workers, seed, targets, echo) -> dict:
+    """:func:`run_noise` after its checks: render, evaluate, write."""
     from gridnav.bundled import rendered
     from gridnav.outputs import atomic_outputs
     from gridnav.render_scene import RenderConfig
 
     from .ablation import mean_ci
 
-    groups = seed_groups(runs)
-    out = Path(out)
     renders = out / "renders"
     renders.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -490,6 +570,7 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
             writer.writerows(rows)
         json_tmp.write_text(json.dumps({"scenes": [str(s) for s in scenes],
                                         "runs": {k: [str(f) for f in v] for k, v in groups.items()},
+                                        "targets": targets,
                                         "samples": samples, "rows": rows}, indent=2))
     _noise_plot(out / "noise.png", rows)
     return {"rows": rows}

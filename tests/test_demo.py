@@ -29,6 +29,8 @@ def test_demo_renders_trains_and_evaluates(tmp_path):
     report = json.loads((out / "merlin" / "evaluation.json").read_text())
     assert [e["env"] for e in report["environments"]] == ["tiny_bathroom", "bathroom"]
     assert report["overall"]["episodes"] == 8 and "| **overall** |" in result.output
+    last = result.output.strip().splitlines()[-1]  # the time it took, by stage, at the end
+    assert last.startswith("the main job took ") and ": renders " in last and ", training " in last, last
     with h5py.File(data / "bathroom.h5") as f:
         assert f["observations/rgb"].shape[1:] == (2, 40, 40, 3)
     # run again: the renders are up to date and reused

@@ -142,6 +142,22 @@ def test_experiment_noise(tmp_path):
                                             "--run", bad, "--out", str(tmp_path / "refused")])
         assert refused.exit_code == 1 and why in refused.output and "Traceback" not in refused.output, refused.output
         assert not (tmp_path / "refused" / "noise.json").exists()
+    # everything else that can be checked is checked before the first render, and leaves no report folder
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(runs["merlin"], broken)
+    (broken / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    for argv, why, code in (([*map(str, scenes), "--joint", str(runs["merlin"])], "a merlin run given as Joint", 1),
+                            ([*map(str, scenes[::-1]), "--merlin", str(runs["merlin"])], "not the scene", 1),
+                            ([str(scenes[0]), "--merlin", str(runs["merlin"])], "2 environments but 1 scenes", 1),
+                            ([*map(str, scenes), "--merlin", str(broken)], "cannot load the checkpoint", 1),
+                            ([*map(str, scenes), "--merlin", str(runs["merlin"]), "--ratios", "0,nan"], "--ratios", 2),
+                            ([*map(str, scenes), "--merlin", str(runs["merlin"]), "--ratios", "-1"], "--ratios", 2)):
+        refused = CliRunner().invoke(main, ["experiment", "noise", *argv, "--out", str(tmp_path / "refused" / "deep")])
+        assert refused.exit_code == code and why in refused.output and "Traceback" not in refused.output, \
+            refused.output
+        assert not (tmp_path / "refused").exists(), why
     # two seeds under one label: their mean and Student's t interval, each run's figure the one it has alone
     # (a 200-step limit, so that the untrained runs reach some targets and the two seeds' figures differ)
     options = ["--ratios", "0,1", "--samples", "3", "--episodes", "20", "--max-steps", "200", "--size", "40",
@@ -457,3 +473,18 @@ def test_noise_labels_average_only_seeds_of_one_configuration(tmp_path):
     for runs, why in refusals:
         with pytest.raises(GridnavError, match=why):
             seed_groups(runs)
+
+
+@pytest.mark.parametrize("command", ["table", "ablation"])
+def test_experiments_refuse_bad_grid_files_before_training_and_leave_no_report_folder(tmp_path, grid_file, command):
+    not_hdf5 = tmp_path / "notes.h5"
+    not_hdf5.write_text("not a grid file")
+    truncated = tmp_path / "cut.h5"
+    truncated.write_bytes(grid_file.read_bytes()[:2000])
+    for bad, words in ((not_hdf5, "not an HDF5 file"), (truncated, "cut.h5"),
+                       ("http://127.0.0.1:9/none.h5", "127.0.0.1:9")):
+        out = tmp_path / "report" / "deep"
+        result = CliRunner().invoke(main, ["experiment", command, "--data", str(grid_file), str(bad), "--out",
+                                           str(out), "--steps", "100"])
+        assert result.exit_code == 1 and words in result.output and "Traceback" not in result.output, result.output
+        assert "training" not in result.output and not (tmp_path / "report").exists()

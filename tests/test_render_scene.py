@@ -246,3 +246,19 @@ def test_no_working_gl_backend_says_what_was_tried():
     assert out.returncode != 0
     assert "tried egl: simulated failure of egl; osmesa: simulated failure of osmesa" in out.stderr
     assert "libosmesa6" in out.stderr
+
+
+def test_a_missing_gl_library_reads_the_same_in_the_probe_and_the_command(monkeypatch):
+    import ctypes.util
+
+    from gridnav.render import _first_error, missing_gl_library
+
+    real = ctypes.util.find_library
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None if name == "OSMesa" else real(name))
+    message = "libOSMesa is not installed (Debian: apt-get install libosmesa6)"
+    assert probe_gl("osmesa") == missing_gl_library("osmesa") == message
+    # where the library is there but the context fails, the first error, not the destructor's noise after it
+    output = ("Traceback (most recent call last):\n  File \"x\", line 1\nOpenGL.error.NullFunctionError: Attempt to "
+              "call an undefined function\nException ignored in: <function GLContext.__del__>\nTraceback (most recent "
+              "call last):\nAttributeError: 'GLContext' object has no attribute '_context'\n")
+    assert _first_error(output) == "OpenGL.error.NullFunctionError: Attempt to call an undefined function"
