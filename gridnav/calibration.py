@@ -79,10 +79,13 @@ def load_calibration(path) -> Calibration:
             raise GridnavError(f"{path}: {name} holds a value that is not finite (NaN or infinite): {value!r}")
         return array.reshape(shape) if shape is not None else array.reshape(-1)
 
-    try:
-        width, height = int(data["image_width"]), int(data["image_height"])
-    except (KeyError, TypeError, ValueError, OverflowError):
-        raise GridnavError(f"{path}: image_width and image_height must be integers") from None
+    sizes = [data.get("image_width"), data.get("image_height")]
+    if not all((isinstance(v, int) and not isinstance(v, bool)) or (isinstance(v, float) and v.is_integer())
+               for v in sizes):
+        raise GridnavError(f"{path}: image_width and image_height must be whole numbers of pixels, got "
+                           f"{' and '.join(repr(v) for v in sizes)}; write the size the camera was calibrated at, "
+                           f"e.g. image_width: 640")
+    width, height = (int(v) for v in sizes)
     if not (1 <= width <= 100_000 and 1 <= height <= 100_000):
         raise GridnavError(f"{path}: image_width and image_height must be 1..100000 pixels, got {width}x{height}")
     camera_matrix = matrix("camera_matrix", (3, 3))

@@ -21,7 +21,7 @@ from typing import ClassVar
 import click
 
 from . import __version__, robot
-from .configs import ImportConfig, RenderConfig, default
+from .configs import OCCUPANCY_RESOLUTION_M, ImportConfig, RenderConfig, default
 from .errors import GridnavError
 from .render import GL_CHOICES
 
@@ -162,9 +162,12 @@ class GridSource(click.ParamType):
         self.must_exist = must_exist
 
     def convert(self, value, param, ctx):
-        from .remote import is_url
+        from .remote import is_url, url_problem
 
         if isinstance(value, str) and is_url(value):
+            problem = url_problem(value)
+            if problem:
+                self.fail(f"{value}: {problem}", param, ctx)
             return value
         if not self.must_exist:
             return Path(value)
@@ -340,7 +343,8 @@ def validate(files, verify):
                 problems, unverified = verify_bytes(path)
                 checked = True
         except Exception as error:  # anything else: reported for this file, and the next files still checked
-            problems = [describe(error)]
+            problem = describe(error)
+            problems = [problem.removeprefix(f"{path}: ")]  # the line names the file once
         if problems:
             failed += 1
             for problem in problems:
@@ -601,7 +605,7 @@ def _pair(ctx, param, value):
               callback=_size, help="Stored image size WIDTHxHEIGHT (centre crop to its aspect, then resize).")
 @click.option("--blocked", type=existing_file, help="Blocked moves, one 'i0 j0 i1 j1' per line.")
 @click.option("--occupancy", type=existing_file, help="Occupancy map: a ROS map_server YAML, or an image.")
-@click.option("--occupancy-resolution", type=FiniteRange(min=0, min_open=True),
+@click.option("--occupancy-resolution", type=FiniteRange(*OCCUPANCY_RESOLUTION_M),
               help="Metres per pixel of an occupancy image.")
 @click.option("--occupancy-origin", callback=_pair, help="World x, y of an occupancy image's bottom-left corner.")
 @click.option("--require-all-rotations", is_flag=True, help="Fail when a photographed cell lacks a rotation.")

@@ -65,6 +65,11 @@ class RenderConfig:
             raise GridnavError(f"--shard must be I/N with 1 <= I <= N, got {self.shard[0] + 1}/{self.shard[1]}")
 
 
+#: The occupancy resolutions (metres per pixel) an import takes: finer than 0.1 mm or coarser than
+#: 10 m per pixel is a typo (a map_server map is about 0.05 m per pixel).
+OCCUPANCY_RESOLUTION_M = (1e-4, 10.0)
+
+
 @dataclass
 class ImportConfig:
     """Options of ``gridnav import-real`` (one source of defaults; saved in provenance)."""

@@ -83,14 +83,16 @@ def describe(error: BaseException) -> str:
     extra = missing_extra(error)
     if extra:
         return extra
+    if isinstance(error, GridnavError):  # foreseen after all (a library callback passed it on): its own words
+        return " ".join(str(error).split())
     text = " ".join(str(error).split())
-    if isinstance(error, OSError):
-        name = error.filename
+    if isinstance(error, OSError) or re.search(r"errno = \d+", text):  # h5py raises some OS errors as RuntimeError
+        name = getattr(error, "filename", None)
         if name is None:
             found = re.search(r"(?:filename|name) = '([^']+)'", text)
             name = found.group(1) if found else None
         where = f"{_target(name)}: " if name else ""
-        code = error.errno
+        code = getattr(error, "errno", None)
         if code is None:
             found = re.search(r"errno = (\d+)", text)
             code = int(found.group(1)) if found else None
@@ -100,7 +102,8 @@ def describe(error: BaseException) -> str:
         if "unable to lock file" in text or code in (errno.EAGAIN, errno.EWOULDBLOCK):
             return (f"{where}the file is locked by another process (HDF5 file locking); wait for it to finish, "
                     f"or set HDF5_USE_FILE_LOCKING=FALSE on a file system that cannot lock")
-        problem = error.strerror if error.strerror and not text else _short(text)
+        strerror = getattr(error, "strerror", None)
+        problem = strerror if strerror and not text else _short(text)
         return f"{where}{problem}"
     if isinstance(error, MemoryError):
         return "out of memory: the input is larger than this machine can hold; try a smaller input or option"

@@ -62,6 +62,10 @@ def import_kulhanek(source, out, *, size: str | None = None, images: str = "imag
         with h5py.File(source, "r") as f:
             return _convert(f, source, out, size, images, renders, depth, depth_scale, grid_step, env_name,
                             fovy_deg, camera_height_m, invocation, card)
+    except MemoryError:
+        raise GridnavError(f"{source}: out of memory while converting it: its grid or images are larger than this "
+                           f"machine can hold at once; import one --size group, fewer --renders, or on a larger "
+                           f"machine (nothing was written)") from None
     except READ_ERRORS as error:
         if isinstance(error, GridnavError):
             raise

@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .configs import ImportConfig
+from .configs import OCCUPANCY_RESOLUTION_M, ImportConfig
 from .errors import GridnavError, os_problem, read_text
-from .outputs import check_output, provenance_path, refuse_inputs
+from .outputs import check_output, discard, partial_path, provenance_path, publish, refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
 NUMBER = r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?"
@@ -497,11 +497,21 @@ def read_occupancy(config: ImportConfig):
     if not (math.isfinite(resolution) and resolution > 0):
         raise GridnavError(f"{path}: the occupancy resolution must be a finite number of metres per pixel > 0, "
                            f"got {resolution}")
+    low, high = OCCUPANCY_RESOLUTION_M
+    if not low <= resolution <= high:
+        raise GridnavError(f"{path}: an occupancy resolution of {resolution:g} m per pixel is outside "
+                           f"{low:g}..{high:g} m (ROS maps use about 0.05); give the map's metres per pixel"
+                           + (" (--occupancy-resolution)" if image_path == path else " (its YAML's resolution)"))
     if not all(math.isfinite(v) for v in origin):
         raise GridnavError(f"{path}: the occupancy origin must be two finite numbers (metres), got {origin}")
     gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
     if gray is None:
         raise GridnavError(f"{image_path}: cannot read the occupancy image")
+    extent = (gray.shape[1] * resolution, gray.shape[0] * resolution)
+    if config.grid_step and max(extent) < config.grid_step:
+        raise GridnavError(f"{path}: the occupancy map covers only {extent[0]:.3g} x {extent[1]:.3g} m at "
+                           f"{resolution:g} m per pixel, less than one grid step ({config.grid_step:g} m); is the "
+                           f"resolution right?")
     occupied_probability = gray / 255.0 if negate else (255 - gray) / 255.0
     free = occupied_probability < free_thresh
     # map_server images have row 0 at the top (largest y); the schema's raster has row 0 at the origin
@@ -668,22 +678,33 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
         "cells_not_connected": len(dropped),
     }
     used = []
-    with GridWriter(output, env_name=config.env_name or Path(config.folder).resolve().name, source="real",
-                    grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
-                    next_state=graph.next_state, camera=camera, num_views=k, noise=Noise("none"),
-                    provenance=provenance, occupancy=occupancy, card=card) as writer:
-        for s in range(n):
-            views = np.zeros((1, k, config.height, config.width, 3), dtype=np.uint8)
-            view_pose = np.repeat(pose[s:s + 1, None], k, axis=1)
-            valid = np.zeros((1, k), dtype=bool)
-            for slot, i in enumerate(order[s]):
-                views[0, slot] = images[i]
-                view_pose[0, slot] = kept[i].pose
-                valid[0, slot] = True
-                used.append(kept[i])
-            writer.write_views(s, views, view_pose, valid)
-    result = _write_report(output, report, config, layout, graph, missing, kept, [len(o) for o in order], used,
-                           dropped)
+    report_tmp = None
+    try:
+        with GridWriter(output, env_name=config.env_name or Path(config.folder).resolve().name, source="real",
+                        grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
+                        next_state=graph.next_state, camera=camera, num_views=k, noise=Noise("none"),
+                        provenance=provenance, occupancy=occupancy, card=card) as writer:
+            for s in range(n):
+                views = np.zeros((1, k, config.height, config.width, 3), dtype=np.uint8)
+                view_pose = np.repeat(pose[s:s + 1, None], k, axis=1)
+                valid = np.zeros((1, k), dtype=bool)
+                for slot, i in enumerate(order[s]):
+                    views[0, slot] = images[i]
+                    view_pose[0, slot] = kept[i].pose
+                    valid[0, slot] = True
+                    used.append(kept[i])
+                writer.write_views(s, views, view_pose, valid)
+            # the report is written before the grid file is published, so that a report that cannot be
+            # written (a full disk) leaves no grid file without its report: both or neither
+            result = _coverage(output, report, config, layout, graph, missing, kept, [len(o) for o in order], used,
+                               dropped)
+            report_tmp = partial_path(_report_path(output))
+            report_tmp.write_text(json.dumps(result, indent=2))
+        publish(report_tmp, _report_path(output))
+    except BaseException:
+        if report_tmp is not None:
+            discard(report_tmp)
+        raise
     seconds = time.perf_counter() - started
     echo(f"{output}: {result['states']} states ({result['cells']} cells), {len(used)} photos, "
          f"{len(report.rejected)} rejected, {len(missing)} cells lacking rotations, in {seconds:.1f} s; "
@@ -716,7 +737,17 @@ def _report_path(output: Path) -> Path:
 
 
 def _write_report(output, report, config, layout, graph, missing, kept, shots_per_state, used, dropped=()):
+    """The coverage report (:func:`_coverage`), written atomically beside ``output``."""
     from .dataset import atomic_output
+
+    result = _coverage(output, report, config, layout, graph, missing, kept, shots_per_state, used, dropped)
+    with atomic_output(_report_path(output)) as tmp:
+        tmp.write_text(json.dumps(result, indent=2))
+    return result
+
+
+def _coverage(output, report, config, layout, graph, missing, kept, shots_per_state, used, dropped=()) -> dict:
+    """The coverage report: what was imported, what was left out and why."""
 
     def stats(values):
         if not values:
@@ -734,6 +765,4 @@ def _write_report(output, report, config, layout, graph, missing, kept, shots_pe
         "pose_error_m": stats([s.error_m for s in used]), "yaw_error_deg": stats([s.error_deg for s in used]),
         "rejected": report.rejected, "notes": report.notes, "warnings": report.warnings,
     }
-    with atomic_output(_report_path(output)) as tmp:
-        tmp.write_text(json.dumps(result, indent=2))
     return result

@@ -36,6 +36,19 @@ class RemoteError(GridnavError):
     """A grid file over HTTP(S) could not be read; the message names the URL."""
 
 
+def url_problem(url: str) -> str | None:
+    """Why ``url`` is not an address gridnav can read from (a malformed host or port, another
+    scheme), in a user's words; None when it is one."""
+    try:
+        target = urllib.parse.urlsplit(url)
+        target.port  # noqa: B018 - parses the port, refusing one that is not a number in range
+    except ValueError as error:
+        return f"not a valid URL ({error}); write it as http://HOST[:PORT]/PATH"
+    if target.scheme not in ("http", "https") or not target.hostname:
+        return "not an http:// or https:// address with a host"
+    return None
+
+
 def is_url(source) -> bool:
     return isinstance(source, str) and source.lower().startswith(("http://", "https://"))
 
@@ -62,9 +75,10 @@ class HTTPFile(io.RawIOBase):
         self.transferred = self.requests = 0
         self.size = None
         self.validator = None  # (ETag, Last-Modified) of the first response
+        problem = url_problem(url)
+        if problem:
+            raise RemoteError(f"{url}: {problem}")
         self._target = urllib.parse.urlsplit(url)
-        if self._target.scheme not in ("http", "https") or not self._target.netloc:
-            raise RemoteError(f"{url}: not an http:// or https:// address")
         first = self._fetch(0, self.block_size - 1)
         self._store(0, first)
 

@@ -120,6 +120,18 @@ def _fails(item, state) -> bool:
     return False
 
 
+def _shown(value) -> str:
+    """A value as a message shows it: as a user writes it (inf, 0.5, True, 'text', [1, 2]), not
+    as numpy's repr (np.float64(inf))."""
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)  # inf, -inf, nan
+    return repr(value)
+
+
 def open_problems(path) -> str | None:
     """Why ``path`` cannot be opened as an HDF5 file, or None."""
     path = Path(path)
@@ -195,9 +207,9 @@ def _root_attr_problems(attrs) -> list[str]:
     if "source" in attrs and _text(attrs["source"]) not in SOURCES:
         problems.append(f"source is {_text(attrs['source'])!r}, expected one of {list(SOURCES)}")
     if "grid_step_m" in attrs and not (0 < (_number(attrs["grid_step_m"]) or 0) < math.inf):
-        problems.append(f"grid_step_m is {attrs['grid_step_m']!r}, expected a finite number > 0 (metres)")
+        problems.append(f"grid_step_m is {_shown(attrs['grid_step_m'])}, expected a finite number > 0 (metres)")
     if "num_rotations" in attrs and _number(attrs["num_rotations"]) != NUM_ROTATIONS:
-        problems.append(f"num_rotations is {attrs['num_rotations']!r}, expected {NUM_ROTATIONS}")
+        problems.append(f"num_rotations is {_shown(attrs['num_rotations'])}, expected {NUM_ROTATIONS}")
     if "action_names" in attrs:
         names = [_text(v) for v in np.atleast_1d(attrs["action_names"])]
         if names != list(ACTION_NAMES):
@@ -257,14 +269,14 @@ def _camera_problems(attrs, dims) -> list[str]:
     problems = []
     for name, dim, side in (("width", "W", "wide"), ("height", "H", "high")):
         if dim in dims and _number(attrs[name]) != dims[dim]:
-            problems.append(f"camera {name} is {attrs[name]} but the images are {dims[dim]} pixels {side}")
+            problems.append(f"camera {name} is {_shown(attrs[name])} but the images are {dims[dim]} pixels {side}")
     if np.shape(attrs["intrinsics"]) != (3, 3):
         problems.append(f"camera intrinsics has shape {np.shape(attrs['intrinsics'])}, expected (3, 3)")
     for name in ("fovy_deg", "height_m"):
         if _number(attrs[name]) is None:
-            problems.append(f"camera {name} is {attrs[name]!r}, expected a number (NaN when unknown)")
+            problems.append(f"camera {name} is {_shown(attrs[name])}, expected a number (NaN when unknown)")
     if not isinstance(attrs["undistorted"], (bool, np.bool_)):
-        problems.append(f"camera undistorted is {attrs['undistorted']!r}, expected a boolean")
+        problems.append(f"camera undistorted is {_shown(attrs['undistorted'])}, expected a boolean")
     return problems
 
 
@@ -275,9 +287,9 @@ def _noise_problems(attrs) -> list[str]:
     for name in ("ratio", "yaw_deg"):
         value = _number(attrs[name])
         if value is None or not 0 <= value < math.inf:
-            problems.append(f"noise {name} is {attrs[name]!r}, expected a finite number >= 0")
+            problems.append(f"noise {name} is {_shown(attrs[name])}, expected a finite number >= 0")
     if not isinstance(attrs["seed"], (int, np.integer)):
-        problems.append(f"noise seed is {attrs['seed']!r}, expected an integer")
+        problems.append(f"noise seed is {_shown(attrs['seed'])}, expected an integer")
     return problems
 
 

@@ -418,7 +418,9 @@ distortion_coefficients: {rows: 1, cols: 5, data: [0.1, -0.2, 0, 0, 0]}
 @pytest.mark.parametrize("change, message", [
     (("161.0, 0, 160", "nan, 0, 160"), "not finite"),
     (("[0.1, -0.2, 0, 0, 0]", "[0.1, -0.2, 0]"), "takes 4 or 5 or 8 or 12 or 14 distortion coefficients"),
-    (("image_width: 320", "image_width: .inf"), "image_width and image_height must be integers"),
+    (("image_width: 320", "image_width: .inf"), "image_width and image_height must be whole numbers"),
+    (("image_width: 320", "image_width: 640.5"), "must be whole numbers of pixels, got 640.5 and 240"),
+    (("image_height: 240", "image_height: '240'"), "got 320 and '240'"),
     (("161.0, 0, 160, 0, 161.0", "-161.0, 0, 160, 0, 161.0"), "positive focal lengths"),
 ])
 def test_calibrations_are_checked(tmp_path, change, message):
@@ -456,13 +458,15 @@ def test_side_files_that_are_not_utf8_or_not_csv_are_named(tmp_path):
     ("0", "[0, 0, 0]", "resolution must be a finite number"), (".nan", "[0, 0, 0]", "resolution"),
     ("-0.05", "[0, 0, 0]", "resolution"), ("0.05", "[0]", "fewer than two numbers"),
     ("0.05", "[.nan, 0, 0]", "origin must be two finite numbers"),
+    ("1e-9", "[0, 0, 0]", "1e-09 m per pixel is outside 0.0001..10 m"), ("50", "[0, 0, 0]", "outside"),
+    ("0.001", "[0, 0, 0]", "covers only 0.01 x 0.01 m at 0.001 m per pixel, less than one grid step"),
 ])
 def test_occupancy_maps_are_checked(tmp_path, resolution, origin, message):
     cv2.imwrite(str(tmp_path / "map.png"), np.full((10, 10), 254, np.uint8))
     path = tmp_path / "map.yaml"
     path.write_text(f"image: map.png\nresolution: {resolution}\norigin: {origin}\n")
     with pytest.raises(GridnavError, match=message):
-        read_occupancy(ImportConfig(folder=str(tmp_path), output="o.h5", occupancy=str(path)))
+        read_occupancy(ImportConfig(folder=str(tmp_path), output="o.h5", occupancy=str(path), grid_step=0.5))
 
 
 def test_a_tiny_occupancy_resolution_does_not_exhaust_memory(tmp_path):
@@ -535,3 +539,60 @@ def test_data_refuses_a_folder_where_its_file_goes(tmp_path):
     (tmp_path / "tiny_bathroom.h5").mkdir()
     line = one_error_line(run("data", "-o", tmp_path, "--scenes", "tiny_bathroom", "--size", "8", "--samples", "1"))
     assert "tiny_bathroom.h5: is not a file" in line and partials(tmp_path) == []
+
+
+# ---------------------------------------------------------------- messages in a user's words
+
+def test_messages_name_the_cause_not_the_boundarys_fallback(tmp_path, grid_file, monkeypatch):
+    from gridnav.errors import describe
+    from gridnav.remote import RemoteError
+
+    # h5py reports a full disk as a RuntimeError whose text holds the errno
+    flush = RuntimeError("Unable to flush file (file write failed: time = x, filename = '/d/.o.h5.partial-12', file "
+                         "descriptor = 3, errno = 28, error message = 'No space left on device', buf = 0x1)")
+    assert describe(flush).startswith("/d/o.h5: no space left on the device; free some space or write elsewhere")
+    # an error gridnav foresaw, passed on by a library: its own words, once
+    assert describe(RemoteError("http://h/a.h5: the connection failed")) == "http://h/a.h5: the connection failed"
+    served = run("validate", "http://127.0.0.1:9/none.h5")
+    assert served.exit_code == 1 and "unexpected" not in served.output, served.output
+    assert served.output.startswith("http://127.0.0.1:9/none.h5: the connection failed")
+    assert served.output.count("http://127.0.0.1:9/none.h5") == 1
+    for command in ("info", "validate", "card"):
+        args = [command, "http://[::1"] + (["-o", tmp_path / "c.md"] if command == "card" else [])
+        line = one_error_line(run(*args), code=2)
+        assert "not a valid URL (Invalid IPv6 URL)" in line and "unexpected" not in line, line
+    # values as a user writes them, not numpy's reprs
+    with h5py.File(grid_file, "r+") as f:
+        f.attrs["grid_step_m"] = np.inf
+    result = run("validate", grid_file)
+    assert "grid_step_m is inf, expected" in result.output and "np.float64" not in result.output, result.output
+
+
+def test_an_import_that_runs_out_of_memory_names_the_file(tmp_path, grid_file, monkeypatch):
+    import gridnav.kulhanek
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError
+
+    monkeypatch.setattr(gridnav.kulhanek, "_convert", exhausted)
+    line = one_error_line(run("import-kulhanek", grid_file, "-o", tmp_path / "k.h5"))
+    assert f"{grid_file}: out of memory" in line and not (tmp_path / "k.h5").exists()
+
+
+def test_an_import_whose_coverage_report_cannot_be_written_leaves_no_grid_file(tmp_path, monkeypatch):
+    import gridnav.real
+
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    for yaw in (0, 90, 180, 270):
+        cv2.imwrite(str(photos / f"0_0_{yaw}.png"), np.full((8, 8, 3), 90 + yaw // 10, np.uint8))
+    real = gridnav.real._coverage
+
+    def unwritable(*args, **kwargs):  # the report's bytes cannot be written, as on a full disk
+        return {**real(*args, **kwargs), "x": object()}
+
+    monkeypatch.setattr(gridnav.real, "_coverage", unwritable)
+    result = run("import-real", photos, "-o", tmp_path / "o.h5", "--grid-step", "0.5", "--pattern",
+                 "{x}_{y}_{yaw}.png", "--size", "8x8")
+    assert result.exit_code == 1, result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["photos"] and not partials(tmp_path)
