@@ -287,9 +287,10 @@ def write_card(path, out):
     lines += ["", "## How it was made", "", *made, *local, "", "<details><summary>Provenance, as recorded in the file"
               "</summary>", "", "```json", provenance_json, "```", "", "</details>", "",
               "## Preview", "", f"![top-down map and views]({image_path.name})", "",
-              "The map: each kept cell a square, a green line where a move joins two cells, a red wall where "
-              "two neighbouring cells are not joined, a tick towards each allowed forward move; beside it "
-              "some states' views (view 0 first).", "", "## Licence", ""]
+              "The map, with axes in metres (x right, y up): each kept cell a square, a green line where a "
+              "move joins two cells, a red wall where two neighbouring cells are not joined, a tick towards "
+              "each allowed forward move; rotation 0 faces +x, each step a quarter turn counter-clockwise. "
+              "Beside it some states' views (view 0 first), numbered as on the map.", "", "## Licence", ""]
     lines += [f"[{card['license']}](https://spdx.org/licenses/) (SPDX)." if card.get("license") else
               "No licence is recorded in the file: ask its authors before using or redistributing it "
               "(`gridnav annotate FILE --license SPDX-ID` records one)."]

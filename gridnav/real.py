@@ -507,11 +507,6 @@ def read_occupancy(config: ImportConfig):
     gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
     if gray is None:
         raise GridnavError(f"{image_path}: cannot read the occupancy image")
-    extent = (gray.shape[1] * resolution, gray.shape[0] * resolution)
-    if config.grid_step and max(extent) < config.grid_step:
-        raise GridnavError(f"{path}: the occupancy map covers only {extent[0]:.3g} x {extent[1]:.3g} m at "
-                           f"{resolution:g} m per pixel, less than one grid step ({config.grid_step:g} m); is the "
-                           f"resolution right?")
     occupied_probability = gray / 255.0 if negate else (255 - gray) / 255.0
     free = occupied_probability < free_thresh
     # map_server images have row 0 at the top (largest y); the schema's raster has row 0 at the origin

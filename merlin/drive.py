@@ -147,11 +147,8 @@ def behaviour(actions, poses) -> dict:
             "longest_stride": longest_stride, "longest_push": longest_push}
 
 
-TRUE = (200, 90, 20)  # BGR: the true pose and path, blue
-NOMINAL = (20, 140, 240)  # the nominal pose, orange
-GOAL = (190, 40, 190)  # the target, magenta
-FAILED = (40, 40, 210)  # a drive that did not reach its target, red
-INK = (30, 30, 30)
+#: Drives drawn per drift level in drive.png (the report keeps every one): more overlap into a tangle.
+DRAWN_DRIVES = 10
 
 
 def _pose_marker(image, frame, pose, colour, size):
@@ -170,39 +167,68 @@ def _path(image, frame, poses, colour, thickness=1):
     cv2.polylines(image, [points.reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA)
 
 
-def trajectory_plot(grid, levels, side: int = 360) -> np.ndarray:
-    """(H, W, 3) BGR: one top-down map per drift level with every drive's true path, blue
-    where it reached its target and red where not; a dot at each start, a magenta ring at
-    each target."""
+def trajectory_plot(grid, levels, side: int = 360, drawn: int = DRAWN_DRIVES) -> np.ndarray:
+    """(H, W, 3) BGR: one top-down map per drift level, with axes in metres, and the true
+    paths of its first ``drawn`` drives (half transparent, so that overlaps read as density),
+    blue where a drive reached its target and red where not, a black dot at each start and a
+    magenta ring at each target (:mod:`gridnav.preview`'s visual language); a legend below."""
     import cv2
 
-    from gridnav.preview import MapFrame, fitting_cell_px, top_down_map
+    from gridnav.preview import (
+        FONT,
+        MAP_LEGEND,
+        MISSED,
+        REACHED,
+        START,
+        TARGET,
+        TEXT,
+        MapFrame,
+        draw_start,
+        draw_target,
+        fitting_cell_px,
+        legend,
+        top_down_map,
+        with_axes,
+    )
 
     px = fitting_cell_px(grid.cell, side, smallest=6)
     frame, base = MapFrame.of(grid, px), top_down_map(grid, px)
     panels = []
     for level in levels:
+        drives = level["drives"][:drawn]
         image = base.copy()
-        for drive in level["drives"]:
-            poses = np.asarray(drive["poses"])
-            _path(image, frame, poses, TRUE if drive["success"] else FAILED, max(1, px // 12))
-            cv2.circle(image, frame.pixel(*poses[0][:2]), max(2, px // 8), INK, -1, cv2.LINE_AA)
+        overlay = image.copy()
+        for drive in drives:
+            _path(overlay, frame, np.asarray(drive["poses"]), REACHED if drive["success"] else MISSED,
+                  max(2, px // 10))
+        image = cv2.addWeighted(overlay, 0.65, image, 0.35, 0)
+        for drive in drives:
+            draw_start(image, frame.pixel(*drive["poses"][0][:2]), max(3, px // 7))
             goal = grid.pose[drive["target"]]
-            cv2.circle(image, frame.pixel(float(goal[0]), float(goal[1])), max(3, px // 4), GOAL, 2, cv2.LINE_AA)
-        title = np.full((44, image.shape[1], 3), 255, dtype=np.uint8)
-        cv2.putText(title, f"drift {level['drift']:g}: {level['success_pct']:.0f}% reached", (4, 18),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, INK, 1, cv2.LINE_AA)
-        cv2.putText(title, f"{level['collisions']:.1f} collisions per drive", (4, 38), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.45, INK, 1, cv2.LINE_AA)
-        panels.append(np.vstack([title, image, np.full((6, image.shape[1], 3), 255, dtype=np.uint8)]))
+            draw_target(image, frame.pixel(float(goal[0]), float(goal[1])), float(goal[2]), max(4, px // 4))
+        panel = with_axes(image, frame)
+        title = np.full((62, panel.shape[1], 3), 255, dtype=np.uint8)
+        cv2.putText(title, f"drift {level['drift']:g}: {level['success_pct']:.0f}% reached", (4, 18), FONT, 0.5,
+                    TEXT, 1, cv2.LINE_AA)
+        cv2.putText(title, f"{level['collisions']:.1f} collisions per drive", (4, 38), FONT, 0.45, TEXT, 1,
+                    cv2.LINE_AA)
+        count = len(level["drives"])
+        cv2.putText(title, f"drawn: {len(drives)} of {count} drives" if count > len(drives) else f"{count} drives",
+                    (4, 56), FONT, 0.4, TEXT, 1, cv2.LINE_AA)
+        panels.append(np.vstack([title, panel]))
     gap = np.full((panels[0].shape[0], 10, 3), 255, dtype=np.uint8)
-    return np.hstack([part for panel in panels for part in (panel, gap)][:-1])
+    row = np.hstack([part for panel in panels for part in (panel, gap)][:-1])
+    key = legend((("dot", START, "start"), ("ring", TARGET, "target (tick: heading)"),
+                  ("line", REACHED, "path, reached"), ("line", MISSED, "path, not reached"), *MAP_LEGEND),
+                 row.shape[1])
+    return np.vstack([row, key])
 
 
 class DriveVideo:
     """An MP4 of drives, a frame per action: the live view | the target's view | the map with
-    the true path and pose (blue), the nominal grid pose (orange) and the target (magenta), and a
-    caption with the drift level, episode, step, action and collisions. Written to a private
+    the start (black), the true path and pose (blue), the nominal grid pose (orange) and the
+    target (magenta ring), a caption with the drift level, episode, step, action and collisions,
+    and a legend. Written to a private
     temporary folder while driving and moved into the output by :meth:`finish`."""
 
     def __init__(self, grid, *, view_px: int = 192, fps: float = 4.0):
@@ -225,29 +251,36 @@ class DriveVideo:
     def __call__(self, view, episode, action):
         import cv2
 
+        from gridnav.preview import FONT, NOMINAL, REACHED, START, TARGET, TEXT, draw_start, draw_target, legend
+
         target = self.grid.rgb[episode.target, 0]
         size = (self.view_px, round(self.view_px * view.shape[0] / view.shape[1]))
         live = cv2.resize(cv2.cvtColor(view, cv2.COLOR_RGB2BGR), size, interpolation=cv2.INTER_NEAREST)
         goal = cv2.resize(cv2.cvtColor(target, cv2.COLOR_RGB2BGR), size, interpolation=cv2.INTER_NEAREST)
         chart = self.base.copy()
         px = self.frame.px
-        _pose_marker(chart, self.frame, self.grid.pose[episode.target], GOAL, px // 2)
-        _path(chart, self.frame, episode.poses, TRUE, max(1, px // 10))
+        goal_pose = self.grid.pose[episode.target]
+        draw_target(chart, self.frame.pixel(float(goal_pose[0]), float(goal_pose[1])), float(goal_pose[2]),
+                    max(4, px // 3))
+        _path(chart, self.frame, episode.poses, REACHED, max(1, px // 10))
+        draw_start(chart, self.frame.pixel(*episode.poses[0][:2]), max(3, px // 6))
         _pose_marker(chart, self.frame, self.grid.pose[episode.nominal[-1]], NOMINAL, px // 2)
-        _pose_marker(chart, self.frame, episode.poses[-1], TRUE, px // 2)
+        _pose_marker(chart, self.frame, episode.poses[-1], REACHED, px // 2)
         height = max(live.shape[0], chart.shape[0])
-        canvas = np.full((height + 52, live.shape[1] * 2 + chart.shape[1] + 20, 3), 255, dtype=np.uint8)
+        width = live.shape[1] * 2 + chart.shape[1] + 20
+        key = legend((("dot", START, "start"), ("ring", TARGET, "target"), ("line", REACHED, "true path and pose"),
+                      ("dot", NOMINAL, "nominal grid pose")), width)
+        canvas = np.full((height + 52 + key.shape[0], width, 3), 255, dtype=np.uint8)
         canvas[22:22 + live.shape[0], :live.shape[1]] = live
         canvas[22:22 + goal.shape[0], live.shape[1] + 10:2 * live.shape[1] + 10] = goal
         canvas[22:22 + chart.shape[0], 2 * live.shape[1] + 20:] = chart
-        font = cv2.FONT_HERSHEY_SIMPLEX
-        for x, label in ((0, "live view"), (live.shape[1] + 10, "target view"),
-                         (2 * live.shape[1] + 20, "true (blue), nominal (orange), target (magenta)")):
-            cv2.putText(canvas, label, (x + 2, 15), font, 0.42, INK, 1, cv2.LINE_AA)
+        for x, label in ((0, "live view"), (live.shape[1] + 10, "target view"), (2 * live.shape[1] + 20, "map")):
+            cv2.putText(canvas, label, (x + 2, 15), FONT, 0.42, TEXT, 1, cv2.LINE_AA)
         step = len(episode.actions)
         state = ACTION_NAMES[action] if action is not None else ("reached" if episode.success else "not reached")
         cv2.putText(canvas, f"{self.caption}  step {step}: {state}  collisions {episode.collisions}",
-                    (4, height + 44), font, 0.45, INK, 1, cv2.LINE_AA)
+                    (4, height + 44), FONT, 0.45, TEXT, 1, cv2.LINE_AA)
+        canvas[height + 52:] = key
         canvas = canvas[:canvas.shape[0] // 2 * 2, :canvas.shape[1] // 2 * 2]  # even sides for the codec
         if self.writer is None:
             self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), self.fps,

@@ -1,10 +1,12 @@
 """``gridnav plot-policy``: where a trained policy sends the agent, as in the paper's Figure 3.
 
-Over the top-down map of one grid file, each cell gets an arrow: the policy's expected
-move from that cell toward the fixed target, averaged over the cell's four rotations (for
-rotation r, P(forward) along heading r plus P(backward) against it), drawn with its
-length. The target cell is ringed, with a tick for its heading, and one complete example
-episode from ``start`` (default: the state farthest from the target) is drawn as a path.
+Over the top-down map of one grid file (axes in metres), each cell gets a grey arrow: the
+policy's expected move from that cell toward the target, averaged over the cell's four
+rotations (for rotation r, P(forward) along heading r minus P(backward)), drawn with its
+length. In :mod:`gridnav.preview`'s visual language, shared with ``drive``: the target is a
+magenta ring with a tick for its heading, the example episode from ``start`` (default: the
+state farthest from the target) a path from a black dot, blue when it reaches the target and
+red when not; a legend below says so.
 Optionally the episode is written as an MP4 video, frame by frame: current view | target
 view | map with the agent.
 """
@@ -21,10 +23,6 @@ from gridnav.schema import BACKWARD, FORWARD, HEADINGS
 
 from .evaluate import load_run
 from .models import images
-
-ARROW = (200, 60, 20)
-PATH = (30, 30, 220)
-TARGET = (20, 160, 20)
 
 
 def resolve_target(run, config, data, target: int | None = None, env_index: int | None = None):
@@ -56,7 +54,23 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     when the caller has it."""
     from gridnav.dataset import GridFile
     from gridnav.env import GridNavEnv, resolve_device
-    from gridnav.preview import fitting_cell_px, top_down_map
+    from gridnav.preview import (
+        FONT,
+        MAP_LEGEND,
+        MISSED,
+        POLICY,
+        REACHED,
+        START,
+        TARGET,
+        TEXT,
+        MapFrame,
+        draw_start,
+        draw_target,
+        fitting_cell_px,
+        legend,
+        top_down_map,
+        with_axes,
+    )
 
     config, model, _ = loaded or load_run(run)
     device = resolve_device(device)
@@ -74,10 +88,9 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
         cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
         px = cell_px or fitting_cell_px(cell, 480, smallest=12, largest=64)
         image = top_down_map(f, px)
-    lo, hi = cell.min(axis=0) - 1, cell.max(axis=0) + 1
-
-    def centre(c):
-        return int((c[0] - lo[0] + 0.5) * px), int((hi[1] - c[1] + 0.5) * px)
+        frame = MapFrame.of(f, px)
+        pose = f.pose[()].astype(np.float64)
+    centre = frame.cell_pixel
 
     # policies of every state toward the target (view 0 as the current view)
     with torch.no_grad():
@@ -92,11 +105,7 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
         (u, v) = centre(c)
         tip = (int(u + vector[0] * px * 0.9), int(v - vector[1] * px * 0.9))
         if np.hypot(*vector) > 0.05:
-            cv2.arrowedLine(image, (u, v), tip, ARROW, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
-    tu, tv = centre(cell[target])
-    cv2.circle(image, (tu, tv), px // 2 - 2, TARGET, max(2, px // 10))
-    h = HEADINGS[rotation[target]]
-    cv2.line(image, (tu, tv), (int(tu + h[0] * px * 0.45), int(tv - h[1] * px * 0.45)), TARGET, max(2, px // 10))
+            cv2.arrowedLine(image, (u, v), tip, POLICY, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
 
     # one example episode
     distance = np.asarray(grid.shortest_path[:, target])
@@ -118,15 +127,23 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
                 frames.append((obs["current"], obs["target"]))
                 break
     points = [centre(cell[s]) for s in states]
+    colour = REACHED if terminated else MISSED
     for a, b in itertools.pairwise(points):
-        cv2.line(image, a, b, PATH, max(2, px // 10), cv2.LINE_AA)
-    cv2.circle(image, points[0], max(3, px // 6), PATH, -1)
+        cv2.line(image, a, b, colour, max(2, px // 10), cv2.LINE_AA)
+    draw_start(image, points[0], max(3, px // 6))
+    draw_target(image, centre(cell[target]), float(pose[target, 2]), max(4, px // 3))
     outcome = "reached" if terminated else "not reached"
-    legend = (f"target state {target}; episode from state {start}: {len(states) - 1} actions, {outcome} "
-              f"(shortest {int(distance[start])})")
-    canvas = np.full((image.shape[0] + 30, max(image.shape[1], 560), 3), 255, np.uint8)
-    canvas[30:, :image.shape[1]] = image
-    cv2.putText(canvas, legend, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (30, 30, 30), 1, cv2.LINE_AA)
+    mapped = with_axes(image, frame)
+    caption = (f"target state {target}; episode from state {start}: {len(states) - 1} actions, {outcome} "
+               f"(shortest {int(distance[start])})")
+    width = max(mapped.shape[1], 560)
+    key = legend((("arrow", POLICY, "the policy's expected move from each cell"), ("dot", START, "start"),
+                  ("ring", TARGET, "target (tick: heading)"), ("line", REACHED, "episode, reached"),
+                  ("line", MISSED, "episode, not reached"), *MAP_LEGEND), width)
+    canvas = np.full((mapped.shape[0] + 30 + key.shape[0], width, 3), 255, np.uint8)
+    canvas[30:30 + mapped.shape[0], :mapped.shape[1]] = mapped
+    canvas[30 + mapped.shape[0]:] = key
+    cv2.putText(canvas, caption, (6, 20), FONT, 0.45, TEXT, 1, cv2.LINE_AA)
     video = [_frame(current, target_view, image, centre(cell[s]), px)
              for (current, target_view), s in zip(frames, states)]
     return canvas, states, video, bool(terminated)

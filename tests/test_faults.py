@@ -459,14 +459,13 @@ def test_side_files_that_are_not_utf8_or_not_csv_are_named(tmp_path):
     ("-0.05", "[0, 0, 0]", "resolution"), ("0.05", "[0]", "fewer than two numbers"),
     ("0.05", "[.nan, 0, 0]", "origin must be two finite numbers"),
     ("1e-9", "[0, 0, 0]", "1e-09 m per pixel is outside 0.0001..10 m"), ("50", "[0, 0, 0]", "outside"),
-    ("0.001", "[0, 0, 0]", "covers only 0.01 x 0.01 m at 0.001 m per pixel, less than one grid step"),
 ])
 def test_occupancy_maps_are_checked(tmp_path, resolution, origin, message):
     cv2.imwrite(str(tmp_path / "map.png"), np.full((10, 10), 254, np.uint8))
     path = tmp_path / "map.yaml"
     path.write_text(f"image: map.png\nresolution: {resolution}\norigin: {origin}\n")
     with pytest.raises(GridnavError, match=message):
-        read_occupancy(ImportConfig(folder=str(tmp_path), output="o.h5", occupancy=str(path), grid_step=0.5))
+        read_occupancy(ImportConfig(folder=str(tmp_path), output="o.h5", occupancy=str(path)))
 
 
 def test_a_tiny_occupancy_resolution_does_not_exhaust_memory(tmp_path):

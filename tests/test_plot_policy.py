@@ -31,7 +31,12 @@ def test_plot_policy_with_video(trained, tmp_path):
     actions = int(result.output.split("episode of ")[1].split(" actions")[0])
     image = cv2.imread(str(png))
     assert image is not None and image.shape[0] > 100
-    assert (np.abs(image.astype(int) - [30, 30, 220]).sum(axis=2) < 30).any()  # the episode's path is drawn
+    from gridnav.preview import MISSED, REACHED, TARGET
+
+    reached = "reached the target" in result.output and "did not" not in result.output
+    path = REACHED if reached else MISSED  # the episode's path, in drive's colours for its outcome
+    assert (np.abs(image.astype(int) - list(path)).sum(axis=2) < 30).any()
+    assert (np.abs(image.astype(int) - list(TARGET)).sum(axis=2) < 30).any()  # the target's ring
     video = cv2.VideoCapture(str(mp4))
     assert int(video.get(cv2.CAP_PROP_FRAME_COUNT)) == actions + 1
     assert 1 <= actions <= 20
