@@ -174,53 +174,38 @@ def trajectory_plot(grid, levels, side: int = 360, drawn: int = DRAWN_DRIVES) ->
     magenta ring at each target (:mod:`gridnav.preview`'s visual language); a legend below."""
     import cv2
 
-    from gridnav.preview import (
-        FONT,
-        MAP_LEGEND,
-        MISSED,
-        REACHED,
-        START,
-        TARGET,
-        TEXT,
-        MapFrame,
-        draw_start,
-        draw_target,
-        fitting_cell_px,
-        legend,
-        top_down_map,
-        with_axes,
-    )
+    from gridnav import preview as look  # the maps' visual language
 
-    px = fitting_cell_px(grid.cell, side, smallest=6)
-    frame, base = MapFrame.of(grid, px), top_down_map(grid, px)
+    px = look.fitting_cell_px(grid.cell, side, smallest=6)
+    frame, base = look.MapFrame.of(grid, px), look.top_down_map(grid, px)
     panels = []
     for level in levels:
         drives = level["drives"][:drawn]
         image = base.copy()
         overlay = image.copy()
         for drive in drives:
-            _path(overlay, frame, np.asarray(drive["poses"]), REACHED if drive["success"] else MISSED,
+            _path(overlay, frame, np.asarray(drive["poses"]), look.REACHED if drive["success"] else look.MISSED,
                   max(2, px // 10))
         image = cv2.addWeighted(overlay, 0.65, image, 0.35, 0)
         for drive in drives:
-            draw_start(image, frame.pixel(*drive["poses"][0][:2]), max(3, px // 7))
+            look.draw_start(image, frame.pixel(*drive["poses"][0][:2]), max(3, px // 7))
             goal = grid.pose[drive["target"]]
-            draw_target(image, frame.pixel(float(goal[0]), float(goal[1])), float(goal[2]), max(4, px // 4))
-        panel = with_axes(image, frame)
+            look.draw_target(image, frame.pixel(float(goal[0]), float(goal[1])), float(goal[2]), max(4, px // 4))
+        panel = look.with_axes(image, frame)
         title = np.full((62, panel.shape[1], 3), 255, dtype=np.uint8)
-        cv2.putText(title, f"drift {level['drift']:g}: {level['success_pct']:.0f}% reached", (4, 18), FONT, 0.5,
-                    TEXT, 1, cv2.LINE_AA)
-        cv2.putText(title, f"{level['collisions']:.1f} collisions per drive", (4, 38), FONT, 0.45, TEXT, 1,
+        cv2.putText(title, f"drift {level['drift']:g}: {level['success_pct']:.0f}% reached", (4, 18), look.FONT, 0.5,
+                    look.TEXT, 1, cv2.LINE_AA)
+        cv2.putText(title, f"{level['collisions']:.1f} collisions per drive", (4, 38), look.FONT, 0.45, look.TEXT, 1,
                     cv2.LINE_AA)
         count = len(level["drives"])
         cv2.putText(title, f"drawn: {len(drives)} of {count} drives" if count > len(drives) else f"{count} drives",
-                    (4, 56), FONT, 0.4, TEXT, 1, cv2.LINE_AA)
+                    (4, 56), look.FONT, 0.4, look.TEXT, 1, cv2.LINE_AA)
         panels.append(np.vstack([title, panel]))
     gap = np.full((panels[0].shape[0], 10, 3), 255, dtype=np.uint8)
     row = np.hstack([part for panel in panels for part in (panel, gap)][:-1])
-    key = legend((("dot", START, "start"), ("ring", TARGET, "target (tick: heading)"),
-                  ("line", REACHED, "path, reached"), ("line", MISSED, "path, not reached"), *MAP_LEGEND),
-                 row.shape[1])
+    key = look.legend((("dot", look.START, "start"), ("ring", look.TARGET, "target (tick: heading)"),
+                       ("line", look.REACHED, "path, reached"), ("line", look.MISSED, "path, not reached"),
+                       *look.MAP_LEGEND), row.shape[1])
     return np.vstack([row, key])
 
 
@@ -243,6 +228,7 @@ class DriveVideo:
         self.writer = None
         self.frames = 0
         self.caption = ""
+        self.key = None  # the legend strip under every frame
 
     def begin(self, caption: str):
         """The episode that the next frames show, named in their caption."""
@@ -268,8 +254,10 @@ class DriveVideo:
         _pose_marker(chart, self.frame, episode.poses[-1], REACHED, px // 2)
         height = max(live.shape[0], chart.shape[0])
         width = live.shape[1] * 2 + chart.shape[1] + 20
-        key = legend((("dot", START, "start"), ("ring", TARGET, "target"), ("line", REACHED, "true path and pose"),
-                      ("dot", NOMINAL, "nominal grid pose")), width)
+        if self.key is None or self.key.shape[1] != width:  # the same for every frame: drawn once
+            self.key = legend((("dot", START, "start"), ("ring", TARGET, "target"),
+                               ("line", REACHED, "true path and pose"), ("dot", NOMINAL, "nominal grid pose")), width)
+        key = self.key
         canvas = np.full((height + 52 + key.shape[0], width, 3), 255, dtype=np.uint8)
         canvas[22:22 + live.shape[0], :live.shape[1]] = live
         canvas[22:22 + goal.shape[0], live.shape[1] + 10:2 * live.shape[1] + 10] = goal

@@ -52,25 +52,9 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     """(map image BGR, trajectory states, video frames, reached) for ``target`` in the grid
     file ``data`` (:func:`resolve_target` when None). ``loaded``: :func:`load_run`'s result,
     when the caller has it."""
+    from gridnav import preview as look  # the maps' visual language
     from gridnav.dataset import GridFile
     from gridnav.env import GridNavEnv, resolve_device
-    from gridnav.preview import (
-        FONT,
-        MAP_LEGEND,
-        MISSED,
-        POLICY,
-        REACHED,
-        START,
-        TARGET,
-        TEXT,
-        MapFrame,
-        draw_start,
-        draw_target,
-        fitting_cell_px,
-        legend,
-        top_down_map,
-        with_axes,
-    )
 
     config, model, _ = loaded or load_run(run)
     device = resolve_device(device)
@@ -86,9 +70,9 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     room = torch.tensor([env_index], device=device)
     with GridFile(data) as f:
         cell, rotation = f.cell.astype(np.int64), f.rotation.astype(np.int64)
-        px = cell_px or fitting_cell_px(cell, 480, smallest=12, largest=64)
-        image = top_down_map(f, px)
-        frame = MapFrame.of(f, px)
+        px = cell_px or look.fitting_cell_px(cell, 480, smallest=12, largest=64)
+        image = look.top_down_map(f, px)
+        frame = look.MapFrame.of(f, px)
         pose = f.pose[()].astype(np.float64)
     centre = frame.cell_pixel
 
@@ -105,7 +89,7 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
         (u, v) = centre(c)
         tip = (int(u + vector[0] * px * 0.9), int(v - vector[1] * px * 0.9))
         if np.hypot(*vector) > 0.05:
-            cv2.arrowedLine(image, (u, v), tip, POLICY, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
+            cv2.arrowedLine(image, (u, v), tip, look.POLICY, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
 
     # one example episode
     distance = np.asarray(grid.shortest_path[:, target])
@@ -127,23 +111,24 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
                 frames.append((obs["current"], obs["target"]))
                 break
     points = [centre(cell[s]) for s in states]
-    colour = REACHED if terminated else MISSED
+    colour = look.REACHED if terminated else look.MISSED
     for a, b in itertools.pairwise(points):
         cv2.line(image, a, b, colour, max(2, px // 10), cv2.LINE_AA)
-    draw_start(image, points[0], max(3, px // 6))
-    draw_target(image, centre(cell[target]), float(pose[target, 2]), max(4, px // 3))
+    look.draw_start(image, points[0], max(3, px // 6))
+    look.draw_target(image, centre(cell[target]), float(pose[target, 2]), max(4, px // 3))
     outcome = "reached" if terminated else "not reached"
-    mapped = with_axes(image, frame)
+    mapped = look.with_axes(image, frame)
     caption = (f"target state {target}; episode from state {start}: {len(states) - 1} actions, {outcome} "
                f"(shortest {int(distance[start])})")
     width = max(mapped.shape[1], 560)
-    key = legend((("arrow", POLICY, "the policy's expected move from each cell"), ("dot", START, "start"),
-                  ("ring", TARGET, "target (tick: heading)"), ("line", REACHED, "episode, reached"),
-                  ("line", MISSED, "episode, not reached"), *MAP_LEGEND), width)
+    key = look.legend((("arrow", look.POLICY, "the policy's expected move from each cell"),
+                       ("dot", look.START, "start"), ("ring", look.TARGET, "target (tick: heading)"),
+                       ("line", look.REACHED, "episode, reached"), ("line", look.MISSED, "episode, not reached"),
+                       *look.MAP_LEGEND), width)
     canvas = np.full((mapped.shape[0] + 30 + key.shape[0], width, 3), 255, np.uint8)
     canvas[30:30 + mapped.shape[0], :mapped.shape[1]] = mapped
     canvas[30 + mapped.shape[0]:] = key
-    cv2.putText(canvas, caption, (6, 20), FONT, 0.45, TEXT, 1, cv2.LINE_AA)
+    cv2.putText(canvas, caption, (6, 20), look.FONT, 0.45, look.TEXT, 1, cv2.LINE_AA)
     video = [_frame(current, target_view, image, centre(cell[s]), px)
              for (current, target_view), s in zip(frames, states)]
     return canvas, states, video, bool(terminated)

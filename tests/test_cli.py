@@ -172,3 +172,28 @@ def test_the_readme_layout_table_names_every_top_level_entry():
     named = {path.strip().strip("`").rstrip("/").split("/")[0] for row in table.splitlines() if row.startswith("| `")
              for path in row.split("|")[1].split(",")}
     assert named == entries, f"README's layout table: missing {entries - named}, stale {named - entries}"
+
+
+def test_one_name_per_concept_old_spellings_hidden_and_the_data_tail_out_of_the_usage():
+    import click
+
+    from gridnav.cli import hidden_alias
+
+    for command, shown, hidden in (("drive", "--env-index", "--env "), ("plot-policy", "--env-index", "--env ")):
+        text = CliRunner().invoke(main, [command, "--help"]).output
+        assert shown in text and hidden not in text, text
+    for command in ("evaluate", "train", "experiment table", "experiment ablation"):
+        usage = CliRunner().invoke(main, [*command.split(), "--help"]).output.splitlines()[0]
+        assert "FILES" not in usage and "MORE_DATA" not in usage, usage
+
+    @click.command()
+    @click.option("--env-index", type=int)
+    @hidden_alias("--env", "env_index", type=int)
+    def probe(env_index):
+        click.echo(f"env_index={env_index}")
+
+    assert CliRunner().invoke(probe, ["--env", "2"]).output == "env_index=2\n"
+    assert CliRunner().invoke(probe, ["--env-index", "3"]).output == "env_index=3\n"
+    both = CliRunner().invoke(probe, ["--env", "2", "--env-index", "3"])
+    assert both.exit_code == 2 and "old spelling of --env-index" in both.output
+    assert "--env " not in CliRunner().invoke(probe, ["--help"]).output

@@ -48,10 +48,8 @@ def test_exact_motion_and_greedy_actions_drive_the_grid_episode_action_for_actio
     grid.close()
 
 
-@pytest.mark.slow
-def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
-    import json
-
+def _rendered_run(tmp_path, **options):
+    """(scene, run folder): a test scene rendered at 40x40 and a tiny MERLIN run trained on it."""
     from merlin.trainer import train
 
     scene = write_scene(tmp_path)
@@ -59,8 +57,16 @@ def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
     assert CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(path), "--size", "40x40", "--samples",
                                      "1", "--no-progress"]).exit_code == 0
     run = tmp_path / "run"
-    train(TrainConfig(data=[str(path)], steps=200, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
-                      hidden=16, max_steps=10), run, progress=False, echo=lambda *_: None)
+    train(TrainConfig(data=[str(path)], workers=1, envs_per_worker=2, image_size=40, feature_dim=32, hidden=16,
+                      **options), run, progress=False, echo=lambda *_: None)
+    return scene, run
+
+
+@pytest.mark.slow
+def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
+    import json
+
+    scene, run = _rendered_run(tmp_path, steps=200, max_steps=10)
     out = tmp_path / "drive"
     result = CliRunner().invoke(main, ["drive", str(run), "--scene", str(scene), "--out", str(out), "--episodes", "4",
                                        "--drift", "0,2", "--max-steps", "8", "--video", "--video-drives", "1"])
@@ -137,15 +143,7 @@ def test_drive_pairs_go_to_the_runs_targets_and_refuse_bad_states_naming_the_opt
 def test_drive_goes_to_the_runs_own_target_says_so_and_a_refused_drive_leaves_no_folder(tmp_path):
     import json
 
-    from merlin.trainer import train
-
-    scene = write_scene(tmp_path)
-    path = tmp_path / "room.h5"
-    assert CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(path), "--size", "40x40", "--samples",
-                                     "1", "--no-progress"]).exit_code == 0
-    run = tmp_path / "run"
-    train(TrainConfig(data=[str(path)], steps=100, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
-                      hidden=16, max_steps=6, targets=[[9]]), run, progress=False, echo=lambda *_: None)
+    scene, run = _rendered_run(tmp_path, steps=100, max_steps=6, targets=[[9]])
     common = ["drive", str(run), "--scene", str(scene), "--episodes", "6", "--drift", "0", "--max-steps", "3"]
     own = CliRunner().invoke(main, [*common, "--out", str(tmp_path / "own")])
     assert own.exit_code == 0, own.output

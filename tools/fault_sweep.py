@@ -7,8 +7,10 @@ exit 1 (2 for bad options; 128 + N for signal N), the last line of stderr an ``E
 line and the only line (no traceback, no crash; a bad option adds click's Usage and Try
 lines; ``validate`` prints a line per problem on stdout and a count on stderr), every input
 byte-identical afterwards, no ``.NAME.partial-PID`` temporary left (after SIGKILL: removed
-by the next writer), no child process left running, and a monotonic metrics step column
-after a stopped training is resumed.
+by the next writer), no folder left behind by a command that refused, no line that shows the
+error boundary's fallback (``unexpected ...``) or a numpy repr instead of the cause, no
+child process left running, and a monotonic metrics step column after a stopped training is
+resumed. The drive and noise cases share one tiny run, trained once (about 20 s).
 Prints one row per case and the count of cases that break the promise.
 """
 
@@ -128,6 +130,118 @@ def cases():
         "annotate", grid(d), "--citation", text(d, "refs.bib", "@article{x, title = }")], {2}
     yield "info of a URL nobody serves", lambda d: ["info", "http://127.0.0.1:9/none.h5"], {1}
     yield "import-kulhanek of a file without their keys", lambda d: ["import-kulhanek", grid(d), "-o", d / "k.h5"], {1}
+    # the commands added since (issue 23): drive, experiment noise and ablation, card, and the last side files
+    drive = ["drive", lambda: RUN.run, "--scene", lambda: RUN.scene, "--episodes", "2", "--drift", "0"]
+    yield "drive --start 99999", lambda d: [*drive, "--start", "99999", "--out", d / "out"], {1}
+    yield "drive --target 99999", lambda d: [*drive, "--target", "99999", "--out", d / "out"], {1}
+    yield "drive --start 5 --target 5", lambda d: [*drive, "--start", "5", "--target", "5", "--out", d / "out"], {1}
+    yield "drive --episodes 1000000000000", lambda d: [*drive, "--episodes", "1000000000000", "--out", d / "out"], {2}
+    yield "drive --env-index 7", lambda d: [*drive, "--env-index", "7", "--out", d / "out"], {1}
+    yield "drive an edited scene", lambda d: [
+        "drive", lambda: RUN.run, "--scene", text(d, "tiny_bathroom.xml", SCENE.read_text().replace(
+            "<worldbody>", "<worldbody><!-- edited -->")), "--out", d / "out"], {1}
+    yield "drive a run on a grid not rendered here", lambda d: [
+        "drive", lambda: RUN.foreign, "--scene", SCENE, "--env-index", "0", "--out", d / "out"], {1}
+    noise = ["experiment", "noise", SCENE, "--merlin", lambda: RUN.run, "--samples", "2", "--episodes", "4"]
+    for ratios in ("nan", "inf", "-1", "0,x"):
+        yield f"experiment noise --ratios {ratios}", lambda d, r=ratios: [*noise, "--ratios", r, "--out", d / "o"], {2}
+    yield "experiment noise on a run whose checkpoint is not one", lambda d: [
+        "experiment", "noise", SCENE, "--merlin", broken_run(d), "--out", d / "o"], {1}
+    yield "experiment noise with two scenes for a one-scene run", lambda d: [
+        "experiment", "noise", SCENE, ROOT / "scenes" / "bathroom.xml", "--merlin", lambda: RUN.run, "--out",
+        d / "o"], {1}
+    yield "experiment noise on a scene the run was not trained on", lambda d: [
+        "experiment", "noise", ROOT / "scenes" / "kitchen.xml", "--merlin", lambda: RUN.run, "--out", d / "o"], {1}
+    yield "experiment noise --joint given a MERLIN run", lambda d: [
+        "experiment", "noise", SCENE, "--joint", lambda: RUN.run, "--out", d / "o"], {1}
+    ablation = ["experiment", "ablation", "--steps", "100", "--rows", "merlin", "--seeds", "1"]
+    yield "experiment ablation on a file that is not HDF5", lambda d: [
+        *ablation, "--data", grid(d), text(d, "n.h5", "not a grid file"), "--out", d / "o"], {1}
+    yield "experiment ablation on a truncated file", lambda d: [
+        *ablation, "--data", grid(d), damaged(d, "truncate"), "--out", d / "o"], {1}
+    yield "experiment ablation on an unserved URL", lambda d: [
+        *ablation, "--data", grid(d), "http://127.0.0.1:9/none.h5", "--out", d / "o"], {1}
+    yield "experiment ablation --seeds 0", lambda d: [
+        "experiment", "ablation", "--data", grid(d), grid(d, "h.h5"), "--seeds", "0", "--out", d / "o"], {2}
+    yield "experiment ablation --config steps x", lambda d: [
+        "experiment", "ablation", "--data", grid(d), grid(d, "h.h5"), "--config", text(d, "c.yaml", 'steps: "x"\n'),
+        "--out", d / "o"], {1}
+    yield "card of a file with a corrupt pose chunk", lambda d: ["card", corrupt_pose(d), "-o", d / "c" / "README.md"], {1}
+    yield "card of a file with a malformed licence", lambda d: [
+        "card", edited(d, lambda f: f.attrs.__setitem__("license", "CC BY 4.0")), "-o", d / "c" / "README.md"], {1}
+    yield "calibration image_width 640.5", lambda d: calibration_case(d, "image_width: 320", "image_width: 640.5"), {1}
+    yield "occupancy YAML resolution 1e-9", lambda d: photo_folder(d, ["0_0_0.png"], [
+        "--occupancy", occupancy_yaml(d, "1e-9")]), {1}
+    yield "--occupancy-resolution 1e-9", lambda d: photo_folder(d, ["0_0_0.png"], [
+        "--occupancy", occupancy_yaml(d, "0.05").with_name("map.png"), "--occupancy-resolution", "1e-9",
+        "--occupancy-origin", "0 0"]), {2}
+    yield "validate a URL nobody serves", lambda d: ["validate", "http://127.0.0.1:9/none.h5"], {1}
+    yield "info of a malformed URL", lambda d: ["info", "http://[::1"], {2}
+
+
+class _Run:
+    """A tiny MERLIN run on the tiny bathroom, trained once for the drive and noise cases (and a
+    run on a hand-made grid, which no scene rendered), in a folder of its own outside the cases'."""
+
+    def __init__(self):
+        self._folder = None
+
+    def _make(self):
+        if self._folder is None:
+            self._folder = Path(tempfile.mkdtemp(prefix="fault-sweep-run-"))
+            data = self._folder / "tiny_bathroom.h5"
+            subprocess.run([sys.executable, "-m", "gridnav", "render-scene", SCENE, "-o", data, "--size", "36x36",
+                            "--samples", "1", "--no-progress"], check=True, capture_output=True)
+            for name, files in (("run", [data]), ("foreign", [grid(self._folder, size=36)])):
+                subprocess.run([sys.executable, "-m", "gridnav", "train", "--data", *files, "--out",
+                                self._folder / name, "--steps", "100", "--image-size", "36", "--no-progress"],
+                               check=True, capture_output=True)
+        return self._folder
+
+    @property
+    def run(self) -> Path:
+        return self._make() / "run"
+
+    @property
+    def foreign(self) -> Path:
+        return self._make() / "foreign"
+
+    @property
+    def scene(self) -> Path:
+        return SCENE
+
+    def close(self):
+        if self._folder is not None:
+            shutil.rmtree(self._folder, ignore_errors=True)
+
+
+RUN = _Run()
+
+
+def broken_run(folder: Path) -> Path:
+    run = folder / "broken"
+    shutil.copytree(RUN.run, run)
+    (run / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    return run
+
+
+def corrupt_pose(folder: Path) -> Path:
+    path = grid(folder, "p.h5")
+    with h5py.File(path, "r") as f:
+        dataset = f["observations/pose"]
+        info = dataset.id.get_chunk_info(0) if dataset.chunks else None
+        offset, size = (info.byte_offset, info.size) if info else (dataset.id.get_offset(), 16)
+    raw = bytearray(path.read_bytes())
+    raw[offset:offset + size] = b"\x55" * size
+    path.write_bytes(bytes(raw))
+    return path
+
+
+def occupancy_yaml(folder: Path, resolution: str) -> Path:
+    import cv2
+
+    cv2.imwrite(str(folder / "map.png"), np.full((10, 10), 254, np.uint8))
+    return text(folder, "map.yaml", f"image: map.png\nresolution: {resolution}\norigin: [0, 0, 0]\n")
 
 
 def checkpoint_case(folder: Path, payload: str):
@@ -208,7 +322,7 @@ def snapshot(folder: Path) -> dict:
     return {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()}
 
 
-def check(folder, before, result, expected, argv) -> list[str]:
+def check(folder, before, result, expected, argv, folders_before=()) -> list[str]:
     broken = []
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     if result.returncode not in expected:
@@ -227,6 +341,10 @@ def check(folder, before, result, expected, argv) -> list[str]:
         broken.append(f"stderr is not one Error: line: {lines[-3:]}")
     if "Traceback" in result.stderr + result.stdout:
         broken.append("traceback")
+    if "unexpected " in result.stderr + result.stdout:
+        broken.append("the boundary's fallback instead of the cause (an 'unexpected' error)")
+    if "np.float" in result.stderr + result.stdout or "np.int" in result.stderr + result.stdout:
+        broken.append("a value shown as numpy's repr")
     after = snapshot(folder)
     changed = [p.name for p, digest in before.items() if after.get(p) != digest]
     if changed:
@@ -234,7 +352,14 @@ def check(folder, before, result, expected, argv) -> list[str]:
     left = [p.name for p in folder.rglob(".*partial-*")]
     if left:
         broken.append(f"temporaries left: {left}")
+    made = sorted(p.name for p in folders(folder) - set(folders_before))
+    if result.returncode != 0 and made:
+        broken.append(f"a refused command left folders behind: {made}")
     return broken
+
+
+def folders(folder: Path) -> set:
+    return {p for p in folder.rglob("*") if p.is_dir()}
 
 
 def signal_cases():
@@ -310,11 +435,11 @@ def main():
             continue
         with tempfile.TemporaryDirectory() as tmp:
             folder = Path(tmp)
-            argv = setup(folder)
-            before = snapshot(folder)
+            argv = [a() if callable(a) else a for a in setup(folder)]  # callables: the shared run, made lazily
+            before, folders_before = snapshot(folder), folders(folder)
             result = subprocess.run([sys.executable, "-m", "gridnav", *map(str, argv)], capture_output=True,
                                     text=True, timeout=180, env=env, cwd=folder)
-            broken = check(folder, before, result, expected, argv)
+            broken = check(folder, before, result, expected, argv, folders_before)
         results.append((name, broken))
         last = (result.stderr.strip().splitlines() or [""])[-1][:110]
         print(f"{'ok ' if not broken else 'BAD'} {name:<48} exit {result.returncode}  {last}")
@@ -331,6 +456,7 @@ def main():
         print(f"{'ok ' if not broken else 'BAD'} {name:<48}")
         for problem in broken:
             print(f"      {problem}")
+    RUN.close()
     bad = sum(1 for _, broken in results if broken)
     print(f"\n{len(results)} cases in {time.perf_counter() - started:.0f} s: {len(results) - bad} keep the promise, "
           f"{bad} break it")
