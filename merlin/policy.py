@@ -5,6 +5,7 @@
     decision.action, decision.index                  # "forward", 0
     decision.probabilities                           # (4,) over gridnav.schema.ACTION_NAMES
     decision.attention, decision.room                # MERLIN: expert weights, predicted room
+    policy.run_targets(env_index)                    # the states the run was trained toward (None: any)
 
 Images are brought to the run's input size as the training views were: a square image is
 resized with OpenCV's INTER_AREA (as :func:`gridnav.env.load_environments` does), any other
@@ -65,6 +66,20 @@ class Policy:
 
         config, model, _ = load_run(Path(run))
         return cls(model, config, **options)
+
+    def run_targets(self, env_index: int | None = None) -> list[int] | None:
+        """The target states the run was trained toward in environment ``env_index`` (default:
+        the policy's own), as ``drive``, ``evaluate`` and ``plot-policy`` use them; None for a run
+        trained on a random target every episode (any state is a target)."""
+        index = self.env_index if env_index is None else env_index
+        targets = self.config.targets
+        if targets is None or (index is None and len(targets) > 1):
+            if targets is not None:
+                raise GridnavError("this run has fixed targets per environment: pass env_index, the environment's "
+                                   "position in the run's training files")
+            return None
+        chosen = targets[index or 0]
+        return None if chosen is None else list(chosen)
 
     def prepare(self, rgb, what: str = "image") -> np.ndarray:
         """``rgb`` as the model's input: (size, size, 3) uint8, cropped and resized as in training."""

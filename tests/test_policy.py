@@ -86,3 +86,15 @@ def test_load_a_trained_run(tmp_path):
     policy = Policy.load(run, greedy=True)
     view = np.zeros((40, 40, 3), np.uint8)
     assert policy.size == 40 and policy.act(view, view).room == 0
+
+
+def test_run_targets_are_the_states_the_run_was_trained_toward(target_run):
+    policy = Policy.load(target_run[0])
+    assert policy.run_targets() == [3] and policy.run_targets(0) == [3]
+    config = TrainConfig(data=["a.h5", "b.h5"], image_size=40, feature_dim=32, hidden=16, targets=[[1, 2], None])
+    two = Policy(build_model(config, 2), config)
+    assert two.run_targets(0) == [1, 2] and two.run_targets(1) is None
+    with pytest.raises(GridnavError, match="pass env_index"):
+        two.run_targets()
+    anywhere = TrainConfig(data=["a.h5"], image_size=40, feature_dim=32, hidden=16)
+    assert Policy(build_model(anywhere, 1), anywhere).run_targets() is None
