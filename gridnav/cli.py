@@ -288,6 +288,10 @@ def console():
     from . import outputs
 
     outputs._hdf5["console"] = True
+    # Python's resource tracker (a process of its own, started with these warning options)
+    # unlinks the semaphores of a process killed by SIGKILL, and warns that it found them
+    # "leaked" as it does: after a kill -9 that line would be the only output, and a false one
+    sys.warnoptions.append("ignore:resource_tracker:UserWarning")
     if not _debug_env():
         sys.unraisablehook = outputs.quiet_unraisable
         sys.excepthook = outputs.quiet_excepthook

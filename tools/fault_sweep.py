@@ -170,7 +170,7 @@ def cases():
     yield "card of a file with a malformed licence", lambda d: [
         "card", edited(d, lambda f: f.attrs.__setitem__("license", "CC BY 4.0")), "-o", d / "c" / "README.md"], {1}
     yield "calibration image_width 640.5", lambda d: calibration_case(d, "image_width: 320", "image_width: 640.5"), {1}
-    yield "occupancy YAML resolution 1e-9", lambda d: photo_folder(d, ["0_0_0.png"], [
+    yield "occupancy YAML resolution 1e-9", lambda d: photo_folder(d, [f"0_0_{y}.png" for y in (0, 90, 180, 270)], [
         "--occupancy", occupancy_yaml(d, "1e-9")]), {1}
     yield "--occupancy-resolution 1e-9", lambda d: photo_folder(d, ["0_0_0.png"], [
         "--occupancy", occupancy_yaml(d, "0.05").with_name("map.png"), "--occupancy-resolution", "1e-9",
@@ -392,7 +392,7 @@ def run_signal_case(folder: Path, command: str, signum: int) -> list[str]:
     if "Traceback" in stderr:
         broken.append("traceback")
     if "leaked" in stderr or "Warning" in stderr:
-        broken.append("warnings after the error")
+        broken.append(f"warnings after the error: {stderr.strip()[-300:]}")
     alive = [c for c in children if Path(f"/proc/{c}").exists()
              and Path(f"/proc/{c}/stat").read_text().split()[2] != "Z"]
     if alive:
