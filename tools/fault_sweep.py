@@ -257,8 +257,8 @@ def photo_folder(folder: Path, names, extra=()):
 
     photos = folder / "photos"
     photos.mkdir()
-    for name in names:
-        cv2.imwrite(str(photos / name), np.full((8, 8, 3), 90, np.uint8))
+    for i, name in enumerate(names):  # distinct bytes: the importer rejects duplicates
+        cv2.imwrite(str(photos / name), np.full((8, 8, 3), 90 + i, np.uint8))
     return ["import-real", photos, "-o", folder / "o.h5", "--grid-step", "0.5", "--pattern", "{x}_{y}_{yaw}.png",
             *extra]
 
