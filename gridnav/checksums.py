@@ -21,6 +21,9 @@ import re
 
 import numpy as np
 
+from .hdf5 import READ_ERRORS
+from .transport import is_url, open_hdf5
+
 #: The attribute each dataset's checksum is stored in.
 ATTR = "sha256"
 _HEX = re.compile(r"[0-9a-f]{64}")
@@ -85,8 +88,6 @@ def verify(path) -> tuple[list[str], list[str]]:
     checksum to check."""
     from contextlib import ExitStack
 
-    from .remote import is_url, open_hdf5
-    from .validate import READ_ERRORS
 
     problems, unverified = [], []
     with ExitStack() as stack:

@@ -162,7 +162,7 @@ class GridSource(click.ParamType):
         self.must_exist = must_exist
 
     def convert(self, value, param, ctx):
-        from .remote import is_url, url_problem
+        from .transport import is_url, url_problem
 
         if isinstance(value, str) and is_url(value):
             problem = url_problem(value)
@@ -244,7 +244,7 @@ def card_options(command):
 
 def card_from_options(values: dict):
     """The :class:`gridnav.card.Card` of the card options given (a citation read from its file)."""
-    from .card import Card
+    from .card_model import Card
 
     values = dict(values)
     citation = values.get("citation")

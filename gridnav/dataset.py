@@ -20,9 +20,15 @@ import h5py
 import numpy as np
 
 from . import __version__, checksums
-from .card import Card, read_card
+from .card_model import Card, read_card
 from .errors import GridFileError, GridnavError
 from .grid import iter_shortest_paths
+from .hdf5 import (
+    READ_ERRORS,
+    open_problems,
+    read_rows,  # noqa: F401  (public here too)
+    unreadable,
+)
 from .outputs import (  # noqa: F401 (public)
     atomic_output,
     check_free_space,
@@ -34,6 +40,8 @@ from .outputs import (  # noqa: F401 (public)
     publish,
 )
 from .schema import ACTION_NAMES, NOISE_MODELS, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION, SOURCES, distance_dtype
+from .transport import is_url, open_hdf5, source_name
+from .validate import index_problems, layout_problems
 
 #: Filters of the image datasets by name. The default, none, was chosen with
 #: ``tools/bench_storage.py`` (figures in ``data/README.md``): on real photos gzip saves 12%
@@ -348,7 +356,6 @@ def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
 
 def _check_graph(path, cell, rotation, next_state, pose):
     """The values every reader indexes with, and finite nominal poses: refused before writing."""
-    from .validate import index_problems
 
     problems = index_problems(np.asarray(cell), np.asarray(rotation), np.asarray(next_state))
     if problems:
@@ -380,9 +387,6 @@ class GridFile:
     """
 
     def __init__(self, path):
-        from .remote import is_url, open_hdf5, source_name
-        from .validate import index_problems, layout_problems, open_problems
-
         self.path = source_name(path)  # a URL stays a string
         self._remote = []
         if is_url(path):  # over HTTP(S), read lazily with range requests (gridnav.remote)
@@ -411,7 +415,6 @@ class GridFile:
     def reading(self):
         """Turn h5py's errors for damaged bytes (a chunk failing its checksum, a broken B-tree)
         into a :class:`GridFileError` naming this file."""
-        from .validate import READ_ERRORS, unreadable
 
         try:
             yield
@@ -528,13 +531,6 @@ def load_grid(path, *, depth: bool = True) -> Grid:
     """Read a whole grid file into memory (see :meth:`GridFile.load`)."""
     with GridFile(path) as f:
         return f.load(depth=depth)
-
-
-def read_rows(dataset: h5py.Dataset, states: np.ndarray) -> np.ndarray:
-    """Rows ``states`` (increasing) of a dataset: one slice read when they are consecutive."""
-    if len(states) and states[-1] - states[0] == len(states) - 1:
-        return dataset[int(states[0]):int(states[-1]) + 1]
-    return dataset[np.asarray(states)]
 
 
 def available_memory() -> int:

@@ -35,8 +35,8 @@ import numpy as np
 from .dataset import Camera, GridWriter, Noise
 from .errors import GridnavError
 from .grid import build_grid
+from .hdf5 import READ_ERRORS, open_problems, unreadable
 from .outputs import check_output, file_sha256, provenance_path, refuse_inputs
-from .validate import READ_ERRORS, open_problems, unreadable
 
 IMAGE_SETS = ("images", "augmented_images")
 DEPTH_OF = {"images": "depths", "augmented_images": "augmented_depths"}

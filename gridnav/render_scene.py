@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .card import Card
+from .card_model import Card
 from .configs import RenderConfig
 from .errors import GridnavError
 from .render import SHADOW_SIZE
@@ -351,8 +351,8 @@ def merge_parts(parts, output, echo=print, card=None) -> dict:
     import h5py
 
     from .dataset import Camera, GridWriter, Noise
+    from .hdf5 import READ_ERRORS, open_problems, unreadable
     from .outputs import provenance_path, refuse_inputs
-    from .validate import READ_ERRORS, open_problems, unreadable
 
     refuse_inputs(output, parts)
     opened = []
@@ -428,7 +428,7 @@ def _part_contents(path, f):
     """(header, header arrays, start, stop) of an open part file, each problem naming it."""
     import h5py
 
-    from .validate import READ_ERRORS, storage_problems, unreadable
+    from .hdf5 import READ_ERRORS, storage_problems, unreadable
 
     try:
         header = json.loads(f.attrs["header"])

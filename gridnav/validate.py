@@ -1,25 +1,25 @@
 """Check a grid file against schema v1: ``validate(path)`` returns a list of problems.
 
 Each problem is one sentence saying what was expected and what was found. The checks run
-in three stages, each only when the one before found nothing, since later checks need the
+in four stages, each only when the one before found nothing, since later checks need the
 earlier ones to hold: the file opens as HDF5 with a supported schema version; the layout
-(keys, attributes, dtypes, shapes, fully written datasets); then the content (indices in
-range, turn and move consistency, nominal poses, view 0 valid, shortest paths equal to a
-breadth-first search over ``next_state``). Optional keys are checked only when present, the
+(keys, attributes, dtypes, shapes, fully written datasets); the content (indices in range,
+turn and move consistency, nominal poses, view 0 valid, shortest paths equal to a
+breadth-first search over ``next_state``); then the integrity of the bytes (every image
+chunk read, so that a chunk failing its checksum is named). Optional keys are checked only when present, the
 dataset card's attributes (schema 1.1) among them: with the layout, its licence's SPDX form
 and its citation's BibTeX syntax.
 """
 
-import errno
 import json
 import math
-from pathlib import Path
 
 import h5py
 import numpy as np
 
-from .card import card_problems
+from .card_model import card_problems
 from .grid import iter_shortest_paths
+from .hdf5 import READ_ERRORS, open_problems, read_rows, storage_problems, unreadable
 from .schema import (
     ACTION_NAMES,
     BACKWARD,
@@ -38,6 +38,7 @@ from .schema import (
     TURN_RIGHT,
     parse_version,
 )
+from .transport import is_url, open_hdf5
 
 #: Tolerances of the nominal-pose check: float32 positions, yaw in radians.
 POSITION_TOLERANCE_M = 1e-3
@@ -48,14 +49,9 @@ EXAMPLES = 3
 
 #: What h5py raises for a file whose bytes are damaged: a chunk that fails its checksum or
 #: cannot be decompressed, a B-tree or heap with the wrong signature, a missing external file.
-READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
-
-
 def validate(path) -> list[str]:
     """Every problem found in the grid file at ``path`` (or an http(s) URL); an empty list
     when it is valid."""
-    from .remote import is_url, open_hdf5
-
     problem = None if is_url(path) else open_problems(path)
     if problem:
         return [problem]
@@ -71,12 +67,6 @@ def validate(path) -> list[str]:
     finally:
         for handle in remote:
             handle.close()
-
-
-def unreadable(error) -> str:
-    """The problem of a file part of which h5py cannot read."""
-    text = " ".join(str(error).split())[:200]
-    return f"part of the file cannot be read ({text}); it is probably truncated or corrupt: write it again"
 
 
 def integrity_problems(f: h5py.File) -> list[str]:
@@ -130,29 +120,6 @@ def _shown(value) -> str:
     if isinstance(value, float) and not math.isfinite(value):
         return str(value)  # inf, -inf, nan
     return repr(value)
-
-
-def open_problems(path) -> str | None:
-    """Why ``path`` cannot be opened as an HDF5 file, or None."""
-    path = Path(path)
-    if not path.exists():
-        return "no such file"
-    if not path.is_file():
-        return "not a file"
-    try:
-        if not h5py.is_hdf5(path):
-            return "not an HDF5 file (no HDF5 signature); a gridnav grid file is HDF5 (.h5)"
-        with h5py.File(path, "r"):
-            pass
-    except OSError as error:
-        text = " ".join(str(error).split())[:200]
-        if "unable to lock file" in text:
-            return ("is locked by another process (HDF5 file locking): wait for the writer to finish, or set "
-                    "HDF5_USE_FILE_LOCKING=FALSE on a file system that cannot lock")
-        if error.errno in (errno.EACCES, errno.EPERM):
-            return "cannot be read: permission denied"
-        return f"cannot be opened as HDF5 ({text}); the file is probably truncated or corrupt: write it again"
-    return None
 
 
 def layout_problems(f: h5py.File) -> list[str]:
@@ -240,23 +207,6 @@ def _dataset_problems(f, name, dtypes, shape, required, dims) -> list[str]:
     elif not problems:
         problems += storage_problems(name, item)
     return problems
-
-
-def storage_problems(name, item: h5py.Dataset) -> list[str]:
-    """A dataset whose data was never (fully) written: unallocated chunks read as zeros."""
-    if item.size == 0:
-        return []
-    if item.chunks is None:
-        if item.id.get_storage_size() < item.size * item.dtype.itemsize and item.external is None:
-            return [f"{name} declares {item.shape} but holds only {item.id.get_storage_size()} bytes of data: "
-                    f"it was never completely written"]
-        return []
-    expected = math.prod(math.ceil(s / c) for s, c in zip(item.shape, item.chunks))
-    allocated = item.id.get_num_chunks()
-    if allocated < expected:
-        return [f"{name} declares {item.shape} but only {allocated} of its {expected} chunks were written: "
-                f"the writer stopped before the end"]
-    return []
 
 
 def _group_attr_problems(f, group, names) -> list[str]:
@@ -427,8 +377,6 @@ def _pose_problems(f, cell, r, pose) -> list[str]:
 
 
 def _distance_problems(f, cell, rotation, nxt) -> list[str]:
-    from .dataset import read_rows
-
     stored = f["graph/shortest_path"]
     n = len(cell)
     diagonal = []

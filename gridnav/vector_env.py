@@ -29,6 +29,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from .environments import load_environments
 from .errors import GridnavError
 from .rewards import Rewards
 from .schema import ACTION_NAMES
@@ -65,8 +66,6 @@ class GridVectorEnv(gymnasium.vector.VectorEnv):
 
     def __init__(self, paths=None, *, num_envs: int = 64, image_size: int = 64, max_steps: int = 200,
                  rewards: Rewards = Rewards(), targets=None, environments=None, device="cpu", views_on: str = "auto"):
-        from .env import load_environments
-
         if num_envs < 1:
             raise GridnavError(f"num_envs must be at least 1, got {num_envs}")
         envs = environments if environments is not None else load_environments(paths, image_size, targets)

@@ -11,12 +11,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .dataset import Camera, GridFile, GridWriter, read_rows
+from .dataset import Camera, GridFile, GridWriter
 from .errors import GridnavError
 from .grid import iter_shortest_paths
+from .hdf5 import open_problems, read_rows, storage_problems
 from .outputs import atomic_output, file_sha256, provenance_path, refuse_inputs
 from .schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
-from .validate import open_problems, storage_problems
 
 #: Zhu et al.'s action order, and the gridnav ``next_state`` column of each of their columns.
 ZHU_ACTIONS = ("forward", "turn_right", "turn_left", "backward")

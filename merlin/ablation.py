@@ -18,13 +18,12 @@ unchanged. ``--rows`` picks rows by key (:data:`ROW_KEYS`), e.g. the headline ro
 setting too large for the whole table.
 """
 
-import math
 from dataclasses import fields, replace
 from pathlib import Path
 
-import numpy as np
-
 from .config import TrainConfig
+from .experiment import check_inputs, evaluated, trained, write_curves, write_tables
+from .report import mean_ci, mean_ci_text
 
 #: (key, label, options that differ from the base configuration) of every row, in table order;
 #: the key names the row on the command line (``--rows merlin,joint``).
@@ -42,24 +41,6 @@ ROWS = (
 ROW_KEYS = tuple(key for key, _, _ in ROWS)
 #: The model options a row sets; every other option is the base configuration's.
 MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier")
-
-# two-sided 95% quantiles of Student's t for 1..30 degrees of freedom
-_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-        2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
-
-
-def mean_ci(values) -> dict | None:
-    """Mean and the half-width of its 95% confidence interval (Student's t; None for one value)."""
-    values = [float(v) for v in values if v is not None]
-    if not values:
-        return None
-    n = len(values)
-    half = None
-    if n > 1:
-        t = _T95[n - 2] if n - 1 <= len(_T95) else 1.960
-        half = t * float(np.std(values, ddof=1)) / math.sqrt(n)
-    return {"mean": float(np.mean(values)), "ci95": half, "n": n}
-
 
 def row_configs(base: TrainConfig, n_envs: int, keys=None) -> list[tuple[str, TrainConfig]]:
     """(label, configuration) of every row (of the rows ``keys`` name, in table order): the
@@ -101,7 +82,6 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
     OUT/runs), which another report may share."""
     from gridnav.outputs import output_folder
 
-    from .experiment import check_inputs, evaluated, trained
     from .models import build_model, parameter_count
 
     out = Path(out)
@@ -124,8 +104,6 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
                                 "sampled": sampled, "greedy": greedy})
         table = _tabulate(results, base, episodes)
         _write(out, table, results)
-        from .experiment import write_curves
-
         write_curves(out / "curves.png", [dict(r, evaluation=r["sampled"]) for r in results])
         echo((out / "ablation.md").read_text())
         return table
@@ -159,23 +137,12 @@ def _tabulate(results, base: TrainConfig, episodes: int) -> dict:
     return {"files": list(base.data), "task": task, "episodes": episodes, "base": base.to_dict(), "rows": rows}
 
 
-def mean_ci_text(value, digits=1) -> str:
-    """A :func:`mean_ci` figure as text: 'mean ± half-width', the mean alone for one value, '–' for none."""
-    if value is None:
-        return "–"
-    if value["ci95"] is None:
-        return f"{value['mean']:.{digits}f}"
-    return f"{value['mean']:.{digits}f} ± {value['ci95']:.{digits}f}"
-
-
 HEADER = ["model", "parameters", "reach goal % (sampled)", "reach goal % (greedy)", "SPL (sampled)", "SPL (greedy)",
           "ep. length (sampled)", "RC accuracy %", "converged runs", "converge step", "converge updates",
           "updates per run", "minutes per run"]
 
 
 def _write(out: Path, table: dict, results):
-    from .experiment import write_tables
-
     rows, text = [], mean_ci_text
     for row in table["rows"]:
         minutes = row["seconds"] and {**row["seconds"], "mean": row["seconds"]["mean"] / 60,

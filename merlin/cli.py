@@ -1,4 +1,4 @@
-"""The trainer's commands of the ``gridnav`` script: train, evaluate, experiment, plot-policy, demo.
+"""The trainer's commands of the ``gridnav`` script: train, evaluate, experiment, plot-policy, demo, drive.
 
 :mod:`gridnav.cli` loads this module only when one of these commands is called or listed, so
 the data toolkit never imports the trainer; torch is imported inside each command. The

@@ -231,7 +231,7 @@ def run_state(run: Path, config: TrainConfig) -> str:
 
 
 def _tabulate(files, results) -> dict:
-    from .ablation import mean_ci as stat
+    from .report import mean_ci as stat
 
     names = [r["evaluation"]["environments"][i]["env"] for r in results[:1] for i in range(len(files))]
     rows = []
@@ -533,7 +533,7 @@ def _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, work
     from gridnav.outputs import atomic_outputs
     from gridnav.render_scene import RenderConfig
 
-    from .ablation import mean_ci
+    from .report import mean_ci
 
     renders = out / "renders"
     renders.mkdir(parents=True, exist_ok=True)
@@ -578,8 +578,8 @@ def _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, work
 
 def _noise_markdown(rows, episodes: int) -> str:
     """The note and one table row per label and figure, one column per noise ratio: mean ± 95% CI."""
-    from .ablation import mean_ci_text
     from .evaluate import markdown
+    from .report import mean_ci_text
 
     ratios = list(dict.fromkeys(r["ratio"] for r in rows))
     columns = [f"ρ = {ratio:g}" for ratio in ratios]

@@ -25,7 +25,9 @@ import numpy as np
 import torch
 
 from gridnav.errors import GridnavError
+from gridnav.vector_env import GridVectorEnv
 
+from .learner import _fresh_stats, a3c_loss, learning_rate, n_step_returns
 from .models import images
 
 
@@ -77,8 +79,6 @@ class Synchronous:
     ("done", 0, None); ``step`` and ``updates`` count env steps and optimiser updates."""
 
     def __init__(self, config, environments, model, optimizer, start_step: int, start_updates: int, device):
-        from gridnav.env import GridVectorEnv
-
         self.config, self.model, self.optimizer, self.device = config, model, optimizer, device
         self.n_envs = len(environments)
         self.rank, self.size, _ = world()
@@ -163,8 +163,6 @@ class Synchronous:
         return finished, bootstrap
 
     def reports(self):
-        from .trainer import _fresh_stats, a3c_loss, learning_rate, n_step_returns
-
         config, model, optimizer = self.config, self.model, self.optimizer
         stats = _fresh_stats(self.n_envs)
         shape = (-1,) + tuple(self.currents.shape[2:])

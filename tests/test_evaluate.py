@@ -2,6 +2,7 @@
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from gridnav.cli import main
@@ -11,6 +12,7 @@ def _evaluate(run, *args):
     return CliRunner().invoke(main, ["evaluate", str(run), *args])
 
 
+@pytest.mark.slow  # each trains a tiny run (the session's target_run fixture) and evaluates it
 def test_a_report_of_other_options_goes_beside_the_kept_one_and_replacing_it_needs_replace(target_run, tmp_path):
     import shutil
 
@@ -42,6 +44,7 @@ def test_a_report_of_other_options_goes_beside_the_kept_one_and_replacing_it_nee
     assert json.loads((run / "evaluation.json").read_text())["overall"]["episodes"] == 10
 
 
+@pytest.mark.slow
 def test_a_report_of_another_checkpoint_goes_beside_it_named_for_the_step(target_run, tmp_path):
     import shutil
 
@@ -58,6 +61,7 @@ def test_a_report_of_another_checkpoint_goes_beside_it_named_for_the_step(target
     assert (run / "evaluation.md").read_text() == "an older checkpoint's report\n"
 
 
+@pytest.mark.slow
 def test_evaluate_on_other_files_names_them(target_run, tmp_path):
     import shutil
 

@@ -88,9 +88,13 @@ def test_load_a_trained_run(tmp_path):
     assert policy.size == 40 and policy.act(view, view).room == 0
 
 
-def test_run_targets_are_the_states_the_run_was_trained_toward(target_run):
+@pytest.mark.slow
+def test_a_trained_runs_targets_are_the_ones_it_was_trained_toward(target_run):
     policy = Policy.load(target_run[0])
     assert policy.run_targets() == [3] and policy.run_targets(0) == [3]
+
+
+def test_run_targets_are_the_configured_targets_per_environment():
     config = TrainConfig(data=["a.h5", "b.h5"], image_size=40, feature_dim=32, hidden=16, targets=[[1, 2], None])
     two = Policy(build_model(config, 2), config)
     assert two.run_targets(0) == [1, 2] and two.run_targets(1) is None
