@@ -54,6 +54,7 @@ def _rank(rank, size, port, reduction, out):
     dist.destroy_process_group()
 
 
+@pytest.mark.slow  # spawns two torch.distributed ranks
 @pytest.mark.parametrize("reduction", ["sum", "mean"])
 def test_the_applied_gradient_is_the_single_process_gradient_on_the_union_of_the_batches(tmp_path, reduction):
     out = tmp_path / "grads.pt"

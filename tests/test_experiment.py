@@ -413,6 +413,7 @@ def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path
     assert frozen_curve(tmp_path / "c") == ([], [])
 
 
+@pytest.mark.slow  # runs the tool in a subprocess
 def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
     import subprocess
     import sys

@@ -636,6 +636,7 @@ def test_a3c_refuses_a_gpu_and_a2c_names_a_missing_one(tmp_path, corridor):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow  # trains twice with a worker process
 def test_a_resumed_run_evaluates_on_the_same_multiples_of_eval_every(tmp_path, corridor):
     """Frozen evaluations fall at the multiples of eval_every whether or not the run was resumed
     (a run resumed off that grid, e.g. after stopping at convergence, would otherwise evaluate at
