@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import GridnavError, read_text
+from .errors import GridnavError, one_line, read_text
 
 MODELS = ("plumb_bob", "rational_polynomial", "equidistant")
 _ALIASES = {"camera_matrix": ("K", "k"), "distortion_coefficients": ("D", "d"),
@@ -47,7 +47,7 @@ def load_calibration(path) -> Calibration:
     try:
         data = yaml.safe_load(read_text(path, "calibration"))
     except yaml.YAMLError as error:
-        raise GridnavError(f"{path}: not valid YAML ({' '.join(str(error).split())[:200]})") from None
+        raise GridnavError(f"{path}: not valid YAML ({one_line(error)[:200]})") from None
     if not isinstance(data, dict):
         raise GridnavError(f"{path}: expected a ROS camera_info YAML mapping (image_width, camera_matrix, ...)")
     warnings = []

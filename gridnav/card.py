@@ -15,7 +15,6 @@ import re
 import shutil
 from pathlib import Path, PurePath
 
-import cv2
 import h5py
 
 from .card_model import (  # noqa: F401  (the model's names are public here too)
@@ -41,7 +40,7 @@ from .outputs import (
     publish,
     refuse_inputs,
 )
-from .preview import render_preview
+from .preview import png_bytes, render_preview
 from .summary import rows, summary
 from .transport import is_url, source_name
 from .validate import validate
@@ -100,9 +99,7 @@ def write_card(path, out):
     digest = "not computed for a file read over HTTP" if is_url(path) else f"`{file_sha256(path)}`"
     with_data = {"file": name, "sha256": digest}
     image = render_preview(path)
-    ok, png = cv2.imencode(".png", image)
-    if not ok:
-        raise GridnavError(f"{image_path}: OpenCV could not encode the preview as PNG")
+    png = png_bytes(image, image_path, "the preview")
     with GridFile(path) as grid:
         recorded = grid.provenance
     provenance = shareable(recorded)
@@ -150,7 +147,7 @@ def write_card(path, out):
               "```", ""]
     with output_folder(out.parent), atomic_outputs([out, image_path]) as (text_tmp, image_tmp):
         text_tmp.write_text("\n".join(lines), encoding="utf-8")
-        image_tmp.write_bytes(png.tobytes())
+        image_tmp.write_bytes(png)
     return image_path
 
 

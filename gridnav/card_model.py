@@ -9,7 +9,7 @@ Markdown card.
 import re
 from dataclasses import dataclass, fields, replace
 
-from .errors import GridnavError
+from .errors import GridnavError, one_line
 
 #: The card's root attributes, in the order a card shows them.
 CARD_FIELDS = ("title", "description", "license", "citation", "authors", "url")
@@ -176,7 +176,7 @@ def bibtex_problem(text: str) -> str | None:
     try:
         entries = parse_string(text, "bibtex").entries
     except (PybtexSyntaxError, BibliographyDataError) as error:
-        return f"citation is not valid BibTeX: {' '.join(str(error).split())}"
+        return f"citation is not valid BibTeX: {one_line(error)}"
     if not entries:
         return "citation holds no BibTeX entry (expected @article{key, ...} or similar)"
     return None

@@ -21,6 +21,7 @@ import re
 
 import numpy as np
 
+from .errors import one_line
 from .hdf5 import READ_ERRORS
 from .transport import is_url, open_hdf5
 
@@ -109,7 +110,7 @@ def verify(path) -> tuple[list[str], list[str]]:
             try:
                 actual = stored_sha256(dset, fd)
             except READ_ERRORS as error:
-                problems.append(f"{name}: its stored bytes cannot be read ({' '.join(str(error).split())[:120]}); "
+                problems.append(f"{name}: its stored bytes cannot be read ({one_line(error)[:120]}); "
                                 f"the file is truncated or damaged: fetch or write it again")
                 continue
             if actual != recorded:

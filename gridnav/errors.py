@@ -84,8 +84,8 @@ def describe(error: BaseException) -> str:
     if extra:
         return extra
     if isinstance(error, GridnavError):  # foreseen after all (a library callback passed it on): its own words
-        return " ".join(str(error).split())
-    text = " ".join(str(error).split())
+        return one_line(error)
+    text = one_line(error)
     if isinstance(error, OSError) or re.search(r"errno = \d+", text):  # h5py raises some OS errors as RuntimeError
         name = getattr(error, "filename", None)
         if name is None:
@@ -112,8 +112,14 @@ def describe(error: BaseException) -> str:
     return f"unexpected {type(error).__module__}.{type(error).__name__}: {_short(text)}"
 
 
+def one_line(value) -> str:
+    """``str(value)`` on one line, its runs of white space (newlines included) one space each:
+    how a message quotes an error from a library."""
+    return " ".join(str(value).split())
+
+
 def _short(text: str, limit: int = 300) -> str:
-    text = " ".join(str(text).split())
+    text = one_line(text)
     return text if len(text) <= limit else text[:limit] + "..."
 
 

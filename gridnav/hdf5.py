@@ -10,13 +10,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from .errors import one_line
+
 #: The exceptions h5py raises for a file (or a part of one) it cannot read.
 READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError)
 
 
 def unreadable(error) -> str:
     """The problem of a file part of which h5py cannot read."""
-    text = " ".join(str(error).split())[:200]
+    text = one_line(error)[:200]
     return f"part of the file cannot be read ({text}); it is probably truncated or corrupt: write it again"
 
 
@@ -33,7 +35,7 @@ def open_problems(path) -> str | None:
         with h5py.File(path, "r"):
             pass
     except OSError as error:
-        text = " ".join(str(error).split())[:200]
+        text = one_line(error)[:200]
         if "unable to lock file" in text:
             return ("is locked by another process (HDF5 file locking): wait for the writer to finish, or set "
                     "HDF5_USE_FILE_LOCKING=FALSE on a file system that cannot lock")

@@ -98,15 +98,21 @@ def fitting_cell_px(cell, side: int, smallest: int = 8, largest: int = 48, heigh
     return max(4, min(int(np.clip(fit, smallest, largest)), MAX_MAP_SIDE_PX // span))
 
 
+def png_bytes(image: np.ndarray, out, what: str = "the image") -> bytes:
+    """``image`` (BGR) encoded as PNG, or a :class:`GridnavError` naming ``out`` and ``what``."""
+    ok, data = cv2.imencode(".png", image)
+    if not ok:
+        raise GridnavError(f"{out}: OpenCV could not encode {what} as PNG")
+    return data.tobytes()
+
+
 def write_preview(path, out, **options):
     """Render the preview of ``path`` and write it as a PNG at ``out`` (atomically)."""
     refuse_inputs(out, [path])
     image = render_preview(path, **options)
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise GridnavError(f"{out}: OpenCV could not encode the preview as PNG")
+    data = png_bytes(image, out, "the preview")
     with atomic_output(out) as tmp:
-        tmp.write_bytes(data.tobytes())
+        tmp.write_bytes(data)
     return image.shape
 
 

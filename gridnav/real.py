@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from .configs import OCCUPANCY_RESOLUTION_M, ImportConfig
-from .errors import GridnavError, os_problem, read_text
+from .errors import GridnavError, one_line, os_problem, read_text
 from .outputs import check_output, discard, partial_path, provenance_path, publish, refuse_inputs
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
@@ -425,12 +425,12 @@ def decode(path: Path, max_pixels: int = 64_000_000):
         try:
             image = simplejpeg.decode_jpeg(data, colorspace="RGB", strict=True)
         except ValueError as error:
-            return None, digest, notes, f"corrupt JPEG ({' '.join(str(error).split())[:120]})"
+            return None, digest, notes, f"corrupt JPEG ({one_line(error)[:120]})"
         return _upright(image, _exif_orientation(data)), digest, notes, None
     try:
         image = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     except cv2.error as error:  # OpenCV's own limits, such as its pixel-count cap
-        return None, digest, notes, f"unreadable (OpenCV: {' '.join(str(error).split())[-120:]})"
+        return None, digest, notes, f"unreadable (OpenCV: {one_line(error)[-120:]})"
     if image is None:
         return None, digest, notes, "unreadable (not an image OpenCV can decode, or corrupt)"
     if image.shape[0] * image.shape[1] > max_pixels:
@@ -489,7 +489,7 @@ def read_occupancy(config: ImportConfig):
             negate = int(meta.get("negate", 0))
             free_thresh = float(meta.get("free_thresh", free_thresh))
         except (KeyError, TypeError, ValueError, OverflowError, yaml.YAMLError) as error:
-            text = " ".join(str(error).split())[:200]
+            text = one_line(error)[:200]
             raise GridnavError(f"{path}: not a ROS map_server YAML (image, resolution, origin): {text}") from None
     elif resolution is None or origin is None:
         raise GridnavError(f"{path}: an occupancy image needs --occupancy-resolution and --occupancy-origin "

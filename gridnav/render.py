@@ -11,7 +11,7 @@ import os
 import subprocess
 import sys
 
-from .errors import GridnavError
+from .errors import GridnavError, one_line
 
 GL_BACKENDS = ("egl", "osmesa")
 GL_CHOICES = ("auto",) + GL_BACKENDS
@@ -191,4 +191,4 @@ class ViewRenderer:
 
 
 def _one_line(error) -> str:
-    return " ".join(str(error).split())[:300] or type(error).__name__
+    return one_line(error)[:300] or type(error).__name__

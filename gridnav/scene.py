@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import GridnavError
+from .errors import GridnavError, one_line
 from .render import import_mujoco
 from .robot import DEFAULT_GRID_STEP_M, DEFAULT_MAX_STATES, DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
 
@@ -54,7 +54,7 @@ def _collect_mujoco_warnings():
     mujoco = import_mujoco()
 
     previous = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(lambda text: MUJOCO_WARNINGS.append(" ".join(str(text).split())))
+    mujoco.set_mju_user_warning(lambda text: MUJOCO_WARNINGS.append(one_line(text)))
     try:
         yield
     finally:
@@ -86,7 +86,7 @@ def load_spec(path):
 
 
 def _first_line(error) -> str:
-    text = " ".join(str(error).split())
+    text = one_line(error)
     return text[:400]
 
 

@@ -20,7 +20,7 @@ import urllib.parse
 from collections import OrderedDict
 from pathlib import Path
 
-from .errors import GridnavError
+from .errors import GridnavError, one_line
 
 #: Environment variable naming the cache folder of whole downloaded files.
 TIMEOUT_S = 30.0
@@ -106,7 +106,7 @@ class HTTPFile(io.RawIOBase):
             return self._range(start, end)
         except (TimeoutError, http.client.HTTPException, OSError) as error:
             self._drop_connection()
-            text = " ".join(str(error).split()) or type(error).__name__
+            text = one_line(error) or type(error).__name__
             raise RemoteError(f"{self.url}: the connection failed while reading bytes {start}-{end} ({text}); "
                               f"check the server and try again") from None
 
@@ -233,7 +233,7 @@ def open_hdf5(source, remote: list | None = None):
         f = h5py.File(handle, "r")
     except OSError as error:
         handle.close()
-        raise RemoteError(f"{source}: not an HDF5 file ({' '.join(str(error).split())[:120]}); is the address "
+        raise RemoteError(f"{source}: not an HDF5 file ({one_line(error)[:120]}); is the address "
                           f"that of a gridnav grid file?") from None
     if remote is not None:
         remote.append(handle)

@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 
 from .card_model import card_problems
+from .errors import one_line
 from .grid import iter_shortest_paths
 from .hdf5 import READ_ERRORS, open_problems, read_rows, storage_problems, unreadable
 from .schema import (
@@ -86,7 +87,7 @@ def integrity_problems(f: h5py.File) -> list[str]:
                 data = item[start:start + block]
             except READ_ERRORS as error:
                 bad = next(s for s in range(start, min(start + block, item.shape[0])) if _fails(item, s))
-                text = " ".join(str(error).split())[:120]
+                text = one_line(error)[:120]
                 problems.append(f"{name} of state {bad} cannot be read ({text}): the file was damaged after "
                                 f"writing (a chunk failing its checksum or decompression) or a file it refers to "
                                 f"is missing; write it again")

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import torch
 
-from gridnav.errors import GridnavError
+from gridnav.errors import GridnavError, one_line
 
 from .config import saved_config
 
@@ -35,7 +35,7 @@ def load_checkpoint(run) -> dict:
         raise GridnavError(f"{path}: not a gridnav checkpoint: it holds Python objects, not only tensors and plain "
                            f"data, and gridnav does not load those (a file from elsewhere, or tampered with)") from None
     except Exception as error:  # a truncated or foreign file
-        raise GridnavError(f"{path}: cannot load the checkpoint ({' '.join(str(error).split())[:200]}); it is "
+        raise GridnavError(f"{path}: cannot load the checkpoint ({one_line(error)[:200]}); it is "
                            f"probably truncated or not a gridnav checkpoint") from None
     problem = _checkpoint_problem(checkpoint)
     if problem:
@@ -78,6 +78,6 @@ def restore_model(path, model, state: dict):
     try:
         model.load_state_dict(state)
     except (RuntimeError, KeyError, ValueError) as error:
-        text = " ".join(str(error).split())[:240]
+        text = one_line(error)[:240]
         raise GridnavError(f"{path}: the saved weights do not fit the model its configuration describes "
                            f"({text})") from None

@@ -10,7 +10,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from gridnav.errors import GridnavError, read_text
+from gridnav.errors import GridnavError, one_line, read_text
 from gridnav.remote import is_url
 from gridnav.rewards import Rewards
 
@@ -222,7 +222,7 @@ def read_config_file(path) -> dict:
     except GridnavError:
         raise
     except Exception as error:  # the parsers' own error types differ
-        raise GridnavError(f"{path}: cannot parse the config: {' '.join(str(error).split())[:300]}") from None
+        raise GridnavError(f"{path}: cannot parse the config: {one_line(error)[:300]}") from None
     if not isinstance(values, dict):
         raise GridnavError(f"{path}: expected a mapping of option names to values")
     return values

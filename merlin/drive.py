@@ -487,7 +487,7 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
     drive.png (:func:`trajectory_plot`)."""
     import json
 
-    import cv2
+    from gridnav.preview import png_bytes
 
     rows = ["| drift | episodes | success % | avg. episode length | collisions | SPL | final position error (m) | "
             "final heading error (°) | turns % | turn bursts | longest stride | longest push | pinned % | "
@@ -508,7 +508,4 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
             f"pinned: a drive with {PINNED} or more blocked moves in a row.")
     json_path.write_text(json.dumps(report, separators=(",", ":")))
     md_path.write_text(note + "\n\n" + "\n".join(rows) + "\n\n![trajectories](drive.png)\n")
-    ok, data = cv2.imencode(".png", plot)
-    if not ok:
-        raise GridnavError(f"{png_path}: OpenCV could not encode the trajectory plot")
-    png_path.write_bytes(data.tobytes())
+    png_path.write_bytes(png_bytes(plot, png_path, "the trajectory plot"))

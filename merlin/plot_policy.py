@@ -148,12 +148,11 @@ def _frame(current, target, image, agent, px):
 def write_outputs(image, video, out: Path, video_path: Path | None, fps: int = 4):
     """The PNG and, if asked, the MP4, each written atomically."""
     from gridnav.outputs import atomic_output
+    from gridnav.preview import png_bytes
 
-    ok, data = cv2.imencode(".png", image)
-    if not ok:
-        raise GridnavError(f"{out}: OpenCV could not encode the plot as PNG")
+    data = png_bytes(image, out, "the plot")
     with atomic_output(out) as tmp:
-        tmp.write_bytes(data.tobytes())
+        tmp.write_bytes(data)
     if video_path is not None:
         with atomic_output(video_path) as tmp:
             path = tmp.with_suffix(".mp4")

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import multiprocessing as mp
 
-from gridnav.errors import GridnavError
+from gridnav.errors import GridnavError, one_line
 
 from .checkpoint import CHECKPOINT, checkpoint_bytes, load_checkpoint, restore_model
 from .config import TrainConfig, saved_config
@@ -94,7 +94,7 @@ def restore_optimizer(optimizer, state: dict, path=CHECKPOINT):
         optimizer.load_state_dict(state)
     except (RuntimeError, KeyError, ValueError, TypeError) as error:
         raise GridnavError(f"{path}: the saved optimiser state does not fit the model "
-                           f"({' '.join(str(error).split())[:200]})") from None
+                           f"({one_line(error)[:200]})") from None
     optimizer.share_memory()
 
 
@@ -250,7 +250,7 @@ def _worker(rank, config_dict, payload, model, optimizer, counter, updates, stop
     except KeyboardInterrupt:
         pass
     except Exception as error:  # reported by the main process as one line, not a worker traceback
-        queue.put(("error", rank, f"{type(error).__name__}: {' '.join(str(error).split())[:300]}"))
+        queue.put(("error", rank, f"{type(error).__name__}: {one_line(error)[:300]}"))
     finally:
         if os.getppid() != parent:  # nobody reads the queue any more: exit without flushing it (it would block)
             queue.cancel_join_thread()
@@ -336,7 +336,7 @@ def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates
                         "config": config.to_dict(), "step": int(step), "updates": int(updates),
                         "seconds": seconds, "history": tracker.history()}, tmp)
         except RuntimeError as error:  # torch's writer reports a full disk this way
-            raise GridnavError(f"{path}: cannot write the checkpoint ({' '.join(str(error).split())[-160:]}); "
+            raise GridnavError(f"{path}: cannot write the checkpoint ({one_line(error)[-160:]}); "
                                f"check the free space of {run}") from None
 
 
