@@ -94,14 +94,24 @@ def write_card(path, out):
         raise GridnavError(f"{path}: does not validate ({problems[0]}{more}), so no card was written; "
                            f"`gridnav validate {path}` lists every problem: mend the file or write it again")
     facts = summary(path)
-    card = facts["card"]
     name = PurePath(urllib_path(path)).name if is_url(path) else path.name
     digest = "not computed for a file read over HTTP" if is_url(path) else f"`{file_sha256(path)}`"
-    with_data = {"file": name, "sha256": digest}
-    image = render_preview(path)
-    png = png_bytes(image, image_path, "the preview")
+    png = png_bytes(render_preview(path), image_path, "the preview")
     with GridFile(path) as grid:
         recorded = grid.provenance
+    text = card_markdown(facts, recorded, name=name, digest=digest, preview=image_path.name)
+    with output_folder(out.parent), atomic_outputs([out, image_path]) as (text_tmp, image_tmp):
+        text_tmp.write_text(text, encoding="utf-8")
+        image_tmp.write_bytes(png)
+    return image_path
+
+
+def card_markdown(facts: dict, recorded: dict, *, name: str, digest: str, preview: str) -> str:
+    """The Markdown dataset card of a grid file, from its :func:`gridnav.summary.summary`
+    ``facts`` and its ``recorded`` provenance (shown :func:`shareable`), the file's ``name``,
+    its SHA-256 as shown (``digest``) and the preview image's file name (``preview``)."""
+    card = facts["card"]
+    with_data = {"file": name, "sha256": digest}
     provenance = shareable(recorded)
     made = _provenance_lines(provenance)
     provenance_json = json.dumps(provenance, indent=2, sort_keys=True)
@@ -120,7 +130,7 @@ def write_card(path, out):
         lines.append(f"| url | <{card['url']}> |")
     lines += ["", "## How it was made", "", *made, *local, "", "<details><summary>Provenance, as recorded in the file"
               "</summary>", "", "```json", provenance_json, "```", "", "</details>", "",
-              "## Preview", "", f"![top-down map and views]({image_path.name})", "",
+              "## Preview", "", f"![top-down map and views]({preview})", "",
               "The map, with axes in metres (x right, y up): each kept cell a square, a green line where a "
               "move joins two cells, a red wall where two neighbouring cells are not joined, a tick towards "
               "each allowed forward move; rotation 0 faces +x, each step a quarter turn counter-clockwise. "
@@ -145,10 +155,7 @@ def write_card(path, out):
               '    next_state = f["graph/next_state"][()]    # (N, 4) int32',
               '    pose = f["states/pose"][()]               # (N, 3) x, y (m), yaw (rad)',
               "```", ""]
-    with output_folder(out.parent), atomic_outputs([out, image_path]) as (text_tmp, image_tmp):
-        text_tmp.write_text("\n".join(lines), encoding="utf-8")
-        image_tmp.write_bytes(png)
-    return image_path
+    return "\n".join(lines)
 
 
 #: An absolute local path as a provenance records it: /a/b, ~/a, C:\\a or C:/a.

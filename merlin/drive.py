@@ -410,45 +410,12 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
         else:
             chosen = {"source": "any state", "states": None}
         live = LiveScene(scene, grid)
-        distances = grid.shortest_path[()]
         echo(_targets_line(chosen, own, any_target))
         recorder = DriveVideo(grid) if video else None
-        levels = []
-        every = max(1, len(pairs) // 10) if len(pairs) >= 50 else 0
-        for level in drift:
-            moving = np.random.default_rng([seed, round(1000 * level)])
-            drives = []
-            for i, (b, g) in enumerate(pairs):
-                record = None
-                if recorder is not None and i < video:
-                    recorder.begin(f"drift {level:g}, drive {i + 1}/{len(pairs)}")
-                    record = recorder
-                drives.append(drive_episode(policy, live, grid, b, g, actuation=actuation.scaled(level), rng=moving,
-                                            max_steps=max_steps or policy.config.max_steps,
-                                            pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance, record=record))
-                if every and (i + 1) % every == 0 and i + 1 < len(pairs):
-                    echo(f"drift {level:g}: {i + 1:,} of {len(pairs):,} drives")
-            shortest = [int(distances[e.start, e.target]) for e in drives]
-            moved = [behaviour(e.actions, e.poses) for e in drives]
-            levels.append({
-                "drift": level, "episodes": len(drives),
-                "success_pct": 100 * float(np.mean([e.success for e in drives])),
-                "episode_length": float(np.mean([len(e.actions) for e in drives])),
-                "collisions": float(np.mean([e.collisions for e in drives])),
-                "spl": float(np.mean([e.success * d / max(len(e.actions), d) for e, d in zip(drives, shortest)])),
-                "final_position_error_m": float(np.mean([e.position_error_m for e in drives])),
-                "final_heading_error_deg": float(np.mean([e.heading_error_deg for e in drives])),
-                **{key: float(np.mean([m[key] for m in moved])) for key in BEHAVIOURS},
-                "pinned_pct": 100 * float(np.mean([m["longest_push"] >= PINNED for m in moved])),
-                "failed_pinned_pct": (100 * float(np.mean([m["longest_push"] >= PINNED for m, e in zip(moved, drives)
-                                                           if not e.success]))
-                                      if not all(e.success for e in drives) else None),
-                "drives": [{"start": e.start, "target": e.target, "actions": e.actions, "collisions": e.collisions,
-                            "success": e.success, "poses": np.round(np.array(e.poses), 4).tolist(),
-                            "nominal": e.nominal, **m} for e, m in zip(drives, moved)],
-            })
-            echo(f"drift {level:g}: {levels[-1]['success_pct']:.1f}% success, {levels[-1]['collisions']:.2f} "
-                 f"collisions per episode")
+        options = {"actuation": actuation, "max_steps": max_steps or policy.config.max_steps,
+                   "pos_tolerance": pos_tolerance, "yaw_tolerance": yaw_tolerance}
+        levels = [drive_level(policy, live, grid, pairs, level, seed=seed, recorder=recorder, video=video, echo=echo,
+                              **options) for level in drift]
         report = {"run": str(run), "scene": str(scene), "env": env, "env_name": names[env], "greedy": greedy,
                   "seed": seed, "targets": chosen, "run_targets": own,
                   "actuation": {"translation": actuation.translation,
@@ -470,6 +437,54 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     return report
 
 
+def drive_level(policy, live: LiveScene, grid, pairs, level: float, *, actuation, seed: int, max_steps: int,
+                pos_tolerance, yaw_tolerance: float, recorder=None, video: int = 0, echo=print) -> dict:
+    """The drives of ``pairs`` (start, target) at drift ``level`` (every actuation error times
+    it, the motion's random stream seeded by ``seed`` and the level), recorded by ``recorder``
+    for the first ``video`` of them; their :func:`level_summary`."""
+    moving = np.random.default_rng([seed, round(1000 * level)])
+    every = max(1, len(pairs) // 10) if len(pairs) >= 50 else 0  # progress lines for long levels
+    drives = []
+    for i, (begin, goal) in enumerate(pairs):
+        record = None
+        if recorder is not None and i < video:
+            recorder.begin(f"drift {level:g}, drive {i + 1}/{len(pairs)}")
+            record = recorder
+        drives.append(drive_episode(policy, live, grid, begin, goal, actuation=actuation.scaled(level), rng=moving,
+                                    max_steps=max_steps, pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance,
+                                    record=record))
+        if every and (i + 1) % every == 0 and i + 1 < len(pairs):
+            echo(f"drift {level:g}: {i + 1:,} of {len(pairs):,} drives")
+    summary = level_summary(level, drives, grid.shortest_path[()])
+    echo(f"drift {level:g}: {summary['success_pct']:.1f}% success, {summary['collisions']:.2f} collisions per "
+         f"episode")
+    return summary
+
+
+def level_summary(level: float, drives, distances) -> dict:
+    """One drift level of ``drive.json``: the means over its drives (success, length,
+    collisions, SPL, final pose error, :func:`behaviour` counts, the pinned shares) and every
+    drive with its poses."""
+    shortest = [int(distances[e.start, e.target]) for e in drives]
+    moved = [behaviour(e.actions, e.poses) for e in drives]
+    failed = [m for m, e in zip(moved, drives) if not e.success]
+    return {
+        "drift": level, "episodes": len(drives),
+        "success_pct": 100 * float(np.mean([e.success for e in drives])),
+        "episode_length": float(np.mean([len(e.actions) for e in drives])),
+        "collisions": float(np.mean([e.collisions for e in drives])),
+        "spl": float(np.mean([e.success * d / max(len(e.actions), d) for e, d in zip(drives, shortest)])),
+        "final_position_error_m": float(np.mean([e.position_error_m for e in drives])),
+        "final_heading_error_deg": float(np.mean([e.heading_error_deg for e in drives])),
+        **{key: float(np.mean([m[key] for m in moved])) for key in BEHAVIOURS},
+        "pinned_pct": 100 * float(np.mean([m["longest_push"] >= PINNED for m in moved])),
+        "failed_pinned_pct": 100 * float(np.mean([m["longest_push"] >= PINNED for m in failed])) if failed else None,
+        "drives": [{"start": e.start, "target": e.target, "actions": e.actions, "collisions": e.collisions,
+                    "success": e.success, "poses": np.round(np.array(e.poses), 4).tolist(),
+                    "nominal": e.nominal, **m} for e, m in zip(drives, moved)],
+    }
+
+
 def _targets_line(chosen: dict, own, any_target: bool) -> str:
     """Which targets the drives go to, and why, for the console."""
     if chosen["source"] == "--target":
@@ -489,15 +504,18 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
 
     from gridnav.preview import png_bytes
 
-    rows = ["| drift | episodes | success % | avg. episode length | collisions | SPL | final position error (m) | "
-            "final heading error (°) | turns % | turn bursts | longest stride | longest push | pinned % | "
-            "failed drives pinned % |", "|" + " --- |" * 14]
-    rows += [f"| {r['drift']:g} | {r['episodes']} | {r['success_pct']:.1f} | {r['episode_length']:.1f} | "
-             f"{r['collisions']:.2f} | {r['spl']:.3f} | {r['final_position_error_m']:.3f} | "
-             f"{r['final_heading_error_deg']:.1f} | {r['turns_pct']:.1f} | {r['turn_bursts']:.2f} | "
-             f"{r['longest_stride']:.1f} | {r['longest_push']:.1f} | {r['pinned_pct']:.0f} | "
-             f"{'–' if r['failed_pinned_pct'] is None else format(r['failed_pinned_pct'], '.0f')} |"
+    from .evaluate import markdown
+
+    header = ["drift", "episodes", "success %", "avg. episode length", "collisions", "SPL", "final position error (m)",
+              "final heading error (°)", "turns %", "turn bursts", "longest stride", "longest push", "pinned %",
+              "failed drives pinned %"]
+    cells = [[f"{r['drift']:g}", str(r["episodes"]), f"{r['success_pct']:.1f}", f"{r['episode_length']:.1f}",
+              f"{r['collisions']:.2f}", f"{r['spl']:.3f}", f"{r['final_position_error_m']:.3f}",
+              f"{r['final_heading_error_deg']:.1f}", f"{r['turns_pct']:.1f}", f"{r['turn_bursts']:.2f}",
+              f"{r['longest_stride']:.1f}", f"{r['longest_push']:.1f}", f"{r['pinned_pct']:.0f}",
+              "–" if r["failed_pinned_pct"] is None else format(r["failed_pinned_pct"], ".0f")]
              for r in report["levels"]]
+    table = markdown(header, [dict(zip(header, row)) for row in cells])
     act = report["actuation"]
     note = (f"{report['run']} driving {report['scene']} ({report['env_name']}) live, "
             f"{'greedy' if report['greedy'] else 'sampled'} actions, seed {report['seed']}; actuation at drift 1: "
@@ -507,5 +525,5 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
             f"that moved the robot; longest push: moves in a row that the scene blocked (means over drives); "
             f"pinned: a drive with {PINNED} or more blocked moves in a row.")
     json_path.write_text(json.dumps(report, separators=(",", ":")))
-    md_path.write_text(note + "\n\n" + "\n".join(rows) + "\n\n![trajectories](drive.png)\n")
+    md_path.write_text(note + "\n\n" + table + "\n![trajectories](drive.png)\n")
     png_path.write_bytes(png_bytes(plot, png_path, "the trajectory plot"))
