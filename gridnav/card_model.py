@@ -28,9 +28,11 @@ class Card:
 
     def attrs(self) -> dict:
         """The root attributes to write: the fields that are set."""
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        values["authors"] = list(self.authors)
-        return {k: v for k, v in values.items() if v not in (None, [], "")}
+        return {k: v for k, v in self.as_dict().items() if v not in (None, [], "")}
+
+    def as_dict(self) -> dict:
+        """Every field, absent ones None and the authors a list: the card as JSON shows it."""
+        return {f.name: list(self.authors) if f.name == "authors" else getattr(self, f.name) for f in fields(self)}
 
     def merged(self, other: "Card") -> "Card":
         """This card with every field that ``other`` sets replaced by ``other``'s."""

@@ -381,7 +381,7 @@ def annotate(file, card, clear):
         raise click.UsageError("nothing to change: give card options (--license, --citation, ...) or --clear FIELD")
     after = change(file, card, clear=clear)
     click.echo(f"{file}: card updated")
-    for name, value in card_rows({"card": {k: list(v) if k == "authors" else v for k, v in vars(after).items()}}):
+    for name, value in card_rows({"card": after.as_dict()}):
         click.echo(f"  {name:<13} {value}")
 
 

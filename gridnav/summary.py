@@ -34,7 +34,7 @@ def summary(path) -> dict:
                        "undistorted": camera.undistorted},
             "occupancy_map": grid.occupancy is not None,
             "file_size_bytes": grid.size_bytes,
-            "card": {k: list(v) if k == "authors" else v for k, v in vars(grid.card).items()},
+            "card": grid.card.as_dict(),
         }
 
 

@@ -121,22 +121,13 @@ class TrainConfig:
         return Rewards(self.p_stp, self.p_cr, self.r_ter, self.p_ter, self.shaping if shaped else 0.0, self.gamma)
 
     def check(self):
+        """What a run needs beyond the values' own types and ranges (which ``__post_init__``
+        refuses already): options that depend on each other, and data that exists."""
         if self.converge_on == "evaluation" and not self.eval_every:
             raise GridnavError("converge_on evaluation judges convergence on the frozen evaluations: set eval_every "
                                "(--eval-every STEPS) too")
-        if self.model not in MODELS:
-            raise GridnavError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
         if not self.data:
             raise GridnavError("no training data: pass --data FILE.h5 [FILE.h5 ...] (grid files)")
-        if self.optimizer not in ("rmsprop", "adam"):
-            raise GridnavError(f"optimizer must be rmsprop or adam, got {self.optimizer!r}")
-        if self.room_loss not in ("paper", "cross_entropy"):
-            raise GridnavError(f"room_loss must be paper or cross_entropy, got {self.room_loss!r}")
-        if self.zhu_heads not in ("shared", "per-env"):
-            raise GridnavError(f"zhu_heads must be shared or per-env, got {self.zhu_heads!r}")
-        for name in ("steps", "workers", "envs_per_worker", "t_max", "max_steps", "window", "log_every", "image_size"):
-            if getattr(self, name) < 1:
-                raise GridnavError(f"{name} must be at least 1, got {getattr(self, name)}")
         missing = [str(p) for p in self.data if not is_url(p) and not Path(p).is_file()]
         if missing:
             raise GridnavError(f"{missing[0]}: no such grid file (--data)")
