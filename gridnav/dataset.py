@@ -356,7 +356,6 @@ def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
 
 def _check_graph(path, cell, rotation, next_state, pose):
     """The values every reader indexes with, and finite nominal poses: refused before writing."""
-
     problems = index_problems(np.asarray(cell), np.asarray(rotation), np.asarray(next_state))
     if problems:
         raise GridnavError(f"{path}: {problems[0]}; nothing was written")
