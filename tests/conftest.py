@@ -64,16 +64,20 @@ def pytest_terminal_summary(terminalreporter):
                                     f"{REAL_FIXTURES}", yellow=True, bold=True)
 
 
-@pytest.fixture(scope="session")
-def target_run(tmp_path_factory):
-    """(run folder, its grid file): a tiny MERLIN run trained toward one fixed target, state 3."""
+def tiny_run(folder, **options):
+    """(run folder, its grid file): a tiny MERLIN run on the L room at 40x40, one A3C worker."""
     from merlin.config import TrainConfig
     from merlin.trainer import train
 
-    folder = tmp_path_factory.mktemp("target_run")
     data = folder / "room.h5"
     write_grid(data, make_grid(views=2, size=40, seed=0, name="room"))
     run = folder / "run"
-    train(TrainConfig(data=[str(data)], steps=300, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
-                      hidden=16, max_steps=12, targets=[[3]]), run, progress=False, echo=lambda *_: None)
+    train(TrainConfig(data=[str(data)], workers=1, envs_per_worker=2, image_size=40, feature_dim=32, **options), run,
+          progress=False, echo=lambda *_: None)
     return run, data
+
+
+@pytest.fixture(scope="session")
+def target_run(tmp_path_factory):
+    """A tiny run (:func:`tiny_run`) trained toward one fixed target, state 3."""
+    return tiny_run(tmp_path_factory.mktemp("target_run"), steps=300, hidden=16, max_steps=12, targets=[[3]])

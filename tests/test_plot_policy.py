@@ -2,23 +2,15 @@ import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import make_grid
+from conftest import tiny_run
 
 from gridnav.cli import main
-from gridnav.dataset import write_grid
-from merlin.config import TrainConfig
-from merlin.trainer import train
 
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("policy")
-    data = folder / "room.h5"
-    write_grid(data, make_grid(views=2, size=40, seed=0, name="room"))
-    run = folder / "run"
-    train(TrainConfig(data=[str(data)], steps=600, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
-                      hidden=32, max_steps=20), run, progress=False, echo=lambda *_: None)
-    return run, data
+    """A tiny run on a random target every episode."""
+    return tiny_run(tmp_path_factory.mktemp("policy"), steps=600, hidden=32, max_steps=20)
 
 
 @pytest.mark.slow
