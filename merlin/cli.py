@@ -6,6 +6,7 @@ training options are declared once, from :class:`merlin.config.TrainConfig` (the
 limits and defaults), and shared by ``train`` and ``experiment``.
 """
 
+import math
 import os
 from dataclasses import fields
 from pathlib import Path
@@ -128,6 +129,22 @@ def _targets(value):
 DEVICE_HELP = "cpu, cuda (cuda:N) or auto (CUDA when there is one); A3C runs on the CPU, --algo a2c anywhere."
 CACHE_HELP = ("Folder for whole copies of --data URLs, each downloaded once and verified against its checksums "
               "[default: $GRIDNAV_CACHE; unset: read over HTTP with range requests].")
+
+
+def levels(what: str, example: str):
+    """The callback of an option of comma-separated levels (``--ratios``, ``--drift``): a list of
+    finite numbers >= 0, else a bad option naming ``what`` they must be."""
+
+    def parse(ctx, param, value):
+        try:
+            numbers = [float(v) for v in value.split(",")]
+        except ValueError:
+            raise click.BadParameter(f"expected numbers such as {example}, got {value!r}") from None
+        if any(not (math.isfinite(v) and v >= 0) for v in numbers):
+            raise click.BadParameter(f"{what} must be finite numbers >= 0, got {value!r}")
+        return numbers
+
+    return parse
 
 
 def _cache(ctx, param, value):
@@ -313,7 +330,7 @@ def _ablation_rows(value):
                    "'Zhu2017 + LayerNorm=runs/zhu_norm'; runs given under one label are seeds of one "
                    "configuration, reported as their mean ± 95% CI.")
 @click.option("--out", required=True, type=click.Path(file_okay=False, path_type=Path), help="Report folder.")
-@click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True,
+@click.option("--ratios", default="0,0.25,0.5,1,1.5,2", show_default=True, callback=levels("noise ratios", "0,0.5,1"),
               help="Noise ratios ρ (fractions of the grid step), comma-separated.")
 @click.option("--samples", default=50, show_default=True, type=click.IntRange(2), help="Views per state.")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1))
@@ -339,13 +356,7 @@ def experiment_noise(scenes, merlin_runs, joint_runs, more_runs, out, ratios, sa
     if not runs:
         raise click.UsageError("pass --merlin RUN, --joint RUN and/or --run LABEL=RUN (runs trained on the scenes, "
                                "in order)")
-    try:
-        levels = [float(v) for v in ratios.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"expected numbers such as 0,0.5,1, got {ratios!r}", param_hint="--ratios") from None
-    if any(not (v >= 0) or v == float("inf") for v in levels):  # NaN fails v >= 0
-        raise click.BadParameter(f"noise ratios must be finite numbers >= 0, got {ratios!r}", param_hint="--ratios")
-    run_noise(list(scenes), runs, out, ratios=levels, samples=samples, episodes=episodes, max_steps=max_steps,
+    run_noise(list(scenes), runs, out, ratios=ratios, samples=samples, episodes=episodes, max_steps=max_steps,
               size=size, workers=workers, seed=seed, models={"MERLIN": "merlin", "Joint Expert": "zhu2017"},
               echo=click.echo)
     click.echo(f"wrote {out / 'noise.md'}, {out / 'noise.png'}, {out / 'noise.csv'} and {out / 'noise.json'}")
@@ -425,7 +436,7 @@ def demo(out, data_dir, quick, scenes, **options):
               help="Report folder (drive.json, drive.md, drive.png; drive.mp4 with --video).")
 @click.option("--episodes", default=20, show_default=True, type=click.IntRange(1, 10_000),
               help="Drives per drift level.")
-@click.option("--drift", default="0,1,2", show_default=True,
+@click.option("--drift", default="0,1,2", show_default=True, callback=levels("drift levels", "0,1,2"),
               help="Drift levels, comma-separated: each scales every actuation error (0 exact, 1 the defaults).")
 @click.option("--greedy", is_flag=True, help="Take the most likely action instead of sampling.")
 @click.option("--env-index", type=click.IntRange(0),
@@ -448,13 +459,7 @@ def drive(run, scene, out, episodes, drift, greedy, env_index, start, target, an
     """Drive a trained policy in the live MuJoCo scene, with actuation error (the paper's live run)."""
     from .drive import run_drive
 
-    try:
-        levels = [float(v) for v in drift.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"expected numbers such as 0,1,2, got {drift!r}", param_hint="--drift") from None
-    if any(not (v >= 0) or v != v or v == float("inf") for v in levels):
-        raise click.BadParameter(f"drift levels must be finite numbers >= 0, got {drift!r}", param_hint="--drift")
-    run_drive(run, scene, out, episodes=episodes, drift=levels, seed=seed, greedy=greedy, env=env_index, start=start,
+    run_drive(run, scene, out, episodes=episodes, drift=drift, seed=seed, greedy=greedy, env=env_index, start=start,
               target=target, any_target=any_target, pos_tolerance=pos_tolerance, yaw_tolerance=yaw_tolerance,
               max_steps=max_steps, video=video_drives if video else 0, echo=click.echo)
     click.echo((out / "drive.md").read_text())

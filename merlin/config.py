@@ -115,6 +115,11 @@ class TrainConfig:
                                    f"null, got {self.targets!r}")
             self.targets = [None if t is None else list(t) for t in self.targets]
 
+    def env_targets(self, index: int) -> list[int] | None:
+        """The fixed target states of environment ``index``; None where any state is a target."""
+        chosen = self.targets[index] if self.targets is not None and index < len(self.targets) else None
+        return None if chosen is None else list(chosen)
+
     def rewards(self, shaped: bool = True) -> Rewards:
         """The environment's reward for this run; ``shaped=False``: the paper's, without shaping
         (evaluations report success and SPL, which do not depend on it)."""

@@ -390,7 +390,7 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     if not 0 <= env < len(files):
         raise GridnavError(f"--env-index {env}: the run {run} has {len(files)} environments (0..{len(files) - 1})")
     policy.env_index = env
-    own = policy.config.targets[env] if policy.config.targets else None
+    own = policy.run_targets()
     out = Path(out)
     outputs = [out / "drive.json", out / "drive.md", out / "drive.png"] + ([out / "drive.mp4"] if video else [])
     check_output_folder(out)

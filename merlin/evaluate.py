@@ -299,11 +299,10 @@ def planned_identity(run, data=None, *, episodes: int = DEFAULT_EPISODES, greedy
 
     checkpoint = load_checkpoint(run)
     config = saved_config(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
-    files = [str(f) for f in data] if data else locate_data(config.data, run)
-    return {"steps": int(checkpoint["step"]), "files": [_file_identity(f) for f in files], "episodes": episodes,
-            "greedy": greedy, "seed": seed, "max_steps": max_steps or config.max_steps,
-            "_training": [_file_identity(f) for f in locate_data(config.data, run)],
-            "_t_lm": config.max_steps}
+    training = [_file_identity(f) for f in locate_data(config.data, run)]
+    return {"steps": int(checkpoint["step"]), "files": [_file_identity(str(f)) for f in data] if data else training,
+            "episodes": episodes, "greedy": greedy, "seed": seed, "max_steps": max_steps or config.max_steps,
+            "_training": training, "_t_lm": config.max_steps}  # the run's own files and t_lm: the defaults
 
 
 def _kept_identity(json_path: Path) -> dict | None:

@@ -472,15 +472,15 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
     from gridnav.errors import GridnavError
     from gridnav.outputs import check_output_folder, output_folder
 
+    if not ratios or any(not (math.isfinite(r) and r >= 0) for r in ratios):
+        raise GridnavError(f"--ratios {','.join(f'{r:g}' for r in ratios)}: the noise ratios must be finite numbers "
+                           ">= 0, such as 0,0.5,1")
     groups = seed_groups(runs)
     targets = check_noise_runs(scenes, groups, models or {})
     for label, own in targets.items():
         echo(f"{label}: targets " + ("the runs' own fixed ones, " + "; ".join(
             f"{Path(scene).stem} {', '.join(map(str, t))}" if t else f"{Path(scene).stem} any"
             for scene, t in zip(scenes, own)) if own else "any state (trained on random targets)"))
-    if not ratios or any(not (math.isfinite(r) and r >= 0) for r in ratios):
-        raise GridnavError(f"--ratios {','.join(f'{r:g}' for r in ratios)}: the noise ratios must be finite numbers "
-                           ">= 0, such as 0,0.5,1")
     out = Path(out)
     check_output_folder(out)
     with output_folder(out):

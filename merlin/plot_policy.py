@@ -39,7 +39,7 @@ def resolve_target(run, config, data, target: int | None = None, env_index: int 
                            f"(0..{len(config.data) - 1})")
     if target is not None:
         return int(target), env_index, f"target state {target} (--target)"
-    own = config.targets[env_index] if config.targets and env_index < len(config.targets) else None
+    own = config.env_targets(env_index)
     if not own:
         raise GridnavError(f"{run}: was trained on a random target every episode, so it has no target of its own "
                            f"for environment {env_index}; pass --target S, a state of {data}")

@@ -72,14 +72,10 @@ class Policy:
         the policy's own), as ``drive``, ``evaluate`` and ``plot-policy`` use them; None for a run
         trained on a random target every episode (any state is a target)."""
         index = self.env_index if env_index is None else env_index
-        targets = self.config.targets
-        if targets is None or (index is None and len(targets) > 1):
-            if targets is not None:
-                raise GridnavError("this run has fixed targets per environment: pass env_index, the environment's "
-                                   "position in the run's training files")
-            return None
-        chosen = targets[index or 0]
-        return None if chosen is None else list(chosen)
+        if index is None and self.config.targets is not None and len(self.config.targets) > 1:
+            raise GridnavError("this run has fixed targets per environment: pass env_index, the environment's "
+                               "position in the run's training files")
+        return self.config.env_targets(index or 0)
 
     def prepare(self, rgb, what: str = "image") -> np.ndarray:
         """``rgb`` as the model's input: (size, size, 3) uint8, cropped and resized as in training."""
