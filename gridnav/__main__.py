@@ -1,5 +1,5 @@
 """``python -m gridnav``: the command line."""
 
-from .cli import console
+from gridnav.cli import console
 
 console()

@@ -20,10 +20,11 @@ from typing import ClassVar
 
 import click
 
-from . import __version__, robot
-from .configs import OCCUPANCY_RESOLUTION_M, ImportConfig, RenderConfig, default
-from .errors import GridnavError
-from .render import GL_CHOICES
+from gridnav import __version__, robot
+from gridnav.errors import GridnavError
+from gridnav.real.config import OCCUPANCY_RESOLUTION_M, ImportConfig
+from gridnav.sim.config import RenderConfig, default
+from gridnav.sim.render import GL_CHOICES
 
 
 def _debug(ctx) -> bool:
@@ -52,7 +53,7 @@ class GridnavGroup(click.Group):
         return super().get_command(ctx, name)
 
     def invoke(self, ctx):
-        from .outputs import handle_signals, hold_until_exit
+        from gridnav.outputs import handle_signals, hold_until_exit
 
         with handle_signals():
             try:
@@ -62,7 +63,7 @@ class GridnavGroup(click.Group):
                 raise
 
     def _invoke(self, ctx):
-        from .outputs import Interrupted, interrupted
+        from gridnav.outputs import Interrupted, interrupted
 
         try:
             result = super().invoke(ctx)
@@ -82,7 +83,7 @@ class GridnavGroup(click.Group):
         except Exception as error:
             if _debug(ctx):
                 raise
-            from .errors import describe
+            from gridnav.errors import describe
 
             message = describe(error)
             if message.startswith("unexpected"):
@@ -92,7 +93,7 @@ class GridnavGroup(click.Group):
 
 def _invocation() -> dict:
     """The command and its resolved options, for a file's provenance."""
-    from .outputs import provenance_path
+    from gridnav.outputs import provenance_path
 
     ctx = click.get_current_context()
     return {"command": ctx.command_path,
@@ -117,7 +118,7 @@ def output_in_new_folder(ctx, param, value):
     command refuses): it must not be a folder itself, nor lie below a file."""
     if value is None:
         return value
-    from .outputs import check_output_folder
+    from gridnav.outputs import check_output_folder
 
     path = Path(value)
     if path.is_dir():
@@ -130,12 +131,12 @@ def output_in_new_folder(ctx, param, value):
 
 
 def _rendering(name: str):
-    """A render-scene default, from :class:`gridnav.configs.RenderConfig`."""
+    """A render-scene default, from :class:`gridnav.sim.config.RenderConfig`."""
     return default(RenderConfig, name)
 
 
 def _importing(name: str):
-    """An import-real default, from :class:`gridnav.configs.ImportConfig`."""
+    """An import-real default, from :class:`gridnav.real.config.ImportConfig`."""
     return default(ImportConfig, name)
 
 
@@ -154,7 +155,7 @@ existing_file = click.Path(exists=True, dir_okay=False, path_type=Path)
 
 class GridSource(click.ParamType):
     """A grid file: a local path (that exists, unless ``must_exist`` is False) or an http(s)
-    URL, read lazily with range requests (gridnav.remote)."""
+    URL, read lazily with range requests (gridnav.data.remote)."""
 
     name = "FILE|URL"
 
@@ -162,7 +163,7 @@ class GridSource(click.ParamType):
         self.must_exist = must_exist
 
     def convert(self, value, param, ctx):
-        from .transport import is_url, url_problem
+        from gridnav.data.transport import is_url, url_problem
 
         if isinstance(value, str) and is_url(value):
             problem = url_problem(value)
@@ -213,7 +214,7 @@ def hidden_alias(old: str, parameter: str, **option):
     return decorate
 #: Seeds: what numpy, torch and the file format all take.
 SEED = click.IntRange(0, 2**31 - 1)
-#: The options of the dataset card (gridnav.card), as (option, parameter, help).
+#: The options of the dataset card (gridnav.data.annotate), as (option, parameter, help).
 CARD_OPTIONS = (
     ("--title", "title", "Dataset card: the dataset's title."),
     ("--description", "description", "Dataset card: what the data is, a sentence or a paragraph."),
@@ -226,7 +227,7 @@ CARD_OPTIONS = (
 
 def card_options(command):
     """Add the dataset card's options; the command receives them as one ``card``
-    (:class:`gridnav.card.Card`), checked before any work (a bad value exits 2)."""
+    (:class:`gridnav.data.annotate.Card`), checked before any work (a bad value exits 2)."""
     import functools
 
     @functools.wraps(command)
@@ -243,8 +244,8 @@ def card_options(command):
 
 
 def card_from_options(values: dict):
-    """The :class:`gridnav.card.Card` of the card options given (a citation read from its file)."""
-    from .card_model import Card
+    """The :class:`gridnav.data.annotate.Card` of the card options given (a citation read from its file)."""
+    from gridnav.data.card import Card
 
     values = dict(values)
     citation = values.get("citation")
@@ -276,7 +277,7 @@ def main(debug, full_paths):
     Grid files follow the HDF5 schema v1 documented in data/README.md.
     """
     if full_paths:
-        from .outputs import FULL_PATHS_ENV
+        from gridnav.outputs import FULL_PATHS_ENV
 
         os.environ[FULL_PATHS_ENV] = "1"  # the rendering and import workers inherit it
 
@@ -285,7 +286,7 @@ def console():
     """The ``gridnav`` script: :func:`main`, then an exit that skips HDF5's own clean-up when a
     failed write (a full disk) left the library with a file it cannot close, which would
     otherwise crash the interpreter on the way out."""
-    from . import outputs
+    from gridnav import outputs
 
     outputs._hdf5["console"] = True
     # Python's resource tracker (a process of its own, started with these warning options)
@@ -317,7 +318,7 @@ def _debug_env() -> bool:
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
 def info(file, as_json):
     """Summarise a grid file: environment, states, views, grid step, noise, size."""
-    from .summary import card_rows, rows, summary
+    from gridnav.data.summary import card_rows, rows, summary
 
     facts = summary(file)
     if as_json:
@@ -334,9 +335,9 @@ def info(file, as_json):
               help="Also recompute every dataset's SHA-256 and compare it with the one recorded at writing.")
 def validate(files, verify):
     """Check grid files against schema v1; exit 1 if any problem is found."""
-    from .checksums import verify as verify_bytes
-    from .errors import describe
-    from .validate import validate as check
+    from gridnav.data.checksums import verify as verify_bytes
+    from gridnav.data.validate import validate as check
+    from gridnav.errors import describe
 
     failed = 0
     for path in files:
@@ -374,8 +375,8 @@ def validate(files, verify):
               help="Remove a field of the card; repeat for several.")
 def annotate(file, card, clear):
     """Set or change the dataset card of a grid file (licence, citation, ...), data untouched."""
-    from .card import annotate as change
-    from .summary import card_rows
+    from gridnav.data.annotate import annotate as change
+    from gridnav.data.summary import card_rows
 
     if not card.attrs() and not clear:
         raise click.UsageError("nothing to change: give card options (--license, --citation, ...) or --clear FIELD")
@@ -392,7 +393,7 @@ def annotate(file, card, clear):
                    "image goes beside it as NAME-preview.png.")
 def card_command(file, output):
     """Write a Markdown dataset card: contents, provenance, preview, licence, citation, loading."""
-    from .card import write_card
+    from gridnav.data.annotate import write_card
 
     image = write_card(file, output)
     click.echo(f"wrote {output} and {image}")
@@ -410,7 +411,7 @@ def card_command(file, output):
               help="How many views of each state it shows.")
 def preview(file, output, cell_px, rows, columns):
     """Draw a top-down map of the states and moves beside a contact sheet of views."""
-    from .preview import write_preview
+    from gridnav.data.preview import write_preview
 
     height, width, _ = write_preview(file, output, cell_px=cell_px, rows=rows, columns=columns)
     click.echo(f"wrote {output} ({width}x{height})")
@@ -423,7 +424,7 @@ def preview(file, output, cell_px, rows, columns):
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), callback=output_path)
 def export(file, fmt, output):
     """Write a grid file in another format."""
-    from .zhu2017 import export_zhu
+    from gridnav.data.formats.zhu2017 import export_zhu
 
     export_zhu(file, output)
     click.echo(f"wrote {output} ({fmt})")
@@ -442,7 +443,7 @@ def export(file, fmt, output):
 @card_options
 def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_height, card):
     """Read a Zhu et al. 2017 scene dump into a schema v1 grid file."""
-    from .zhu2017 import import_zhu as convert
+    from gridnav.data.formats.zhu2017 import import_zhu as convert
 
     fovy = float("nan") if fovy is None else fovy  # NaN: unknown, as the schema says
     camera_height = float("nan") if camera_height is None else camera_height
@@ -476,7 +477,7 @@ def import_zhu(file, output, env_name, grid_step, source_kind, fovy, camera_heig
 def import_kulhanek(file, output, image_group, images, renders, depth, depth_scale, grid_step, env_name, fovy,
                     camera_height, card):
     """Read a compiled grid dataset of Kulhánek et al. 2021 (real TurtleBot photos) into a grid file."""
-    from .kulhanek import import_kulhanek as convert
+    from gridnav.data.formats.kulhanek import import_kulhanek as convert
 
     result = convert(file, output, size=image_group, images=images, renders=renders, depth=depth,
                      depth_scale=depth_scale, grid_step=grid_step, env_name=env_name,
@@ -556,8 +557,8 @@ def _shard(ctx, param, value):
 @card_options
 def render_scene(scene, output, size, progress, card, **options):
     """Render a MuJoCo scene into a grid environment file of noisy grid viewpoints."""
-    from .render_scene import RenderConfig
-    from .render_scene import render_scene as run
+    from gridnav.sim.render_scene import RenderConfig
+    from gridnav.sim.render_scene import render_scene as run
 
     config = RenderConfig(scene=str(scene), output=str(output), width=size[0], height=size[1], **options)
     run(config, progress=progress, echo=click.echo, card=card)
@@ -569,7 +570,7 @@ def render_scene(scene, output, size, progress, card, **options):
 @card_options
 def merge(parts, output, card):
     """Merge the part files of `render-scene --shard` into one grid file."""
-    from .render_scene import merge_parts
+    from gridnav.sim.render_scene import merge_parts
 
     merge_parts(parts, output, echo=click.echo, card=card)
 
@@ -625,8 +626,8 @@ def _pair(ctx, param, value):
 @card_options
 def import_real(folder, output, size, poses, calibration, blocked, occupancy, card, **options):
     """Import a folder of robot photos taken at grid positions into a grid file."""
-    from .real import ImportConfig
-    from .real import import_real as run
+    from gridnav.real.importer import ImportConfig
+    from gridnav.real.importer import import_real as run
 
     config = ImportConfig(folder=str(folder), output=str(output), width=size[0], height=size[1],
                           poses=poses and str(poses), calibration=calibration and str(calibration),
@@ -644,7 +645,7 @@ def import_real(folder, output, size, poses, calibration, blocked, occupancy, ca
 @click.option("--seed", type=SEED, default=0, show_default=True)
 def data(out, scenes, size, samples, workers, seed):
     """Render the bundled scenes at their defaults (skipped when up to date)."""
-    from .bundled import PAPER_SCENES, render_bundled
+    from gridnav.sim.bundled import PAPER_SCENES, render_bundled
 
     render_bundled(out, scenes or PAPER_SCENES, size=size, samples=samples, workers=workers, seed=seed,
                    echo=click.echo)

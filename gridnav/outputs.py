@@ -26,7 +26,7 @@ import threading
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
-from .errors import GridnavError, os_problem
+from gridnav.errors import GridnavError, os_problem
 
 PARTIAL = re.compile(r"\.(?P<name>.+)\.partial-(?P<pid>\d+)")
 

@@ -1,5 +1,5 @@
 """The robot and camera a grid is made for, defined once for the scene planner
-(:mod:`gridnav.scene`), the renderer (:mod:`gridnav.render_scene`) and the command line.
+(:mod:`gridnav.sim.scene`), the renderer (:mod:`gridnav.sim.render_scene`) and the command line.
 Imports nothing heavy, so the CLI can show these defaults in its help."""
 
 #: Grid step α when neither the option nor the scene's ``gridnav_grid_step`` gives one.

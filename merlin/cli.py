@@ -148,9 +148,9 @@ def levels(what: str, example: str):
 
 
 def _cache(ctx, param, value):
-    """--cache DIR: where gridnav.remote keeps whole copies of grid files named by URL."""
+    """--cache DIR: where gridnav.data.remote keeps whole copies of grid files named by URL."""
     if value is not None:
-        from gridnav.remote import CACHE_ENV
+        from gridnav.data.remote import CACHE_ENV
 
         os.environ[CACHE_ENV] = str(value)
     return value

@@ -10,9 +10,9 @@ import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from gridnav.data.remote import is_url
+from gridnav.env.rewards import Rewards
 from gridnav.errors import GridnavError, one_line, read_text
-from gridnav.remote import is_url
-from gridnav.rewards import Rewards
 
 MODELS = ("merlin", "zhu2017")
 #: The smallest input the feature extractor takes (its last feature map is then 1x1).
@@ -77,7 +77,7 @@ class TrainConfig:
     zhu_width: int = 512               # zhu2017's layer width (Zhu et al.: 512)
     zhu_norm: bool = False             # zhu2017 + a LayerNorm per siamese branch, as MERLIN normalises F(s)
     zhu_room_classifier: bool = False  # zhu2017 + MERLIN's room classifier and its loss (room_loss, room_weight)
-    p_stp: float = Rewards.p_stp       # the reward's terms: gridnav.rewards.Rewards says why these values
+    p_stp: float = Rewards.p_stp       # the reward's terms: gridnav.env.rewards.Rewards says why these values
     p_cr: float = Rewards.p_cr
     r_ter: float = Rewards.r_ter
     p_ter: float = Rewards.p_ter

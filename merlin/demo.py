@@ -2,10 +2,10 @@
 
 1. The paper's four simulated rooms (kitchen, living room, bathroom, tiny bathroom) are
    rendered at their defaults into ``data/`` (64x64, 5 views per state; skipped when the
-   files are up to date, see :mod:`gridnav.bundled`).
+   files are up to date, see :mod:`gridnav.sim.bundled`).
 2. MERLIN is trained on the four with multi-process A3C into ``OUT/merlin`` (replaced
    when the demo runs again), on 48x48 inputs, toward one fixed target per room as in the
-   paper's experiments: the room's most central state (:func:`gridnav.grid.central_state`).
+   paper's experiments: the room's most central state (:func:`gridnav.data.grid.central_state`).
    ``targets="random"`` draws a target among all states for every episode instead, a much
    harder task that these budgets do not learn.
 3. The run is evaluated on the four rooms and the result table printed and saved as
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-from gridnav.bundled import PAPER_SCENES
+from gridnav.sim.bundled import PAPER_SCENES
 
 
 @dataclass
@@ -51,11 +51,11 @@ class DemoConfig:
 
 def run_demo(config: DemoConfig, echo=print) -> dict:
     """Render, train, evaluate; returns the evaluation report."""
-    from gridnav.bundled import render_bundled
-    from gridnav.dataset import GridFile
+    from gridnav.data.dataset import GridFile
+    from gridnav.data.grid import central_state
+    from gridnav.data.preview import write_preview
     from gridnav.errors import GridnavError
-    from gridnav.grid import central_state
-    from gridnav.preview import write_preview
+    from gridnav.sim.bundled import render_bundled
 
     from .config import TrainConfig
     from .evaluate import evaluate, markdown_table, write_report

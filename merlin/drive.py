@@ -4,7 +4,7 @@ The grid file says where the robot may start and end (its states), what the came
 field of view, height, shadows, from the file's metadata and provenance) and the target's
 view (view 0 of the target state). Each step renders the camera live at the robot's actual
 pose, the policy acts on that view and the target's, and the action is executed with
-actuation error (:mod:`gridnav.motion`); a move that runs into the scene's collision geometry
+actuation error (:mod:`gridnav.sim.motion`); a move that runs into the scene's collision geometry
 leaves the robot where it was and counts as a collision. The target is reached within
 ``pos_tolerance`` (default α/2) and ``yaw_tolerance`` degrees (default 45) of its pose.
 
@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.data.schema import ACTION_NAMES, FORWARD, TURN_LEFT, TURN_RIGHT
 from gridnav.errors import GridnavError
-from gridnav.schema import ACTION_NAMES, FORWARD, TURN_LEFT, TURN_RIGHT
 
 #: Turns in a row that count as looking around: on the grid two turns in a row are never
 #: shorter than one turn the other way, so three or more mean the robot turns on the spot
@@ -59,9 +59,9 @@ class LiveScene:
 
     def __init__(self, scene, grid):
         from gridnav.outputs import file_sha256
-        from gridnav.render import GL_BACKENDS, ViewRenderer, select_gl
         from gridnav.robot import DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
-        from gridnav.scene import CollisionProbe, load_model
+        from gridnav.sim.render import GL_BACKENDS, ViewRenderer, select_gl
+        from gridnav.sim.scene import CollisionProbe, load_model
 
         options = grid.provenance.get("options", {})
         if grid.source != "sim" or not options:
@@ -95,7 +95,7 @@ def drive_episode(policy, live: LiveScene, grid, start: int, target: int, *, act
     ``target`` of ``grid`` in ``live`` for at most ``max_steps`` actions. ``record(view,
     episode, action)``, when given, sees each live view with the action taken on it (the pose
     it was seen from is ``episode.poses[-1]``) and the last view with action ``None``."""
-    from gridnav.motion import blocked, move, pose_error
+    from gridnav.sim.motion import blocked, move, pose_error
 
     tolerance = grid.grid_step_m / 2 if pos_tolerance is None else pos_tolerance
     goal_pose = grid.pose[target].astype(np.float64)
@@ -171,10 +171,10 @@ def trajectory_plot(grid, levels, side: int = 360, drawn: int = DRAWN_DRIVES) ->
     """(H, W, 3) BGR: one top-down map per drift level, with axes in metres, and the true
     paths of its first ``drawn`` drives (half transparent, so that overlaps read as density),
     blue where a drive reached its target and red where not, a black dot at each start and a
-    magenta ring at each target (:mod:`gridnav.preview`'s visual language); a legend below."""
+    magenta ring at each target (:mod:`gridnav.data.preview`'s visual language); a legend below."""
     import cv2
 
-    from gridnav import preview as look  # the maps' visual language
+    from gridnav.data import preview as look  # the maps' visual language
 
     px = look.fitting_cell_px(grid.cell, side, smallest=6)
     frame, base = look.MapFrame.of(grid, px), look.top_down_map(grid, px)
@@ -217,7 +217,7 @@ class DriveVideo:
     temporary folder while driving and moved into the output by :meth:`finish`."""
 
     def __init__(self, grid, *, view_px: int = 192, fps: float = 4.0):
-        from gridnav.preview import MapFrame, top_down_map
+        from gridnav.data.preview import MapFrame, top_down_map
 
         self.grid, self.view_px, self.fps = grid, view_px, fps
         rows = int(grid.cell[:, 1].max() - grid.cell[:, 1].min()) + 3
@@ -237,7 +237,7 @@ class DriveVideo:
     def __call__(self, view, episode, action):
         import cv2
 
-        from gridnav.preview import FONT, NOMINAL, REACHED, START, TARGET, TEXT, draw_start, draw_target, legend
+        from gridnav.data.preview import FONT, NOMINAL, REACHED, START, TARGET, TEXT, draw_start, draw_target, legend
 
         target = self.grid.rgb[episode.target, 0]
         size = (self.view_px, round(self.view_px * view.shape[0] / view.shape[1]))
@@ -296,7 +296,7 @@ class DriveVideo:
 
 def open_grid(path):
     """The grid file of a scene, opened for driving."""
-    from gridnav.dataset import GridFile
+    from gridnav.data.dataset import GridFile
 
     if not Path(path).is_file():
         raise GridnavError(f"{path}: no such grid file")
@@ -366,9 +366,9 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     environment (a run trained with ``targets``) unless ``any_target``, else any state
     (:func:`drive_pairs`). Everything is checked before anything is made: a refused drive
     leaves no ``out`` folder."""
-    from gridnav.dataset import GridFile
-    from gridnav.motion import Actuation
+    from gridnav.data.dataset import GridFile
     from gridnav.outputs import atomic_outputs, check_output, check_output_folder, output_folder
+    from gridnav.sim.motion import Actuation
 
     from .policy import Policy
 
@@ -502,7 +502,7 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
     drive.png (:func:`trajectory_plot`)."""
     import json
 
-    from gridnav.preview import png_bytes
+    from gridnav.data.preview import png_bytes
 
     from .evaluate import markdown
 

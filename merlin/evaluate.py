@@ -54,7 +54,7 @@ def locate_data(paths, run) -> list[str]:
     often relative to where it was trained; a relative path missing from here is looked for
     from the run folder and each folder above it (a run under ``results/.../runs/`` finds the
     repository's ``data/``), and kept as stored when found nowhere (the error names it)."""
-    from gridnav.remote import is_url
+    from gridnav.data.remote import is_url
 
     found = []
     for path in paths:
@@ -279,7 +279,7 @@ IDENTITY = ("steps", "files", "episodes", "greedy", "seed", "max_steps")
 
 
 def _file_identity(path: str) -> str:
-    from gridnav.remote import is_url
+    from gridnav.data.remote import is_url
 
     return path if is_url(path) else str(Path(path).resolve())
 

@@ -80,7 +80,7 @@ def check_inputs(files, out, runs=None):
     """Before anything is trained, rendered or made: every grid file opens as a grid file (a
     file that is not HDF5, truncated, of another schema, or a URL nobody serves is refused by
     name), and the report and run folders can be made where they are asked for."""
-    from gridnav.dataset import GridFile
+    from gridnav.data.dataset import GridFile
     from gridnav.outputs import check_output_folder
 
     for path in files:
@@ -493,7 +493,7 @@ def check_noise_runs(scenes, groups: dict, models: dict) -> dict:
     e.g. MERLIN -> merlin), a run trained on another number of scenes, or on a scene other than
     the one given in its place (the training file's recorded scene SHA-256, else its name).
     Returns label -> the runs' fixed targets per scene (None: random targets)."""
-    from gridnav.dataset import GridFile
+    from gridnav.data.dataset import GridFile
     from gridnav.errors import GridnavError
     from gridnav.outputs import file_sha256
 
@@ -529,9 +529,9 @@ def check_noise_runs(scenes, groups: dict, models: dict) -> dict:
 
 def _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, workers, seed, targets, echo) -> dict:
     """:func:`run_noise` after its checks: render, evaluate, write."""
-    from gridnav.bundled import rendered
     from gridnav.outputs import atomic_outputs
-    from gridnav.render_scene import RenderConfig
+    from gridnav.sim.bundled import rendered
+    from gridnav.sim.render_scene import RenderConfig
 
     from .report import mean_ci
 

@@ -3,7 +3,7 @@
 Over the top-down map of one grid file (axes in metres), each cell gets a grey arrow: the
 policy's expected move from that cell toward the target, averaged over the cell's four
 rotations (for rotation r, P(forward) along heading r minus P(backward)), drawn with its
-length. In :mod:`gridnav.preview`'s visual language, shared with ``drive``: the target is a
+length. In :mod:`gridnav.data.preview`'s visual language, shared with ``drive``: the target is a
 magenta ring with a tick for its heading, the example episode from ``start`` (default: the
 state farthest from the target) a path from a black dot, blue when it reaches the target and
 red when not; a legend below says so.
@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 import torch
 
+from gridnav.data.schema import BACKWARD, FORWARD, HEADINGS
 from gridnav.errors import GridnavError
-from gridnav.schema import BACKWARD, FORWARD, HEADINGS
 
 from .evaluate import load_run
 from .models import images
@@ -52,8 +52,8 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     """(map image BGR, trajectory states, video frames, reached) for ``target`` in the grid
     file ``data`` (:func:`resolve_target` when None). ``loaded``: :func:`load_run`'s result,
     when the caller has it."""
-    from gridnav import preview as look  # the maps' visual language
-    from gridnav.dataset import GridFile
+    from gridnav.data import preview as look  # the maps' visual language
+    from gridnav.data.dataset import GridFile
     from gridnav.env import GridNavEnv, resolve_device
 
     config, model, _ = loaded or load_run(run)
@@ -147,8 +147,8 @@ def _frame(current, target, image, agent, px):
 
 def write_outputs(image, video, out: Path, video_path: Path | None, fps: int = 4):
     """The PNG and, if asked, the MP4, each written atomically."""
+    from gridnav.data.preview import png_bytes
     from gridnav.outputs import atomic_output
-    from gridnav.preview import png_bytes
 
     data = png_bytes(image, out, "the plot")
     with atomic_output(out) as tmp:

@@ -3,7 +3,7 @@
     policy = Policy.load("runs/demo/merlin")
     decision = policy.act(current_rgb, target_rgb)   # uint8 (H, W, 3) RGB arrays of any size
     decision.action, decision.index                  # "forward", 0
-    decision.probabilities                           # (4,) over gridnav.schema.ACTION_NAMES
+    decision.probabilities                           # (4,) over gridnav.data.schema.ACTION_NAMES
     decision.attention, decision.room                # MERLIN: expert weights, predicted room
     policy.run_targets(env_index)                    # the states the run was trained toward (None: any)
 
@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gridnav.data.schema import ACTION_NAMES
 from gridnav.errors import GridnavError
-from gridnav.schema import ACTION_NAMES
 
 from .models import images
 

@@ -24,8 +24,8 @@ import os
 import numpy as np
 import torch
 
+from gridnav.env.vector_env import GridVectorEnv
 from gridnav.errors import GridnavError
-from gridnav.vector_env import GridVectorEnv
 
 from .learner import _fresh_stats, a3c_loss, learning_rate, n_step_returns
 from .models import images

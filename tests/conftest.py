@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gridnav.dataset import Camera, Grid, Noise, write_grid
-from gridnav.grid import build_grid, nominal_poses, shortest_paths
+from gridnav.data.dataset import Camera, Grid, Noise, write_grid
+from gridnav.data.grid import build_grid, nominal_poses, shortest_paths
 
 #: An L-shaped room, asymmetric so that axis mix-ups show: x along the first index.
 L_ROOM = np.array([

@@ -8,10 +8,10 @@ import pytest
 from click.testing import CliRunner
 from conftest import make_grid
 
-from gridnav.card import Card, annotate, bibtex_problem, spdx_problem
 from gridnav.cli import main
-from gridnav.dataset import GridFile, write_grid
-from gridnav.validate import validate
+from gridnav.data.annotate import Card, annotate, bibtex_problem, spdx_problem
+from gridnav.data.dataset import GridFile, write_grid
+from gridnav.data.validate import validate
 
 BIB = """@inproceedings{bian2021china,
   title = {Robot in a China Shop: Using Reinforcement Learning for Location-Specific Navigation Behaviour},

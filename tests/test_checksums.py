@@ -6,10 +6,10 @@ import h5py
 from click.testing import CliRunner
 from conftest import make_grid
 
-from gridnav.card import Card, annotate
-from gridnav.checksums import ATTR, stored_sha256, verify
 from gridnav.cli import main
-from gridnav.dataset import write_grid
+from gridnav.data.annotate import Card, annotate
+from gridnav.data.checksums import ATTR, stored_sha256, verify
+from gridnav.data.dataset import write_grid
 
 
 def written(tmp_path, **kw):

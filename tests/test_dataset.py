@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from conftest import make_grid
 
-from gridnav import dataset
-from gridnav.dataset import GridFile, GridWriter, load_grid, write_grid
+from gridnav.data import dataset
+from gridnav.data.dataset import GridFile, GridWriter, load_grid, write_grid
+from gridnav.data.validate import validate
 from gridnav.errors import GridFileError, GridnavError
-from gridnav.validate import validate
 
 
 @pytest.mark.parametrize("depth", [False, True])
@@ -110,7 +110,7 @@ def test_killed_writer_leaves_nothing_at_target(tmp_path, existing):
         import sys, time
         sys.path.insert(0, {str(os.path.dirname(__file__))!r})
         from conftest import make_grid
-        from gridnav.dataset import GridWriter
+        from gridnav.data.dataset import GridWriter
         grid = make_grid()
         w = GridWriter({str(target)!r}, env_name="x", source="sim", grid_step_m=grid.grid_step_m,
                        cell=grid.cell, rotation=grid.rotation, pose=grid.pose, next_state=grid.next_state,

@@ -5,7 +5,7 @@ import pytest
 from click.testing import CliRunner
 
 from gridnav.cli import main
-from gridnav.validate import validate
+from gridnav.data.validate import validate
 
 
 @pytest.mark.slow
@@ -20,8 +20,8 @@ def test_demo_renders_trains_and_evaluates(tmp_path):
         assert validate(data / f"{name}.h5") == []
     assert (out / "tiny_bathroom_preview.png").stat().st_size > 0
     # one fixed target per room, its most central state, in training and evaluation
-    from gridnav.dataset import load_grid
-    from gridnav.grid import central_state
+    from gridnav.data.dataset import load_grid
+    from gridnav.data.grid import central_state
 
     saved = json.loads((out / "merlin" / "config.json").read_text())
     assert saved["targets"] == [[central_state(load_grid(data / f"{n}.h5").shortest_path)]

@@ -11,7 +11,7 @@ import pytest
 import torch
 from conftest import make_grid
 
-from gridnav.dataset import write_grid
+from gridnav.data.dataset import write_grid
 from merlin.config import TrainConfig
 from merlin.models import build_model
 from merlin.trainer import a3c_loss

@@ -6,7 +6,7 @@ import torch
 from click.testing import CliRunner
 
 from gridnav.cli import main
-from gridnav.motion import Actuation
+from gridnav.sim.motion import Actuation
 from merlin.config import TrainConfig
 from merlin.drive import LiveScene, drive_episode, open_grid
 from merlin.models import build_model
@@ -106,7 +106,7 @@ def test_gridnav_drive_reports_every_drift_level_on_the_same_episodes(tmp_path):
 
 
 def test_behaviour_counts_turn_bursts_straight_strides_and_pushes():
-    from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
+    from gridnav.data.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
     from merlin.drive import behaviour
 
     moves = [FORWARD, FORWARD, TURN_LEFT, TURN_LEFT, TURN_RIGHT, FORWARD, FORWARD, BACKWARD, TURN_LEFT, TURN_LEFT]
@@ -118,7 +118,7 @@ def test_behaviour_counts_turn_bursts_straight_strides_and_pushes():
 
 
 def test_drive_pairs_go_to_the_runs_targets_and_refuse_bad_states_naming_the_option(grid_file):
-    from gridnav.dataset import GridFile
+    from gridnav.data.dataset import GridFile
     from gridnav.errors import GridnavError
     from merlin.drive import drive_pairs
 

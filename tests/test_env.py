@@ -3,10 +3,10 @@ import pytest
 from conftest import make_grid
 from gymnasium.utils.env_checker import check_env
 
-from gridnav.dataset import write_grid
+from gridnav.data.dataset import write_grid
+from gridnav.data.schema import BACKWARD, TURN_LEFT
 from gridnav.env import GridNavEnv, Rewards
 from gridnav.errors import GridnavError
-from gridnav.schema import BACKWARD, TURN_LEFT
 
 
 @pytest.fixture
@@ -91,7 +91,7 @@ def test_files_of_different_image_sizes_are_resized(tmp_path):
 
 
 def test_a_file_with_a_single_state_is_refused(tmp_path):
-    from gridnav.dataset import Camera, GridWriter
+    from gridnav.data.dataset import Camera, GridWriter
 
     path = tmp_path / "one.h5"
     with GridWriter(path, env_name="one", source="sim", grid_step_m=0.5, cell=[[0, 0]], rotation=[0],

@@ -9,7 +9,7 @@ from click.testing import CliRunner
 from conftest import make_grid
 
 from gridnav.cli import main
-from gridnav.dataset import write_grid
+from gridnav.data.dataset import write_grid
 
 
 @pytest.mark.slow

@@ -18,13 +18,13 @@ import torch
 from click.testing import CliRunner
 from conftest import make_grid
 
-from gridnav.calibration import load_calibration
 from gridnav.cli import main
-from gridnav.dataset import Camera, GridWriter, Noise, write_grid
+from gridnav.data.dataset import Camera, GridWriter, Noise, write_grid
+from gridnav.data.validate import validate
 from gridnav.errors import GridnavError
-from gridnav.real import ImportConfig, decode, import_real, read_blocked, read_occupancy
-from gridnav.scene import scene_grid
-from gridnav.validate import validate
+from gridnav.real.calibration import load_calibration
+from gridnav.real.importer import ImportConfig, decode, import_real, read_blocked, read_occupancy
+from gridnav.sim.scene import scene_grid
 from merlin.checkpoint import CHECKPOINT
 from merlin.config import TrainConfig, config_from_dict, read_config_file
 from merlin.trainer import RunLock, train
@@ -469,7 +469,7 @@ def test_occupancy_maps_are_checked(tmp_path, resolution, origin, message):
 
 
 def test_a_tiny_occupancy_resolution_does_not_exhaust_memory(tmp_path):
-    from gridnav.real import occupancy_walls
+    from gridnav.real.importer import occupancy_walls
 
     raster = np.full((20, 20), 255, np.uint8)
     walls = occupancy_walls(np.ones((2, 2), bool), (0.0, 0.0), 0.5, raster, (-1e-9, -1e-9), 1e-9)
@@ -543,8 +543,8 @@ def test_data_refuses_a_folder_where_its_file_goes(tmp_path):
 # ---------------------------------------------------------------- messages in a user's words
 
 def test_messages_name_the_cause_not_the_boundarys_fallback(tmp_path, grid_file, monkeypatch):
+    from gridnav.data.remote import RemoteError
     from gridnav.errors import describe
-    from gridnav.remote import RemoteError
 
     # h5py reports a full disk as a RuntimeError whose text holds the errno
     flush = RuntimeError("Unable to flush file (file write failed: time = x, filename = '/d/.o.h5.partial-12', file "
@@ -568,29 +568,29 @@ def test_messages_name_the_cause_not_the_boundarys_fallback(tmp_path, grid_file,
 
 
 def test_an_import_that_runs_out_of_memory_names_the_file(tmp_path, grid_file, monkeypatch):
-    import gridnav.kulhanek
+    import gridnav.data.formats.kulhanek
 
     def exhausted(*args, **kwargs):
         raise MemoryError
 
-    monkeypatch.setattr(gridnav.kulhanek, "_convert", exhausted)
+    monkeypatch.setattr(gridnav.data.formats.kulhanek, "_convert", exhausted)
     line = one_error_line(run("import-kulhanek", grid_file, "-o", tmp_path / "k.h5"))
     assert f"{grid_file}: out of memory" in line and not (tmp_path / "k.h5").exists()
 
 
 def test_an_import_whose_coverage_report_cannot_be_written_leaves_no_grid_file(tmp_path, monkeypatch):
-    import gridnav.real
+    import gridnav.real.importer
 
     photos = tmp_path / "photos"
     photos.mkdir()
     for yaw in (0, 90, 180, 270):
         cv2.imwrite(str(photos / f"0_0_{yaw}.png"), np.full((8, 8, 3), 90 + yaw // 10, np.uint8))
-    real = gridnav.real._coverage
+    real = gridnav.real.importer._coverage
 
     def unwritable(*args, **kwargs):  # the report's bytes cannot be written, as on a full disk
         return {**real(*args, **kwargs), "x": object()}
 
-    monkeypatch.setattr(gridnav.real, "_coverage", unwritable)
+    monkeypatch.setattr(gridnav.real.importer, "_coverage", unwritable)
     result = run("import-real", photos, "-o", tmp_path / "o.h5", "--grid-step", "0.5", "--pattern",
                  "{x}_{y}_{yaw}.png", "--size", "8x8")
     assert result.exit_code == 1, result.output

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import shortest_path as scipy_shortest_path
 
+from gridnav.data.grid import build_grid, iter_shortest_paths, nominal_poses, shortest_paths, transition_matrix
+from gridnav.data.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
 from gridnav.errors import GridnavError
-from gridnav.grid import build_grid, iter_shortest_paths, nominal_poses, shortest_paths, transition_matrix
-from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
 
 # Two cells along x: (0, 0) and (1, 0); state = 4 * cell + rotation, rotation 0 faces +x.
 # Worked by hand: e.g. from (0,0) facing +x to (1,0) facing -x is forward, turn, turn = 3.
@@ -136,7 +136,7 @@ def test_nominal_poses():
 
 
 def test_central_state_is_the_closest_on_average():
-    from gridnav.grid import central_state
+    from gridnav.data.grid import central_state
 
     # a path 0 - 1 - 2 - 3 - 4: state 2 is closest on average; -1 (unreachable) counts as far
     line = np.abs(np.subtract.outer(np.arange(5), np.arange(5)))

@@ -1,20 +1,35 @@
 """The packages' import graph has no cycle, and the public import paths of moved code still work."""
 
 import importlib
+import json
 import sys
 from pathlib import Path
+
+import pytest
+
+from gridnav.moved import MOVED
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 
 import import_graph  # noqa: E402  (tools/import_graph.py)
 
+#: every public name of every module at the 0.1 layout (tools/public_names.py d9bdc09)
+OLD = json.loads((ROOT / "tests" / "data" / "public_names.json").read_text())["modules"]
+
 
 def test_no_module_imports_itself_through_others():
     edges = import_graph.graph(ROOT)
-    assert {"gridnav.dataset", "gridnav.validate", "merlin.trainer", "merlin.sync"} <= set(edges)
-    assert "gridnav.hdf5" in edges["gridnav.validate"] and "merlin.learner" in edges["merlin.sync"]
+    assert {"gridnav.data.dataset", "gridnav.data.validate", "merlin.trainer", "merlin.sync"} <= set(edges)
+    assert "gridnav.data.hdf5" in edges["gridnav.data.validate"] and "merlin.learner" in edges["merlin.sync"]
     assert import_graph.cycles(edges) == []
+
+
+def test_the_packages_import_moved_code_by_its_new_path():
+    edges = import_graph.graph(ROOT)
+    assert not set(MOVED) & set(edges), "a moved module's old path is left in the tree"
+    old_paths = {module: sorted(set(targets) & set(MOVED)) for module, targets in edges.items()}
+    assert {module: old for module, old in old_paths.items() if old} == {}
 
 
 def test_the_cycle_finder_finds_cycles_through_imports_inside_functions(tmp_path):
@@ -28,27 +43,32 @@ def test_the_cycle_finder_finds_cycles_through_imports_inside_functions(tmp_path
     assert import_graph.cycles(import_graph.graph(tmp_path)) == [["gridnav.a", "gridnav.b", "gridnav.c"]]
 
 
-def test_the_public_paths_of_moved_code_still_work():
-    moved = {
-        "gridnav.card": ("Card", "CARD_FIELDS", "CARD_VERSION", "card_problems", "read_card", "spdx_problem",
-                         "bibtex_problem", "annotate", "write_card"),
-        "gridnav.validate": ("READ_ERRORS", "open_problems", "storage_problems", "unreadable", "read_rows"),
-        "gridnav.dataset": ("read_rows", "GridFile", "load_grid"),
-        "gridnav.remote": ("CACHE_ENV", "HTTPFile", "RemoteError", "fetch", "local_copy", "open_hdf5", "is_url",
-                           "source_name", "cache_folder"),
-        "gridnav.env": ("Environment", "load_environments", "optimal_actions", "GridNavEnv", "GridVectorEnv",
-                        "resolve_device"),
-        "merlin.trainer": ("n_step_returns", "a3c_loss", "learning_rate", "train"),
-        "merlin.ablation": ("mean_ci", "mean_ci_text", "run_ablation"),
-    }
-    for module, names in moved.items():
-        loaded = importlib.import_module(module)
-        for name in names:
-            assert hasattr(loaded, name), f"{module}.{name}"
-    from gridnav.card_model import Card
-    from gridnav.environments import load_environments
-    from merlin.learner import n_step_returns
+@pytest.mark.parametrize("module", sorted(OLD))
+def test_every_public_name_of_the_old_layout_still_imports_from_its_old_path(module):
+    loaded = importlib.import_module(module)
+    missing = [name for name in OLD[module] if not hasattr(loaded, name)]
+    assert missing == []
 
-    assert importlib.import_module("gridnav.card").Card is Card
-    assert importlib.import_module("gridnav.env").load_environments is load_environments
-    assert importlib.import_module("merlin.trainer").n_step_returns is n_step_returns
+
+def test_an_old_path_is_the_same_module_object_as_the_new_one():
+    import gridnav.data.dataset
+    import gridnav.dataset
+    from gridnav.dataset import GridFile  # as the dataset cards gridnav writes tell users
+
+    assert gridnav.dataset is gridnav.data.dataset and GridFile is gridnav.data.dataset.GridFile
+    assert gridnav.dataset.__name__ == gridnav.dataset.__spec__.name == "gridnav.data.dataset"
+    configs = importlib.import_module("gridnav.configs")  # split in two: both halves' names
+    assert configs.RenderConfig.__module__ == "gridnav.sim.config"
+    assert configs.ImportConfig.__module__ == "gridnav.real.config"
+    from gridnav.env import GridVectorEnv, resolve_device  # found on first use (torch), as before
+    from gridnav.real import decode, import_real  # the former module gridnav/real.py
+
+    assert GridVectorEnv.__module__ == resolve_device.__module__ == "gridnav.env.vector_env"
+    assert decode.__module__ == import_real.__module__ == "gridnav.real.importer"
+
+
+def test_a_name_that_never_existed_is_still_an_import_error():
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("gridnav.no_such_module")
+    with pytest.raises(ImportError):
+        exec("from gridnav.real import no_such_name")

@@ -7,9 +7,9 @@ import pytest
 from click.testing import CliRunner
 
 from gridnav.cli import main
-from gridnav.dataset import GridFile
-from gridnav.schema import FORWARD, TURN_LEFT
-from gridnav.validate import validate
+from gridnav.data.dataset import GridFile
+from gridnav.data.schema import FORWARD, TURN_LEFT
+from gridnav.data.validate import validate
 
 STEP = 0.2
 

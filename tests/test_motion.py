@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from conftest import make_grid
 
-from gridnav.grid import nominal_poses
-from gridnav.motion import Actuation, blocked, move, pose_error
-from gridnav.scene import CollisionProbe
-from gridnav.schema import FORWARD, TURN_LEFT
+from gridnav.data.grid import nominal_poses
+from gridnav.data.schema import FORWARD, TURN_LEFT
+from gridnav.sim.motion import Actuation, blocked, move, pose_error
+from gridnav.sim.scene import CollisionProbe
 from scenes import write_scene
 
 

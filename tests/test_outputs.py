@@ -16,10 +16,10 @@ from click.testing import CliRunner
 from conftest import make_grid
 
 from gridnav.cli import main
-from gridnav.dataset import write_grid
+from gridnav.data.dataset import write_grid
+from gridnav.data.validate import validate
 from gridnav.errors import describe
 from gridnav.outputs import Interrupted, atomic_outputs, deferred_signals, handle_signals, publish
-from gridnav.validate import validate
 from scenes import write_scene
 
 ROOT = Path(__file__).resolve().parents[1]

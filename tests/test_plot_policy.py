@@ -23,7 +23,7 @@ def test_plot_policy_with_video(trained, tmp_path):
     actions = int(result.output.split("episode of ")[1].split(" actions")[0])
     image = cv2.imread(str(png))
     assert image is not None and image.shape[0] > 100
-    from gridnav.preview import MISSED, REACHED, TARGET
+    from gridnav.data.preview import MISSED, REACHED, TARGET
 
     reached = "reached the target" in result.output and "did not" not in result.output
     path = REACHED if reached else MISSED  # the episode's path, in drive's colours for its outcome

@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import make_grid
 
-from gridnav.dataset import load_grid, write_grid
+from gridnav.data.dataset import load_grid, write_grid
 from gridnav.env import load_environments
 from gridnav.errors import GridnavError
 from merlin.config import TrainConfig

@@ -3,8 +3,8 @@
 import numpy as np
 from conftest import make_grid
 
-from gridnav.dataset import GridFile, write_grid
-from gridnav.preview import (
+from gridnav.data.dataset import GridFile, write_grid
+from gridnav.data.preview import (
     MAP_LEGEND,
     START,
     TARGET,

@@ -12,12 +12,12 @@ import yaml
 from click.testing import CliRunner
 from conftest import REAL_FIXTURES
 
-from gridnav.calibration import ImageTransform, load_calibration
 from gridnav.cli import main
-from gridnav.dataset import load_grid
+from gridnav.data.dataset import load_grid
+from gridnav.data.validate import validate
 from gridnav.errors import GridnavError
-from gridnav.real import ImportConfig, import_real
-from gridnav.validate import validate
+from gridnav.real.calibration import ImageTransform, load_calibration
+from gridnav.real.importer import ImportConfig, import_real
 
 FIXTURES = REAL_FIXTURES
 OFFICE = sorted((FIXTURES / "slambook_office").glob("*.png"), key=lambda p: int(p.stem))

@@ -11,8 +11,8 @@ from conftest import make_grid
 from http_server import serving
 
 from gridnav.cli import main
-from gridnav.dataset import GridFile, load_grid, write_grid
-from gridnav.remote import RemoteError, fetch
+from gridnav.data.dataset import GridFile, load_grid, write_grid
+from gridnav.data.remote import RemoteError, fetch
 
 
 @pytest.fixture

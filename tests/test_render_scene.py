@@ -8,10 +8,10 @@ import pytest
 from click.testing import CliRunner
 
 from gridnav.cli import main
-from gridnav.dataset import GridFile, load_grid
-from gridnav.render import probe_gl
-from gridnav.render_scene import noisy_view_poses
-from gridnav.validate import validate
+from gridnav.data.dataset import GridFile, load_grid
+from gridnav.data.validate import validate
+from gridnav.sim.render import probe_gl
+from gridnav.sim.render_scene import noisy_view_poses
 from scenes import ROOM, ROOM_FREE_TOP_DOWN, write_scene
 
 SMALL = ["--size", "32x32", "--samples", "3", "--no-progress"]
@@ -251,7 +251,7 @@ def test_no_working_gl_backend_says_what_was_tried():
 def test_a_missing_gl_library_reads_the_same_in_the_probe_and_the_command(monkeypatch):
     import ctypes.util
 
-    from gridnav.render import _first_error, missing_gl_library
+    from gridnav.sim.render import _first_error, missing_gl_library
 
     real = ctypes.util.find_library
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None if name == "OSMesa" else real(name))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from gridnav.errors import GridnavError
-from gridnav.scene import scene_grid
+from gridnav.sim.scene import scene_grid
 from scenes import ROOM, ROOM_FREE_TOP_DOWN, write_scene
 
 
@@ -50,7 +50,7 @@ def test_bad_scenes(tmp_path):
 def test_the_collision_probe_answers_anywhere_not_only_at_cell_centres(tmp_path):
     """What scene_grid asks at cell centres, a robot driving the scene continuously can ask at
     any pose: off-centre spots next to the crate, and sweeps across the rail at any heading."""
-    from gridnav.scene import CollisionProbe
+    from gridnav.sim.scene import CollisionProbe
 
     probe = CollisionProbe(write_scene(tmp_path), robot_radius=0.18, sweep_length=0.5)
     assert probe.disc_clear(0.25, 0.75) and not probe.disc_clear(1.25, 0.75)  # a free cell; the crate's

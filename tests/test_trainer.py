@@ -10,7 +10,7 @@ from click.testing import CliRunner
 from conftest import make_grid
 
 from gridnav.cli import main
-from gridnav.dataset import write_grid
+from gridnav.data.dataset import write_grid
 from gridnav.errors import GridnavError
 from merlin.checkpoint import load_checkpoint
 from merlin.config import TrainConfig, config_from_dict, read_config_file
@@ -263,7 +263,7 @@ def random_walk_chain(grid, target):
 
 
 def test_success_by_distance_matches_the_markov_chain_start_by_start(tmp_path):
-    from gridnav.dataset import load_grid
+    from gridnav.data.dataset import load_grid
     from merlin.evaluate import DISTANCE_BINS, random_walk
 
     path = tmp_path / "long.h5"
@@ -291,7 +291,7 @@ def test_success_by_distance_matches_the_markov_chain_start_by_start(tmp_path):
 
 
 def test_random_walk_reference_matches_the_markov_chain(corridor):
-    from gridnav.dataset import load_grid
+    from gridnav.data.dataset import load_grid
     from merlin.evaluate import random_walk
 
     grid, target, horizon = load_grid(corridor, depth=False), 13, 30

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from conftest import make_grid
 
-from gridnav.dataset import write_grid
-from gridnav.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
-from gridnav.validate import validate
+from gridnav.data.dataset import write_grid
+from gridnav.data.schema import BACKWARD, FORWARD, TURN_LEFT, TURN_RIGHT
+from gridnav.data.validate import validate
 
 
 def replace(f, name, data, **kw):

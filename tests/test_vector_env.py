@@ -5,10 +5,10 @@ import pytest
 import torch
 from conftest import make_grid
 
-from gridnav.dataset import write_grid
+from gridnav.data.dataset import write_grid
 from gridnav.env import GridNavEnv, GridVectorEnv, load_environments
+from gridnav.env.rewards import Rewards
 from gridnav.errors import GridnavError
-from gridnav.rewards import Rewards
 
 
 @pytest.fixture

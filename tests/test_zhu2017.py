@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 from conftest import make_grid
 
-from gridnav.dataset import load_grid, write_grid
+from gridnav.data.dataset import load_grid, write_grid
+from gridnav.data.formats.zhu2017 import export_zhu, import_zhu
+from gridnav.data.schema import HEADINGS
+from gridnav.data.validate import validate
 from gridnav.errors import GridnavError
-from gridnav.schema import HEADINGS
-from gridnav.validate import validate
-from gridnav.zhu2017 import export_zhu, import_zhu
 
 
 @pytest.fixture

@@ -1,6 +1,6 @@
 """Time the grid core on a square room: build the states, then all-pairs shortest paths.
 
-gridnav's search (on the axis graph, see gridnav.grid.iter_shortest_paths) is compared in
+gridnav's search (on the axis graph, see gridnav.data.grid.iter_shortest_paths) is compared in
 the same run with two baselines over the state graph: gridnav's own breadth-first search
 (``bfs_levels``) and scipy's ``shortest_path(method="D", unweighted=True)``. On large
 grids the baselines run on ``--baseline-sources`` sources and are scaled to all N (marked ~).
@@ -14,7 +14,7 @@ import time
 import numpy as np
 from scipy.sparse.csgraph import shortest_path as scipy_shortest_path
 
-from gridnav.grid import bfs_levels, build_grid, shortest_paths, transition_matrix
+from gridnav.data.grid import bfs_levels, build_grid, shortest_paths, transition_matrix
 
 
 def main():

@@ -21,10 +21,10 @@ from http_server import serving  # noqa: E402  (the tests' loopback server)
 def main():
     import shutil
 
-    from gridnav.dataset import GridFile
-    from gridnav.preview import render_preview
-    from gridnav.remote import HTTPFile
-    from gridnav.summary import summary
+    from gridnav.data.dataset import GridFile
+    from gridnav.data.preview import render_preview
+    from gridnav.data.remote import HTTPFile
+    from gridnav.data.summary import summary
 
     path = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT / "data" / "kitchen.h5"
     if not path.is_file():

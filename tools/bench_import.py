@@ -50,7 +50,7 @@ def scaled_calibration(path: Path):
 
 
 def bare_loop(paths, calibration_path, size):
-    from gridnav.calibration import ImageTransform, load_calibration
+    from gridnav.real.calibration import ImageTransform, load_calibration
 
     transform = ImageTransform((640, 480), (size, size), load_calibration(calibration_path))
     start = time.perf_counter()
@@ -67,7 +67,7 @@ def main():
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    from gridnav.real import ImportConfig, import_real
+    from gridnav.real.importer import ImportConfig, import_real
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "photos"

@@ -26,7 +26,7 @@ import json, os, sys, tempfile, time
 os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, {tools!r})
 from bench_render import bare_loop
-from gridnav.render_scene import RenderConfig, plan_scene, render_scene
+from gridnav.sim.render_scene import RenderConfig, plan_scene, render_scene
 runs = []
 with tempfile.TemporaryDirectory() as tmp:
     def config(workers):

@@ -111,8 +111,8 @@ def main():
     parser.add_argument("--device", default="cpu", help="for the A2C rows: cpu, cuda or auto")
     parser.add_argument("--data", type=Path, default=ROOT / "runs/bench_train_data")
     args = parser.parse_args()
-    from gridnav.bundled import rendered
-    from gridnav.render_scene import RenderConfig
+    from gridnav.sim.bundled import rendered
+    from gridnav.sim.render_scene import RenderConfig
     from merlin.trainer import train
 
     args.data.mkdir(parents=True, exist_ok=True)

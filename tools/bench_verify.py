@@ -22,8 +22,8 @@ import numpy as np
 
 def synthetic(folder: Path, megabytes: float) -> Path:
     """A valid grid file of random views, about ``megabytes`` large: an open square room."""
-    from gridnav.dataset import Camera, GridWriter
-    from gridnav.grid import build_grid
+    from gridnav.data.dataset import Camera, GridWriter
+    from gridnav.data.grid import build_grid
 
     side, views = 128, 4
     per_state = views * side * side * 3
@@ -54,7 +54,7 @@ def main():
     parser.add_argument("--megabytes", type=float, default=400)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    from gridnav.checksums import verify
+    from gridnav.data.checksums import verify
 
     folder = Path(tempfile.mkdtemp(prefix="gridnav-bench-verify-"))
     try:
@@ -97,7 +97,7 @@ def main():
         print(f"{'':<34}{'seconds':>9}{'MiB/s':>9}")
         print(f"{'sha256sum (whole file)':<34}{b:>9.3f}{mib / b:>9.0f}")
         print(f"{'hashlib.sha256 (whole file)':<34}{c:>9.3f}{mib / c:>9.0f}")
-        print(f"{'checksum pass of --verify':<34}{a:>9.3f}{mib / a:>9.0f}   (gridnav.checksums.verify)")
+        print(f"{'checksum pass of --verify':<34}{a:>9.3f}{mib / a:>9.0f}   (gridnav.data.checksums.verify)")
         print(f"{'gridnav validate --verify':<34}{d:>9.3f}{mib / d:>9.0f}   (the command: start-up, every "
               f"schema and content check, then the checksums)")
         print(f"speed ratio against sha256sum: {b / a:.2f}, against hashlib on the whole file: {c / a:.2f} "

@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from conftest import make_grid  # noqa: E402  (the tests' tiny grids)
 
-from gridnav.dataset import write_grid  # noqa: E402
+from gridnav.data.dataset import write_grid  # noqa: E402
 
 SCENE = ROOT / "scenes" / "tiny_bathroom.xml"
 
@@ -304,7 +304,7 @@ def merge_case(folder: Path):
 
 
 def sparse_case(folder: Path):
-    from gridnav.dataset import Camera, GridWriter
+    from gridnav.data.dataset import Camera, GridWriter
 
     cell = np.repeat([[0, 0], [100_000, 0]], 4, axis=0).astype(np.int32)
     rotation = np.tile(np.arange(4, dtype=np.uint8), 2)

@@ -54,7 +54,7 @@ def imports(path: Path, name: str, known: set[str]) -> set[str]:
         else:
             continue
         for target in targets:
-            while target and target not in known:  # gridnav.preview.MapFrame -> gridnav.preview
+            while target and target not in known:  # gridnav.data.preview.MapFrame -> gridnav.data.preview
                 target = target.rpartition(".")[0]
             if target and target != name:
                 found.add(target)

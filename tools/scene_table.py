@@ -52,10 +52,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenes", type=Path, default=Path(__file__).resolve().parents[1] / "scenes")
     args = parser.parse_args()
-    from gridnav.grid import build_grid
-    from gridnav.render import ViewRenderer
+    from gridnav.data.grid import build_grid
     from gridnav.robot import DEFAULT_CAMERA_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
-    from gridnav.scene import load_model, scene_grid
+    from gridnav.sim.render import ViewRenderer
+    from gridnav.sim.scene import load_model, scene_grid
 
     thumbs = args.scenes / "thumbnails"
     thumbs.mkdir(exist_ok=True)

@@ -1,0 +1,553 @@
+"""Grid environment files (HDF5 schema v1): an atomic writer and a lazy or in-memory reader.
+
+The layout is documented in ``data/README.md``; :mod:`gridnav.data.schema` holds its constants
+and :mod:`gridnav.data.validate` its checks. A minimal round trip::
+
+    write_grid("kitchen.h5", grid)          # grid: a Grid held in memory
+    with GridFile("kitchen.h5") as f:       # metadata and graph now, images on demand
+        views = f.views(17)                 # (K, H, W, 3) uint8
+    grid = load_grid("kitchen.h5")          # everything in memory
+"""
+
+import json
+import math
+import os
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from gridnav import __version__
+from gridnav.data import checksums
+from gridnav.data.card import Card, read_card
+from gridnav.data.grid import iter_shortest_paths
+from gridnav.data.hdf5 import (
+    READ_ERRORS,
+    open_problems,
+    read_rows,  # noqa: F401  (public here too)
+    unreadable,
+)
+from gridnav.data.schema import (
+    ACTION_NAMES,
+    NOISE_MODELS,
+    NUM_ROTATIONS,
+    SCHEMA,
+    SCHEMA_VERSION,
+    SOURCES,
+    distance_dtype,
+)
+from gridnav.data.transport import is_url, open_hdf5, source_name
+from gridnav.data.validate import index_problems, layout_problems
+from gridnav.errors import GridFileError, GridnavError
+from gridnav.outputs import (  # noqa: F401 (public)
+    atomic_output,
+    check_free_space,
+    check_output,
+    deferred_signals,
+    discard,
+    mark_hdf5_unclosed,
+    partial_path,
+    publish,
+)
+
+#: Filters of the image datasets by name. The default, none, was chosen with
+#: ``tools/bench_storage.py`` (figures in ``data/README.md``): on real photos gzip saves 12%
+#: of the size and makes a random one-state read 30 times slower.
+IMAGE_COMPRESSION = {
+    "none": {},
+    "lzf": {"compression": "lzf"},
+    "gzip": {"compression": "gzip", "compression_opts": 1},
+}
+#: Distances compress by an order of magnitude: byte shuffle, then gzip.
+DISTANCE_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+#: Every chunked dataset gridnav writes carries HDF5's Fletcher-32 checksum per chunk, so that
+#: a reader (``gridnav validate`` reads every chunk) detects bytes changed after writing.
+CHECKSUM = {"fletcher32": True}
+#: Target size of a chunk of ``graph/shortest_path`` rows.
+DISTANCE_CHUNK_BYTES = 1 << 20
+
+
+@dataclass
+class Camera:
+    """The ``camera`` group: the intrinsics of every view in the file.
+
+    intrinsics : (3, 3) float64 pinhole matrix in pixels; NaN entries where the source did
+    not record them (likewise ``fovy_deg`` and ``height_m``).
+    """
+
+    width: int
+    height: int
+    fovy_deg: float
+    intrinsics: np.ndarray
+    height_m: float
+    undistorted: bool = True
+
+    @classmethod
+    def pinhole(cls, width: int, height: int, fovy_deg: float, height_m: float, undistorted: bool = True):
+        """A camera with square pixels and the principal point at the image centre."""
+        f = (height / 2) / np.tan(np.radians(fovy_deg) / 2)
+        intrinsics = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], dtype=np.float64)
+        return cls(int(width), int(height), float(fovy_deg), intrinsics, float(height_m), bool(undistorted))
+
+
+@dataclass
+class Noise:
+    """The ``noise`` group: how the views other than view 0 were perturbed.
+
+    ratio : standard deviation (gaussian) or half-width (uniform) of the x, y position
+    offsets as a fraction of the grid step; yaw_deg : the same for the yaw, in degrees.
+    """
+
+    model: str = "none"
+    ratio: float = 0.0
+    yaw_deg: float = 0.0
+    seed: int = 0
+
+
+@dataclass
+class Occupancy:
+    """The optional ``map/occupancy`` raster: a top-down free-space image for previews.
+
+    raster : (rows, cols) uint8, 255 free, 0 occupied; row r, column c covers world
+    ``x = origin[0] + (c + 0.5)·resolution``, ``y = origin[1] + (r + 0.5)·resolution``.
+    """
+
+    raster: np.ndarray
+    origin: tuple[float, float]
+    resolution: float
+
+
+@dataclass
+class Grid:
+    """One grid environment held in memory; the fields mirror the file (``data/README.md``).
+
+    cell : (N, 2) int32; rotation : (N,) uint8; pose : (N, 3) float32 nominal x, y, yaw
+    rgb : (N, K, H, W, 3) uint8; view_pose : (N, K, 3) float32; valid : (N, K) bool
+    next_state : (N, 4) int32; shortest_path : (N, N) int16 or int32
+    depth : (N, K, H, W) float32 metres, optional
+    """
+
+    env_name: str
+    source: str
+    grid_step_m: float
+    cell: np.ndarray
+    rotation: np.ndarray
+    pose: np.ndarray
+    next_state: np.ndarray
+    shortest_path: np.ndarray
+    rgb: np.ndarray
+    view_pose: np.ndarray
+    valid: np.ndarray
+    camera: Camera
+    noise: Noise = field(default_factory=Noise)
+    provenance: dict = field(default_factory=dict)
+    depth: np.ndarray | None = None
+    occupancy: Occupancy | None = None
+    created_with: str = __version__
+    schema_version: str = SCHEMA_VERSION
+    card: Card = field(default_factory=Card)
+
+    @property
+    def num_states(self) -> int:
+        return len(self.cell)
+
+    @property
+    def num_views(self) -> int:
+        return self.rgb.shape[1]
+
+
+class GridWriter:
+    """Write one grid file, views a block of states at a time, atomically.
+
+    Everything but the views is given up front; :meth:`write_views` then fills the views
+    in any order. The file is written under a temporary name in the target's folder
+    (``.NAME.partial-PID``), flushed and fsynced, and renamed onto the target only when
+    :meth:`commit` finds every state written: an interrupted or failed write never leaves
+    a file at the target path (an existing file there stays as it was). Used as a context
+    manager, it commits on a clean exit and discards the temporary file on an exception.
+
+    shortest_path : (N, N), or None to compute it here by breadth-first search.
+    """
+
+    def __init__(self, path, *, env_name: str, source: str, grid_step_m: float, cell, rotation, pose,
+                 next_state, camera: Camera, num_views: int, noise: Noise | None = None,
+                 provenance: dict | None = None, shortest_path=None, depth: bool = False,
+                 occupancy: Occupancy | None = None, compression: str = "none", card: Card | None = None):
+        self.path = Path(path)
+        self.card = (card or Card()).checked(str(self.path))
+        cell = np.asarray(cell, dtype=np.int32)
+        n = len(cell)
+        noise = noise or Noise()
+        _check_metadata(self.path, source, grid_step_m, camera, noise, n, num_views)
+        _check_graph(self.path, cell, rotation, next_state, pose)
+        if compression not in IMAGE_COMPRESSION:
+            raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, "
+                               f"got {compression!r}")
+        self._image_filters = IMAGE_COMPRESSION[compression]
+        self.num_states, self.num_views = n, int(num_views)
+        self.image_shape = (int(camera.height), int(camera.width))
+        self._written = np.zeros(n, dtype=bool)
+        h, w = self.image_shape
+        pixels = n * self.num_views * h * w
+        self._file = None
+        self._tmp = partial_path(self.path)  # first: a read-only folder is named as such, stale temporaries go
+        images = pixels * (3 + (4 if depth else 0)) * (1 if compression == "none" else 0.5)
+        check_free_space(self.path, int(images + n * n // 5 + 64 * n * self.num_views), "the grid file")
+        try:
+            self._file = h5py.File(self._tmp, "w")
+            self._write_header(env_name, source, grid_step_m, cell, rotation, pose, next_state, camera,
+                               noise, provenance or {}, shortest_path, depth, occupancy)
+        except BaseException:
+            self.discard()
+            raise
+
+    def _write_header(self, env_name, source, grid_step_m, cell, rotation, pose, next_state, camera, noise,
+                      provenance, shortest_path, depth, occupancy):
+        f, n, k = self._file, self.num_states, self.num_views
+        h, w = self.image_shape
+        f.attrs.update({
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "env_name": str(env_name),
+            "source": source,
+            "grid_step_m": float(grid_step_m),
+            "num_rotations": NUM_ROTATIONS,
+            "action_names": list(ACTION_NAMES),
+            "created_with": __version__,
+            "provenance": json.dumps(provenance, sort_keys=True, default=str),
+            **self.card.attrs(),
+        })
+        rotation = np.asarray(rotation, dtype=np.uint8)
+        next_state = np.asarray(next_state, dtype=np.int32)
+        f.create_dataset("states/cell", data=cell)
+        f.create_dataset("states/rotation", data=rotation)
+        f.create_dataset("states/pose", data=np.asarray(pose, dtype=np.float32))
+        f.create_dataset("graph/next_state", data=next_state)
+        self._write_distances(cell, rotation, next_state, shortest_path)
+        f.create_dataset("observations/rgb", shape=(n, k, h, w, 3), dtype=np.uint8,
+                         chunks=(1, k, h, w, 3), **self._image_filters, **CHECKSUM)
+        small = (min(n, 4096), k)
+        f.create_dataset("observations/pose", shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
+                         compression="gzip", **CHECKSUM)
+        f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip",
+                         **CHECKSUM)
+        self._depth = None
+        if depth:
+            self._depth = f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
+                                           chunks=(1, k, h, w), **self._image_filters, **CHECKSUM)
+        # poses and validity are small: kept here and written once, at commit
+        self._rgb = f["observations/rgb"]
+        self._view_pose = np.zeros((n, k, 3), dtype=np.float32)
+        self._valid = np.zeros((n, k), dtype=bool)
+        cam = f.create_group("camera")
+        cam.attrs.update({
+            "width": int(camera.width), "height": int(camera.height), "fovy_deg": float(camera.fovy_deg),
+            "intrinsics": np.asarray(camera.intrinsics, dtype=np.float64), "height_m": float(camera.height_m),
+            "undistorted": bool(camera.undistorted),
+        })
+        f.create_group("noise").attrs.update({
+            "model": noise.model, "ratio": float(noise.ratio), "yaw_deg": float(noise.yaw_deg),
+            "seed": int(noise.seed),
+        })
+        if occupancy is not None:
+            occ = f.create_dataset("map/occupancy", data=np.asarray(occupancy.raster, dtype=np.uint8),
+                                   compression="gzip", **CHECKSUM)
+            occ.attrs["origin"] = np.asarray(occupancy.origin, dtype=np.float64)
+            occ.attrs["resolution"] = float(occupancy.resolution)
+
+    def _write_distances(self, cell, rotation, next_state, shortest_path):
+        n = self.num_states
+        if shortest_path is not None:
+            shortest_path = np.asarray(shortest_path)
+            dtype = distance_dtype(int(shortest_path.max(initial=0)))
+            blocks = [(np.arange(n), shortest_path)]
+        else:
+            dtype, blocks = np.int16, iter_shortest_paths(cell, rotation, next_state)
+        rows = int(np.clip(DISTANCE_CHUNK_BYTES // max(1, 2 * n), 1, max(1, n)))
+        dset = self._file.create_dataset("graph/shortest_path", shape=(n, n), dtype=dtype,
+                                         chunks=(rows, max(1, n)) if n else None, **DISTANCE_COMPRESSION,
+                                         **CHECKSUM)
+        for states, block in blocks:
+            if block.max(initial=0) > np.iinfo(dset.dtype).max:
+                raise GridnavError(f"{self.path}: a shortest path is longer than {np.iinfo(dset.dtype).max} actions")
+            if len(states) and states[-1] - states[0] == len(states) - 1:
+                dset[int(states[0]):int(states[-1]) + 1] = block
+            else:
+                dset[np.asarray(states)] = block
+
+    def write_views(self, start: int, rgb, pose, valid=None, depth=None):
+        """Store the views of states ``start .. start + B - 1``.
+
+        rgb : (B, K, H, W, 3) uint8; pose : (B, K, 3) actual pose of each view;
+        valid : (B, K) bool, default all True; depth : (B, K, H, W) float32 when the file has depth.
+        """
+        rgb = np.asarray(rgb)
+        b = len(rgb)
+        expected = (b, self.num_views) + self.image_shape + (3,)
+        if rgb.shape != expected or rgb.dtype != np.uint8:
+            raise GridnavError(f"{self.path}: views must be {expected} uint8, got {rgb.shape} {rgb.dtype}")
+        if not 0 <= start <= self.num_states - b:
+            raise GridnavError(f"{self.path}: states {start}..{start + b - 1} are outside 0..{self.num_states - 1}")
+        valid = np.ones((b, self.num_views), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+        self._rgb[start:start + b] = rgb
+        self._view_pose[start:start + b] = pose
+        self._valid[start:start + b] = valid
+        if depth is not None:
+            if self._depth is None:
+                raise GridnavError(f"{self.path}: depth given but the writer was created with depth=False")
+            self._depth[start:start + b] = np.asarray(depth, dtype=np.float32)
+        self._written[start:start + b] = True
+
+    def commit(self):
+        """Flush, fsync and rename the finished file onto the target path; on any failure
+        (a full disk, a signal) the temporary is removed and the target left as it was."""
+        if self._file is None:
+            return
+        try:
+            missing = np.flatnonzero(~self._written)
+            if len(missing):
+                raise GridnavError(f"{self.path}: views of {len(missing)} states were never written "
+                                   f"(first: state {missing[0]}); nothing was written")
+            bad = np.flatnonzero(~np.isfinite(self._view_pose).all(axis=2)[self._valid])
+            if len(bad):
+                raise GridnavError(f"{self.path}: {len(bad)} valid views have a pose that is not finite "
+                                   f"(NaN or infinite); nothing was written")
+            with deferred_signals():
+                self._file["observations/pose"][...] = self._view_pose
+                self._file["observations/valid"][...] = self._valid
+                self._file.flush()
+                checksums.record(self._file, self._tmp)  # of the bytes as stored (gridnav.data.checksums)
+                self._file.flush()
+                self._file.close()
+                self._file = None
+                publish(self._tmp, self.path)
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self):
+        """Drop the temporary file; the target path is left as it was. Idempotent."""
+        discard(self._tmp)  # first: frees the space even if closing fails on a full disk
+        if self._file is not None:
+            try:
+                self._file.close()
+            except Exception:  # a failed close of a file already removed (a full disk): nothing to keep
+                mark_hdf5_unclosed()
+            finally:
+                self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
+    if source not in SOURCES:
+        raise GridnavError(f"{path}: source must be one of {SOURCES}, got {source!r}")
+    if not (math.isfinite(grid_step_m) and grid_step_m > 0):
+        raise GridnavError(f"{path}: grid_step_m must be a finite number > 0, got {grid_step_m}")
+    if noise.model not in NOISE_MODELS:
+        raise GridnavError(f"{path}: noise model must be one of {NOISE_MODELS}, got {noise.model!r}")
+    for name, value in (("ratio", noise.ratio), ("yaw_deg", noise.yaw_deg)):
+        if not (math.isfinite(value) and value >= 0):
+            raise GridnavError(f"{path}: noise {name} must be a finite number >= 0, got {value}")
+    if n < 1 or num_views < 1 or camera.width < 1 or camera.height < 1:
+        raise GridnavError(f"{path}: need at least one state, one view and a non-empty image, got N={n}, "
+                           f"K={num_views}, {camera.width}x{camera.height}")
+
+
+def _check_graph(path, cell, rotation, next_state, pose):
+    """The values every reader indexes with, and finite nominal poses: refused before writing."""
+    problems = index_problems(np.asarray(cell), np.asarray(rotation), np.asarray(next_state))
+    if problems:
+        raise GridnavError(f"{path}: {problems[0]}; nothing was written")
+    if not np.isfinite(np.asarray(pose, dtype=np.float64)).all():
+        raise GridnavError(f"{path}: states/pose must be finite; nothing was written")
+
+
+def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):
+    """Write a :class:`Grid` held in memory to ``path`` atomically."""
+    with GridWriter(path, env_name=grid.env_name, source=grid.source, grid_step_m=grid.grid_step_m,
+                    cell=grid.cell, rotation=grid.rotation, pose=grid.pose, next_state=grid.next_state,
+                    camera=grid.camera, num_views=grid.num_views, noise=grid.noise, provenance=grid.provenance,
+                    shortest_path=grid.shortest_path, depth=grid.depth is not None,
+                    occupancy=grid.occupancy, compression=compression, card=grid.card) as writer:
+        for start in range(0, grid.num_states, block):
+            stop = start + block
+            writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],
+                               None if grid.depth is None else grid.depth[start:stop])
+
+
+class GridFile:
+    """A grid file open for reading: metadata and the move graph at once, the rest on demand.
+
+    Opening checks the schema name and version and the layout (each problem names the file;
+    run :func:`gridnav.data.validate.validate` for the full checks). ``rgb``, ``depth`` and
+    ``shortest_path`` are h5py datasets, read only when sliced; :meth:`views` reads one
+    state's K views, a single chunk read. Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, path):
+        self.path = source_name(path)  # a URL stays a string
+        self._remote = []
+        if is_url(path):  # over HTTP(S), read lazily with range requests (gridnav.data.remote)
+            self._file = open_hdf5(path, self._remote)
+        else:
+            problem = open_problems(self.path)
+            if problem:
+                raise GridFileError(self.path, problem)
+            self._file = h5py.File(self.path, "r")
+        try:
+            with self.reading():
+                problems = layout_problems(self._file)
+                if problems:
+                    more = (f" (and {len(problems) - 1} more; run `gridnav validate {self.path}`)"
+                            if len(problems) > 1 else "")
+                    raise GridFileError(self.path, problems[0] + more)
+                self._read_metadata()
+            problems = index_problems(self.cell, self.rotation, self.next_state)
+            if problems:
+                raise GridFileError(self.path, problems[0], f"run `gridnav validate {self.path}`")
+        except BaseException:
+            self.close()
+            raise
+
+    @contextmanager
+    def reading(self):
+        """Turn h5py's errors for damaged bytes (a chunk failing its checksum, a broken B-tree)
+        into a :class:`GridFileError` naming this file."""
+
+        try:
+            yield
+        except GridnavError:
+            raise
+        except READ_ERRORS as error:
+            raise GridFileError(self.path, unreadable(error)) from None
+
+    def _read_metadata(self):
+        f = self._file
+        a = f.attrs
+        self.schema_version = str(a["schema_version"])
+        self.env_name = str(a["env_name"])
+        self.source = str(a["source"])
+        self.grid_step_m = float(a["grid_step_m"])
+        self.created_with = str(a["created_with"])
+        self.provenance = json.loads(a["provenance"])
+        self.card = read_card(a)
+        c = f["camera"].attrs
+        self.camera = Camera(int(c["width"]), int(c["height"]), float(c["fovy_deg"]),
+                             np.asarray(c["intrinsics"], dtype=np.float64), float(c["height_m"]),
+                             bool(c["undistorted"]))
+        z = f["noise"].attrs
+        self.noise = Noise(str(z["model"]), float(z["ratio"]), float(z["yaw_deg"]), int(z["seed"]))
+        self.cell = f["states/cell"][()]
+        self.rotation = f["states/rotation"][()]
+        self.pose = f["states/pose"][()]
+        self.next_state = f["graph/next_state"][()]
+        self.rgb = f["observations/rgb"]
+        self.depth = f.get("observations/depth", None)
+        self.shortest_path = f["graph/shortest_path"]
+        self.occupancy = None
+        if "map/occupancy" in f:
+            occ = f["map/occupancy"]
+            self.occupancy = Occupancy(occ[()], tuple(float(v) for v in occ.attrs["origin"]),
+                                       float(occ.attrs["resolution"]))
+
+    @property
+    def num_states(self) -> int:
+        return len(self.cell)
+
+    @property
+    def num_views(self) -> int:
+        return self.rgb.shape[1]
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(H, W)"""
+        return tuple(self.rgb.shape[2:4])
+
+    def views(self, state: int) -> np.ndarray:
+        """(K, H, W, 3) uint8: every view of one state (one chunk read)."""
+        with self.reading():
+            return self.rgb[int(state)]
+
+    def view_poses(self) -> np.ndarray:
+        with self.reading():
+            return self._file["observations/pose"][()]
+
+    def valid(self) -> np.ndarray:
+        with self.reading():
+            return self._file["observations/valid"][()]
+
+    def distances(self) -> np.ndarray:
+        """(N, N) ``graph/shortest_path``, read whole."""
+        with self.reading():
+            return self.shortest_path[()]
+
+    def load(self, *, depth: bool = True) -> Grid:
+        """Read the whole file into memory, after checking that it fits."""
+        names = ["observations/rgb", "graph/shortest_path"] + (["observations/depth"] if depth and self.depth else [])
+        need = sum(self._file[name].size * self._file[name].dtype.itemsize for name in names)
+        available = available_memory()
+        if need > 0.8 * available:
+            raise GridFileError(self.path, f"loading it needs {need / 2**30:.1f} GiB of memory but only "
+                                f"{available / 2**30:.1f} GiB is available",
+                                "open it lazily with gridnav.dataset.GridFile instead")
+        with self.reading():
+            return Grid(
+                env_name=self.env_name, source=self.source, grid_step_m=self.grid_step_m, cell=self.cell,
+                rotation=self.rotation, pose=self.pose, next_state=self.next_state,
+                shortest_path=self.shortest_path[()], rgb=self.rgb[()], view_pose=self.view_poses(),
+                valid=self.valid(), camera=self.camera, noise=self.noise, provenance=self.provenance,
+                depth=self.depth[()] if depth and self.depth is not None else None, occupancy=self.occupancy,
+                created_with=self.created_with, schema_version=self.schema_version, card=self.card,
+            )
+
+    @property
+    def size_bytes(self) -> int:
+        """The file's size in bytes (over HTTP: as the server reports it)."""
+        return self._remote[0].size if self._remote else self.path.stat().st_size
+
+    @property
+    def transferred_bytes(self) -> int | None:
+        """Bytes received over HTTP so far (None for a local file)."""
+        return self._remote[0].transferred if self._remote else None
+
+    def close(self):
+        """Close the file. Idempotent."""
+        if getattr(self, "_file", None) is not None:
+            self._file.close()
+            self._file = None
+        for handle in getattr(self, "_remote", ()):
+            handle.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def load_grid(path, *, depth: bool = True) -> Grid:
+    """Read a whole grid file into memory (see :meth:`GridFile.load`)."""
+    with GridFile(path) as f:
+        return f.load(depth=depth)
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process (MemAvailable, else free pages)."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
