@@ -22,8 +22,9 @@ from dataclasses import fields, replace
 from pathlib import Path
 
 from .config import TrainConfig
-from .experiment import check_inputs, evaluated, trained, write_curves, write_tables
-from .report import mean_ci, mean_ci_text
+from .experiment import check_inputs
+from .report import markdown, mean_ci, mean_ci_text, write_curves, write_tables
+from .runs import evaluate_or_reuse, train_or_reuse
 
 #: (key, label, options that differ from the base configuration) of every row, in table order;
 #: the key names the row on the command line (``--rows merlin,joint``).
@@ -95,10 +96,11 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
             for seed in range(base.seed, base.seed + seeds):
                 run = runs / f"{_slug(label)}_seed{seed}"
                 seeded = replace(config, seed=seed)
-                summary = trained(run, seeded, label, echo, device)
-                sampled = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, device=device)
-                greedy = evaluated(run, files, episodes=episodes, seed=seed, targets=base.targets, greedy=True,
-                                   device=device)
+                summary = train_or_reuse(run, seeded, label, echo, device)
+                sampled = evaluate_or_reuse(run, files, episodes=episodes, seed=seed, targets=base.targets,
+                                            device=device)
+                greedy = evaluate_or_reuse(run, files, episodes=episodes, seed=seed, targets=base.targets,
+                                           greedy=True, device=device)
                 results.append({"label": label, "seed": seed, "run": str(run), "summary": summary,
                                 "parameters": parameter_count(build_model(seeded, len(files))),
                                 "sampled": sampled, "greedy": greedy})
@@ -167,8 +169,6 @@ def _write(out: Path, table: dict, results):
 
 def _runs_table(results) -> str:
     """Every run on its own: the final evaluation per environment, and when it met the criterion."""
-    from .evaluate import markdown
-
     names = [e["env"] for e in results[0]["sampled"]["environments"]] if results else []
     header = (["model", "seed", "reach goal % (sampled)", "reach goal % (greedy)", "SPL (sampled)"]
               + [f"{n} % (sampled)" for n in names] + ["met the criterion at", "updates then", "minutes then",

@@ -24,47 +24,12 @@ from gridnav.cli import (
     output_path,
 )
 
-from .config import CHOICES, LIMITS, SWITCHES, TrainConfig
+from .config import CHOICES, HELP, LIMITS, SWITCHES, TrainConfig
+from .config import HELP as TRAINING_HELP  # noqa: F401  (public here too: its former home)
 from .demo import DemoConfig
 
 #: The training options on the command line and their help (the default is appended from
 #: TrainConfig). Every other TrainConfig field is set with --config FILE.
-TRAINING_HELP = {
-    "model": "merlin or the Zhu et al. 2017 baseline.",
-    "algo": "a3c: hogwild worker processes (the paper's); a2c: one synchronous learner on a GridVectorEnv of "
-            "workers x envs-per-worker episodes, on any --device.",
-    "steps": "Environment steps, all workers together.",
-    "workers": "A3C worker processes.",
-    "envs_per_worker": "Episodes a worker steps in lockstep; 1 is classic A3C.",
-    "seed": "Seed of the run (the first seed of an experiment).",
-    "image_size": "Input size of the views.",
-    "max_steps": "Episode step limit t_lm, in training and evaluation.",
-    "t_max": "n-step return length.",
-    "lr": "Learning rate.",
-    "lr_schedule": "constant: independent of the budget; linear: decayed to 0 over --steps.",
-    "loss_reduction": "The loss over a rollout batch's samples.",
-    "grad_clip": "Gradient-norm clip.",
-    "rmsprop_eps": "RMSprop's eps.",
-    "optimizer": "The optimiser, shared by the workers.",
-    "shaping": "Potential-based reward shaping from the shortest path, w·(d(s) − γ·d(s')); 0: the paper's reward.",
-    "aux_actions": "Weight of an auxiliary next-best-action loss; 0: none, as in the paper.",
-    "experts": "MERLIN experts, 0 for one per environment.",
-    "room_loss": "The room classifier's loss.",
-    "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
-    "targets": 'Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any) '
-               "[default: a random target every episode, the paper's task].",
-    "stop_at_convergence": "End (each run) when every environment has converged.",
-    "log_every": "Env steps between metrics rows.",
-    "finish_steps": "After convergence, train this many env steps more at the learning rate times "
-                    "--finish-lr-factor (a finishing phase; with --stop-at-convergence the run stops after it).",
-    "finish_lr_factor": "The learning rate's factor in the finishing phase (--finish-steps).",
-    "checkpoint_every": "Env steps between checkpoints (written at a metrics row, and at the end; what a kill "
-                        "loses at most).",
-    "eval_every": "Steps between frozen evaluations of the weights (RUN/evaluations.csv); 0: none.",
-    "eval_episodes": "Episodes of each frozen evaluation, split over the environments.",
-    "converge_on": "What convergence is judged on: the training episodes' rolling success, or the frozen "
-                   "evaluations (needs --eval-every).",
-}
 _DEFAULTS = {f.name: f.default for f in fields(TrainConfig)}
 
 
@@ -96,15 +61,15 @@ def training_options(*names):
             flag = "--" + name.replace("_", "-")
             if name == "targets":
                 option = click.option(flag, callback=lambda ctx, param, value: _targets(value),
-                                      help=TRAINING_HELP[name])
+                                      help=HELP[name])
             elif name in SWITCHES:
                 option = click.option(f"{flag}/--no-{flag[2:]}", default=None,  # --no-: off over a config file
-                                      help=TRAINING_HELP[name])
+                                      help=HELP[name])
             else:
                 default = _DEFAULTS[name]
                 option = click.option(flag, type=_option_type(name),
-                                      help=f"{TRAINING_HELP[name]} [default: {default:g}]" if isinstance(default, float)
-                                      else f"{TRAINING_HELP[name]} [default: {default}]")
+                                      help=f"{HELP[name]} [default: {default:g}]" if isinstance(default, float)
+                                      else f"{HELP[name]} [default: {default}]")
             command = option(command)
         return command
 

@@ -43,37 +43,77 @@ LIMITS = {
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
 
+#: Each option's meaning, as ``gridnav train --help`` shows it (the fields below carry a comment only
+#: where they add to it).
+HELP = {
+    "model": "merlin or the Zhu et al. 2017 baseline.",
+    "algo": "a3c: hogwild worker processes (the paper's); a2c: one synchronous learner on a GridVectorEnv of "
+            "workers x envs-per-worker episodes, on any --device.",
+    "steps": "Environment steps, all workers together.",
+    "workers": "A3C worker processes.",
+    "envs_per_worker": "Episodes a worker steps in lockstep; 1 is classic A3C.",
+    "seed": "Seed of the run (the first seed of an experiment).",
+    "image_size": "Input size of the views.",
+    "max_steps": "Episode step limit t_lm, in training and evaluation.",
+    "t_max": "n-step return length.",
+    "lr": "Learning rate.",
+    "lr_schedule": "constant: independent of the budget; linear: decayed to 0 over --steps.",
+    "loss_reduction": "The loss over a rollout batch's samples.",
+    "grad_clip": "Gradient-norm clip.",
+    "rmsprop_eps": "RMSprop's eps.",
+    "optimizer": "The optimiser, shared by the workers.",
+    "shaping": "Potential-based reward shaping from the shortest path, w·(d(s) − γ·d(s')); 0: the paper's reward.",
+    "aux_actions": "Weight of an auxiliary next-best-action loss; 0: none, as in the paper.",
+    "experts": "MERLIN experts, 0 for one per environment.",
+    "room_loss": "The room classifier's loss.",
+    "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
+    "targets": 'Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any) '
+               "[default: a random target every episode, the paper's task].",
+    "stop_at_convergence": "End (each run) when every environment has converged.",
+    "log_every": "Env steps between metrics rows.",
+    "finish_steps": "After convergence, train this many env steps more at the learning rate times "
+                    "--finish-lr-factor (a finishing phase; with --stop-at-convergence the run stops after it).",
+    "finish_lr_factor": "The learning rate's factor in the finishing phase (--finish-steps).",
+    "checkpoint_every": "Env steps between checkpoints (written at a metrics row, and at the end; what a kill "
+                        "loses at most).",
+    "eval_every": "Steps between frozen evaluations of the weights (RUN/evaluations.csv); 0: none.",
+    "eval_episodes": "Episodes of each frozen evaluation, split over the environments.",
+    "converge_on": "What convergence is judged on: the training episodes' rolling success, or the frozen "
+                   "evaluations (needs --eval-every).",
+}
+
 
 @dataclass
 class TrainConfig:
-    """Training options. Defaults follow Zhu et al. 2017 and the paper where they say."""
+    """Training options. Defaults follow Zhu et al. 2017 and the paper where they say; what
+    each option means is in :data:`HELP`."""
 
-    data: list = field(default_factory=list)   # grid files, one environment each
-    model: str = "merlin"              # merlin | zhu2017
-    algo: str = "a3c"                  # a3c: hogwild worker processes (the paper's) | a2c: one synchronous learner
-    steps: int = 100_000               # environment steps, all workers together
-    workers: int = 2                   # A3C worker processes, split equally across environments
-    envs_per_worker: int = 16          # episodes a worker steps in lockstep (1: classic A3C, one at a time)
+    data: list = field(default_factory=list)  # grid files, one environment each
+    model: str = "merlin"
+    algo: str = "a3c"
+    steps: int = 100_000
+    workers: int = 2                   # split equally across environments
+    envs_per_worker: int = 16
     seed: int = 0
     image_size: int = 64               # views are resized once to image_size x image_size
-    max_steps: int = 200               # t_lm, the episode step limit
-    t_max: int = 5                     # n-step return length (Zhu et al.)
+    max_steps: int = 200
+    t_max: int = 5                     # Zhu et al.'s
     gamma: float = 0.99
     entropy: float = 0.01              # entropy bonus weight
     value_weight: float = 0.5
-    grad_clip: float = 40.0            # gradient-norm clip
-    optimizer: str = "rmsprop"         # rmsprop | adam
+    grad_clip: float = 40.0
+    optimizer: str = "rmsprop"
     lr: float = 7e-4
-    lr_schedule: str = "constant"      # constant: the same for any budget | linear: decays to 0 over `steps`
-    loss_reduction: str = "sum"        # sum over a rollout batch's samples (as before) | mean over them
+    lr_schedule: str = "constant"
+    loss_reduction: str = "sum"        # sum: as before this option existed
     rmsprop_alpha: float = 0.99
     rmsprop_eps: float = 0.1
     feature_dim: int = 512
     hidden: int = 512
-    experts: int = 0                   # MERLIN experts; 0: one per environment
-    room_loss: str = "paper"           # paper (1 - RC·M) | cross_entropy
+    experts: int = 0
+    room_loss: str = "paper"           # paper: 1 − RC·M
     room_weight: float = 1.0
-    zhu_heads: str = "shared"          # shared (Joint Expert / Expert_i) | per-env (oracle)
+    zhu_heads: str = "shared"          # shared: the Joint Expert and Expert_i; per-env: an oracle
     zhu_width: int = 512               # zhu2017's layer width (Zhu et al.: 512)
     zhu_norm: bool = False             # zhu2017 + a LayerNorm per siamese branch, as MERLIN normalises F(s)
     zhu_room_classifier: bool = False  # zhu2017 + MERLIN's room classifier and its loss (room_loss, room_weight)
@@ -81,19 +121,19 @@ class TrainConfig:
     p_cr: float = Rewards.p_cr
     r_ter: float = Rewards.r_ter
     p_ter: float = Rewards.p_ter
-    shaping: float = Rewards.shaping   # potential-based shaping w·(d(s) − γ·d(s')), d: shortest path; 0: the paper's
-    aux_actions: float = 0.0           # weight of the auxiliary next-best-action loss (its own head); 0: none
-    targets: list | None = None        # per environment, a list of target states (or null)
+    shaping: float = Rewards.shaping
+    aux_actions: float = 0.0
+    targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this
     stop_at_convergence: bool = False
-    eval_every: int = 0                # env steps between frozen evaluations of the weights; 0: none
-    eval_episodes: int = 200           # episodes of each frozen evaluation, split over the environments
-    converge_on: str = "training"      # training: the training episodes' rolling success | evaluation: the frozen
-    log_every: int = 2000              # env steps between metrics rows
-    checkpoint_every: int = 50000      # env steps between checkpoints, written at metrics rows (and at the end)
-    finish_steps: int = 0              # after convergence, this many env steps more at lr x finish_lr_factor
-    finish_lr_factor: float = 0.1      # (0: none); with stop_at_convergence the run stops after them
+    eval_every: int = 0
+    eval_episodes: int = 200
+    converge_on: str = "training"
+    log_every: int = 2000
+    checkpoint_every: int = 50000
+    finish_steps: int = 0
+    finish_lr_factor: float = 0.1
 
     def __post_init__(self):
         for name, (kind, low, high, open_low) in LIMITS.items():

@@ -16,15 +16,24 @@ the grid state the same actions reach with exact motion (a move the grid blocks 
 i.e. where the robot would believe it is from its commands alone.
 """
 
+import json
 import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from gridnav.data import preview as look  # the maps' visual language
+from gridnav.data.dataset import GridFile
 from gridnav.data.schema import ACTION_NAMES, FORWARD, TURN_LEFT, TURN_RIGHT
 from gridnav.errors import GridnavError
+from gridnav.outputs import atomic_outputs, check_output, check_output_folder, file_sha256, output_folder
+from gridnav.robot import DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
+from gridnav.sim.motion import Actuation, blocked, move, pose_error
+
+from .report import markdown
 
 #: Turns in a row that count as looking around: on the grid two turns in a row are never
 #: shorter than one turn the other way, so three or more mean the robot turns on the spot
@@ -58,9 +67,7 @@ class LiveScene:
     the file's camera settings (size, field of view, height, shadows) and robot radius."""
 
     def __init__(self, scene, grid):
-        from gridnav.outputs import file_sha256
-        from gridnav.robot import DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
-        from gridnav.sim.render import GL_BACKENDS, ViewRenderer, select_gl
+        from gridnav.sim.render import GL_BACKENDS, ViewRenderer, select_gl  # MuJoCo: after the GL is chosen
         from gridnav.sim.scene import CollisionProbe, load_model
 
         options = grid.provenance.get("options", {})
@@ -95,8 +102,6 @@ def drive_episode(policy, live: LiveScene, grid, start: int, target: int, *, act
     ``target`` of ``grid`` in ``live`` for at most ``max_steps`` actions. ``record(view,
     episode, action)``, when given, sees each live view with the action taken on it (the pose
     it was seen from is ``episode.poses[-1]``) and the last view with action ``None``."""
-    from gridnav.sim.motion import blocked, move, pose_error
-
     tolerance = grid.grid_step_m / 2 if pos_tolerance is None else pos_tolerance
     goal_pose = grid.pose[target].astype(np.float64)
     with grid.reading():
@@ -152,8 +157,6 @@ DRAWN_DRIVES = 10
 
 
 def _pose_marker(image, frame, pose, colour, size):
-    import cv2
-
     u, v = frame.pixel(float(pose[0]), float(pose[1]))
     tip = (round(u + size * np.cos(pose[2])), round(v - size * np.sin(pose[2])))
     cv2.circle(image, (u, v), max(2, size // 2), colour, -1, cv2.LINE_AA)
@@ -161,8 +164,6 @@ def _pose_marker(image, frame, pose, colour, size):
 
 
 def _path(image, frame, poses, colour, thickness=1):
-    import cv2
-
     points = np.array([frame.pixel(float(p[0]), float(p[1])) for p in poses], dtype=np.int32)
     cv2.polylines(image, [points.reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA)
 
@@ -172,10 +173,6 @@ def trajectory_plot(grid, levels, side: int = 360, drawn: int = DRAWN_DRIVES) ->
     paths of its first ``drawn`` drives (half transparent, so that overlaps read as density),
     blue where a drive reached its target and red where not, a black dot at each start and a
     magenta ring at each target (:mod:`gridnav.data.preview`'s visual language); a legend below."""
-    import cv2
-
-    from gridnav.data import preview as look  # the maps' visual language
-
     px = look.fitting_cell_px(grid.cell, side, smallest=6)
     frame, base = look.MapFrame.of(grid, px), look.top_down_map(grid, px)
     panels = []
@@ -217,12 +214,10 @@ class DriveVideo:
     temporary folder while driving and moved into the output by :meth:`finish`."""
 
     def __init__(self, grid, *, view_px: int = 192, fps: float = 4.0):
-        from gridnav.data.preview import MapFrame, top_down_map
-
         self.grid, self.view_px, self.fps = grid, view_px, fps
         rows = int(grid.cell[:, 1].max() - grid.cell[:, 1].min()) + 3
         px = int(np.clip(view_px // rows, 4, 48))
-        self.frame, self.base = MapFrame.of(grid, px), top_down_map(grid, px)
+        self.frame, self.base = look.MapFrame.of(grid, px), look.top_down_map(grid, px)
         self.folder = tempfile.TemporaryDirectory(prefix="gridnav-drive-")
         self.path = Path(self.folder.name) / "drive.mp4"
         self.writer = None
@@ -235,10 +230,6 @@ class DriveVideo:
         self.caption = caption
 
     def __call__(self, view, episode, action):
-        import cv2
-
-        from gridnav.data.preview import FONT, NOMINAL, REACHED, START, TARGET, TEXT, draw_start, draw_target, legend
-
         target = self.grid.rgb[episode.target, 0]
         size = (self.view_px, round(self.view_px * view.shape[0] / view.shape[1]))
         live = cv2.resize(cv2.cvtColor(view, cv2.COLOR_RGB2BGR), size, interpolation=cv2.INTER_NEAREST)
@@ -246,28 +237,29 @@ class DriveVideo:
         chart = self.base.copy()
         px = self.frame.px
         goal_pose = self.grid.pose[episode.target]
-        draw_target(chart, self.frame.pixel(float(goal_pose[0]), float(goal_pose[1])), float(goal_pose[2]),
+        look.draw_target(chart, self.frame.pixel(float(goal_pose[0]), float(goal_pose[1])), float(goal_pose[2]),
                     max(4, px // 3))
-        _path(chart, self.frame, episode.poses, REACHED, max(1, px // 10))
-        draw_start(chart, self.frame.pixel(*episode.poses[0][:2]), max(3, px // 6))
-        _pose_marker(chart, self.frame, self.grid.pose[episode.nominal[-1]], NOMINAL, px // 2)
-        _pose_marker(chart, self.frame, episode.poses[-1], REACHED, px // 2)
+        _path(chart, self.frame, episode.poses, look.REACHED, max(1, px // 10))
+        look.draw_start(chart, self.frame.pixel(*episode.poses[0][:2]), max(3, px // 6))
+        _pose_marker(chart, self.frame, self.grid.pose[episode.nominal[-1]], look.NOMINAL, px // 2)
+        _pose_marker(chart, self.frame, episode.poses[-1], look.REACHED, px // 2)
         height = max(live.shape[0], chart.shape[0])
         width = live.shape[1] * 2 + chart.shape[1] + 20
         if self.key is None or self.key.shape[1] != width:  # the same for every frame: drawn once
-            self.key = legend((("dot", START, "start"), ("ring", TARGET, "target"),
-                               ("line", REACHED, "true path and pose"), ("dot", NOMINAL, "nominal grid pose")), width)
+            self.key = look.legend((("dot", look.START, "start"), ("ring", look.TARGET, "target"),
+                                    ("line", look.REACHED, "true path and pose"),
+                                    ("dot", look.NOMINAL, "nominal grid pose")), width)
         key = self.key
         canvas = np.full((height + 52 + key.shape[0], width, 3), 255, dtype=np.uint8)
         canvas[22:22 + live.shape[0], :live.shape[1]] = live
         canvas[22:22 + goal.shape[0], live.shape[1] + 10:2 * live.shape[1] + 10] = goal
         canvas[22:22 + chart.shape[0], 2 * live.shape[1] + 20:] = chart
         for x, label in ((0, "live view"), (live.shape[1] + 10, "target view"), (2 * live.shape[1] + 20, "map")):
-            cv2.putText(canvas, label, (x + 2, 15), FONT, 0.42, TEXT, 1, cv2.LINE_AA)
+            cv2.putText(canvas, label, (x + 2, 15), look.FONT, 0.42, look.TEXT, 1, cv2.LINE_AA)
         step = len(episode.actions)
         state = ACTION_NAMES[action] if action is not None else ("reached" if episode.success else "not reached")
         cv2.putText(canvas, f"{self.caption}  step {step}: {state}  collisions {episode.collisions}",
-                    (4, height + 44), FONT, 0.45, TEXT, 1, cv2.LINE_AA)
+                    (4, height + 44), look.FONT, 0.45, look.TEXT, 1, cv2.LINE_AA)
         canvas[height + 52:] = key
         canvas = canvas[:canvas.shape[0] // 2 * 2, :canvas.shape[1] // 2 * 2]  # even sides for the codec
         if self.writer is None:
@@ -296,8 +288,6 @@ class DriveVideo:
 
 def open_grid(path):
     """The grid file of a scene, opened for driving."""
-    from gridnav.data.dataset import GridFile
-
     if not Path(path).is_file():
         raise GridnavError(f"{path}: no such grid file")
     return GridFile(path)
@@ -366,11 +356,8 @@ def run_drive(run, scene, out, *, episodes: int = 20, drift=(0.0, 1.0, 2.0), act
     environment (a run trained with ``targets``) unless ``any_target``, else any state
     (:func:`drive_pairs`). Everything is checked before anything is made: a refused drive
     leaves no ``out`` folder."""
-    from gridnav.data.dataset import GridFile
-    from gridnav.outputs import atomic_outputs, check_output, check_output_folder, output_folder
-    from gridnav.sim.motion import Actuation
 
-    from .policy import Policy
+    from .policy import Policy  # torch, which the rest of this module does not need
 
     if not 1 <= episodes <= MAX_EPISODES:
         raise GridnavError(f"--episodes {episodes}: drive makes 1..{MAX_EPISODES:,} drives per drift level (each "
@@ -500,12 +487,6 @@ def _targets_line(chosen: dict, own, any_target: bool) -> str:
 def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path, png_path: Path):
     """drive.json (compact: every pose of every drive), drive.md (a row per drift level) and
     drive.png (:func:`trajectory_plot`)."""
-    import json
-
-    from gridnav.data.preview import png_bytes
-
-    from .evaluate import markdown
-
     header = ["drift", "episodes", "success %", "avg. episode length", "collisions", "SPL", "final position error (m)",
               "final heading error (°)", "turns %", "turn bursts", "longest stride", "longest push", "pinned %",
               "failed drives pinned %"]
@@ -526,4 +507,4 @@ def write_report(report: dict, plot: np.ndarray, json_path: Path, md_path: Path,
             f"pinned: a drive with {PINNED} or more blocked moves in a row.")
     json_path.write_text(json.dumps(report, separators=(",", ":")))
     md_path.write_text(note + "\n\n" + table + "\n![trajectories](drive.png)\n")
-    png_path.write_bytes(png_bytes(plot, png_path, "the trajectory plot"))
+    png_path.write_bytes(look.png_bytes(plot, png_path, "the trajectory plot"))

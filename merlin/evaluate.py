@@ -26,6 +26,7 @@ from gridnav.errors import GridnavError
 
 from .checkpoint import load_checkpoint, restore_model
 from .models import build_model, images
+from .report import markdown
 
 #: The version of a report's contents: kept reports of another version are made again
 #: (2: ``by_distance`` added; 3: ``attention``).
@@ -150,48 +151,15 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
     with torch.no_grad():
         for e, count in enumerate(per_env):
             episode_seeds = [int(x) for x in rng.integers(2**31, size=count)][::-1]
-            outcomes, rc_right, rc_steps = [], 0, 0
-            weight_sum, first_choice = 0, 0  # MERLIN's attention: summed weights, argmax counts per expert
-            observations, codes = {}, {}  # per busy slot: its observation, its target's code
-
-            def begin(j, e=e, episode_seeds=episode_seeds, observations=observations, codes=codes):
-                obs, _ = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
-                observations[j] = obs
-                codes[j] = model.encode_target(images(obs["target"][None]).to(device))[0]
-
-            for j in range(min(len(slots), count)):
-                begin(j)
-            while observations:
-                active = sorted(observations)
-                out = model(images(np.stack([observations[j]["current"] for j in active])).to(device),
-                            env_index=torch.full((len(active),), e, device=device),
-                            target_code=torch.stack([codes[j] for j in active]))
-                if "room_logits" in out:
-                    rc_right += int((out["room_logits"].argmax(1) == e).sum())
-                    rc_steps += len(active)
-                if "weights" in out:
-                    weights = out["weights"].cpu()
-                    weight_sum = weight_sum + weights.sum(0)
-                    first_choice = first_choice + torch.bincount(weights.argmax(1), minlength=weights.shape[1])
-                policy = out["policy"]
-                actions = policy.argmax(1) if greedy else torch.multinomial(policy, 1).squeeze(1)
-                for j, action in zip(active, actions.tolist()):
-                    obs, _, terminated, truncated, info = slots[j].step(action)
-                    observations[j] = obs
-                    if terminated or truncated:
-                        shortest = info["shortest_path"]
-                        outcomes.append((info["steps"], terminated, info["collisions"],
-                                         terminated * shortest / max(info["steps"], shortest), shortest))
-                        del observations[j]
-                        if episode_seeds:
-                            begin(j)
-            lengths, successes, collisions, spl, distances = (np.array(c, dtype=float) for c in zip(*outcomes))
+            run = _episodes(model, slots, e, episode_seeds, greedy, device)
+            lengths, successes, collisions, spl, distances = (np.array(c, dtype=float) for c in zip(*run["outcomes"]))
             pooled.append((successes, spl, distances))
+            weight_sum, first_choice = run["weight_sum"], run["first_choice"]
             results.append({
                 "env": first.environments[e].name, "file": str(data[e]), "episodes": count,
                 "episode_length": float(lengths.mean()), "success_pct": 100 * float(successes.mean()),
                 "collisions": float(collisions.mean()), "spl": float(spl.mean()),
-                "rc_accuracy_pct": 100 * rc_right / rc_steps if rc_steps else None,
+                "rc_accuracy_pct": 100 * run["rc_right"] / run["rc_steps"] if run["rc_steps"] else None,
                 "by_distance": by_distance(successes, spl, distances),
                 "attention": None if not torch.is_tensor(weight_sum) else {
                     "mean_weight": (weight_sum / int(first_choice.sum())).tolist(),
@@ -207,6 +175,50 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
             "overall": overall}
 
 
+def _episodes(model, slots, e: int, episode_seeds: list, greedy: bool, device) -> dict:
+    """The episodes of environment ``e``, one per seed of ``episode_seeds`` (taken from its
+    end), stepped over the ``slots`` at once (one batched forward a step): their outcomes
+    (length, success, collisions, SPL, shortest path), the room classifier's right answers and
+    steps, and MERLIN's attention (summed weights, argmax counts per expert; 0 without)."""
+    outcomes, rc_right, rc_steps = [], 0, 0
+    weight_sum, first_choice = 0, 0
+    observations, codes = {}, {}  # per busy slot: its observation, its target's code
+
+    def begin(j):
+        obs, _ = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
+        observations[j] = obs
+        codes[j] = model.encode_target(images(obs["target"][None]).to(device))[0]
+
+    for j in range(min(len(slots), len(episode_seeds))):
+        begin(j)
+    while observations:
+        active = sorted(observations)
+        out = model(images(np.stack([observations[j]["current"] for j in active])).to(device),
+                    env_index=torch.full((len(active),), e, device=device),
+                    target_code=torch.stack([codes[j] for j in active]))
+        if "room_logits" in out:
+            rc_right += int((out["room_logits"].argmax(1) == e).sum())
+            rc_steps += len(active)
+        if "weights" in out:
+            weights = out["weights"].cpu()
+            weight_sum = weight_sum + weights.sum(0)
+            first_choice = first_choice + torch.bincount(weights.argmax(1), minlength=weights.shape[1])
+        policy = out["policy"]
+        actions = policy.argmax(1) if greedy else torch.multinomial(policy, 1).squeeze(1)
+        for j, action in zip(active, actions.tolist()):
+            obs, _, terminated, truncated, info = slots[j].step(action)
+            observations[j] = obs
+            if terminated or truncated:
+                shortest = info["shortest_path"]
+                outcomes.append((info["steps"], terminated, info["collisions"],
+                                 terminated * shortest / max(info["steps"], shortest), shortest))
+                del observations[j]
+                if episode_seeds:
+                    begin(j)
+    return {"outcomes": outcomes, "rc_right": rc_right, "rc_steps": rc_steps, "weight_sum": weight_sum,
+            "first_choice": first_choice}
+
+
 def by_distance(successes, spl, distances) -> list[dict]:
     """Success % and SPL of the episodes in each of ``DISTANCE_BINS`` (start–target shortest
     path); ``None`` for a bin without episodes."""
@@ -218,12 +230,6 @@ def by_distance(successes, spl, distances) -> list[dict]:
                      "success_pct": 100 * float(successes[inside].mean()) if n else None,
                      "spl": float(spl[inside].mean()) if n else None})
     return rows
-
-
-def markdown(header: list, rows: list) -> str:
-    """A Markdown table of ``rows`` (dicts keyed by ``header``)."""
-    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(row[h] for h in header) + " |" for row in rows]) + "\n"
 
 
 def distance_table(report: dict) -> str:

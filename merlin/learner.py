@@ -1,11 +1,15 @@
-"""The learner core both training engines share (the A3C workers of :mod:`merlin.trainer`
-and the synchronous learner of :mod:`merlin.sync`): n-step returns, the actor-critic loss
-of a rollout batch, the learning-rate schedule, and the per-environment sums of the loss
-terms that the metrics report."""
+"""The learner core both training engines share (the A3C workers of :mod:`merlin.a3c` and
+the synchronous learner of :mod:`merlin.sync`): n-step returns, the actor-critic loss of a
+rollout batch, the learning-rate schedule, one optimiser update (:func:`apply_update`), the
+per-environment sums of the loss terms that the metrics report (:class:`LossSums`) and the
+record of a finished episode (:func:`episode_record`)."""
 
 import numpy as np
 import torch
 
+from gridnav.errors import GridnavError, one_line
+
+from .checkpoint import CHECKPOINT
 from .config import TrainConfig
 from .models import action_loss, room_loss
 
@@ -33,8 +37,9 @@ def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, g
     return n_step_returns(*as_tensor, gamma).numpy()
 
 
-def a3c_loss(model, config: TrainConfig, current, target, actions, rooms, returns, optimal=None):
-    """(loss, per-sample terms) of one rollout batch of B samples, as the workers learn from it.
+def actor_critic_loss(model, config: TrainConfig, current, target, actions, rooms, returns, optimal=None):
+    """(loss, per-sample terms) of one rollout batch of B samples, as both engines learn from it
+    (A3C's workers and the synchronous A2C learner; ``a3c_loss`` is its former name).
 
     current, target : (B, 3, S, S) images; actions, rooms : (B,) int64; returns : (B,) the
     n-step returns; optimal : (B, 4) bool, the next-best actions (needed with ``aux_actions``).
@@ -75,9 +80,125 @@ def learning_rate(config: TrainConfig, step: int) -> float:
     return config.lr * max(0.0, 1.0 - step / config.steps)
 
 
-def _fresh_stats(n_envs: int) -> dict:
-    """Per-environment sums of the loss terms over a worker's recent updates."""
-    stats = {name: np.zeros(n_envs) for name in ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct",
-                                                  "action_loss", "samples")}
-    stats["updates"] = 0
-    return stats
+# ---------------------------------------------------------------- the optimiser
+
+class _SharedStatistics:
+    """Optimiser state created at once and moved to shared memory, for all workers to update."""
+
+    def init_shared_state(self):
+        for group in self.param_groups:
+            for p in group["params"]:
+                state = self.state[p]
+                if not state:
+                    state["step"] = torch.zeros(())
+                    for name in self._buffers:
+                        state[name] = torch.zeros_like(p.data)
+        self.share_memory()
+
+    def share_memory(self):
+        for group in self.param_groups:
+            for p in group["params"]:
+                for value in self.state[p].values():
+                    if torch.is_tensor(value):
+                        value.share_memory_()
+
+
+class SharedRMSprop(_SharedStatistics, torch.optim.RMSprop):
+    _buffers = ("square_avg",)
+
+
+class SharedAdam(_SharedStatistics, torch.optim.Adam):
+    _buffers = ("exp_avg", "exp_avg_sq")
+
+
+def build_optimizer(config: TrainConfig, model):
+    if config.optimizer == "adam":
+        optimizer = SharedAdam(model.parameters(), lr=config.lr, foreach=True)
+    else:
+        optimizer = SharedRMSprop(model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha, eps=config.rmsprop_eps,
+                                  foreach=True)
+    optimizer.init_shared_state()
+    return optimizer
+
+
+def restore_optimizer(optimizer, state: dict, path=CHECKPOINT):
+    """Load saved optimiser statistics and put them back in shared memory."""
+    params = sum(len(group["params"]) for group in optimizer.param_groups)
+    if len(state.get("state", {})) != params:
+        raise GridnavError(f"{path}: the saved optimiser state holds statistics for {len(state.get('state', {}))} "
+                           f"of the model's {params} parameters; the checkpoint is damaged")
+    try:
+        optimizer.load_state_dict(state)
+    except (RuntimeError, KeyError, ValueError, TypeError) as error:
+        raise GridnavError(f"{path}: the saved optimiser state does not fit the model "
+                           f"({one_line(error)[:200]})") from None
+    optimizer.share_memory()
+
+
+# ---------------------------------------------------------------- one update
+
+#: the former name of :func:`actor_critic_loss`, from when only A3C's workers used it
+a3c_loss = actor_critic_loss
+
+
+def apply_update(model, optimizer, config: TrainConfig, loss, step: int, lr_scale: float = 1.0,
+                 reduce_gradients=None) -> float:
+    """One optimiser update from ``loss``: the gradients (then ``reduce_gradients()``, the
+    all-reduce of several ranks, where given), the norm clipped to ``config.grad_clip``, the
+    learning rate of env step ``step`` times ``lr_scale`` (the finishing phase's factor), the
+    step. The optimiser's statistics may be shared (A3C's hogwild workers). Returns the
+    learning rate used."""
+    optimizer.zero_grad(set_to_none=False)
+    loss.backward()
+    if reduce_gradients is not None:
+        reduce_gradients()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+    lr = learning_rate(config, step) * lr_scale
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+    optimizer.step()
+    return lr
+
+
+class LossSums:
+    """Per-environment sums of the loss terms over an engine's recent updates, reported as
+    the metrics' ``losses`` rows every :attr:`EVERY` updates (then started afresh)."""
+
+    EVERY = 20
+    NAMES = ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct", "action_loss", "samples")
+
+    def __init__(self, n_envs: int):
+        self.n_envs = n_envs
+        self.sums = {name: np.zeros(n_envs) for name in self.NAMES}
+        self.updates = 0
+
+    def add(self, rooms, terms: dict):
+        """One update's per-sample ``terms`` (tensors, on any device) of the samples' ``rooms``."""
+        rooms = torch.as_tensor(rooms).reshape(-1)
+        for name, values in terms.items():
+            self.sums[name] += torch.bincount(rooms, weights=values.detach().double(),
+                                              minlength=self.n_envs).cpu().numpy()
+        self.sums["samples"] += torch.bincount(rooms, minlength=self.n_envs).cpu().numpy()
+        self.updates += 1
+
+    @property
+    def due(self) -> bool:
+        return self.updates >= self.EVERY
+
+    def total(self, parts):
+        """Take the sums of all ranks (``parts``: every rank's :attr:`sums`, this one's included)."""
+        self.sums = {name: sum(part[name] for part in parts) for name in self.NAMES}
+
+    def reports(self, lr: float) -> list[tuple]:
+        """The ("losses", room, sums) reports of every environment with samples, the sums then reset."""
+        out = [("losses", int(e), {name: float(self.sums[name][e]) for name in self.NAMES} | {"lr": lr})
+               for e in np.flatnonzero(self.sums["samples"])]
+        self.sums = {name: np.zeros(self.n_envs) for name in self.NAMES}
+        self.updates = 0
+        return out
+
+
+def episode_record(room, success, steps, collisions, shortest_path) -> tuple[int, dict]:
+    """(room, result): a finished episode as both engines report it to the metrics."""
+    return int(room), {"success": bool(success), "length": int(steps), "collisions": int(collisions),
+                       "shortest_path": int(shortest_path)}

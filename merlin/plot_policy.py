@@ -18,8 +18,12 @@ import cv2
 import numpy as np
 import torch
 
+from gridnav.data import preview as look  # the maps' visual language
+from gridnav.data.dataset import GridFile
 from gridnav.data.schema import BACKWARD, FORWARD, HEADINGS
+from gridnav.env import GridNavEnv, resolve_device
 from gridnav.errors import GridnavError
+from gridnav.outputs import atomic_output
 
 from .evaluate import load_run
 from .models import images
@@ -52,10 +56,6 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     """(map image BGR, trajectory states, video frames, reached) for ``target`` in the grid
     file ``data`` (:func:`resolve_target` when None). ``loaded``: :func:`load_run`'s result,
     when the caller has it."""
-    from gridnav.data import preview as look  # the maps' visual language
-    from gridnav.data.dataset import GridFile
-    from gridnav.env import GridNavEnv, resolve_device
-
     config, model, _ = loaded or load_run(run)
     device = resolve_device(device)
     model.to(device)
@@ -76,20 +76,10 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
         pose = f.pose[()].astype(np.float64)
     centre = frame.cell_pixel
 
-    # policies of every state toward the target (view 0 as the current view)
+    # policies of every state toward the target (view 0 as the current view), as arrows
     with torch.no_grad():
         code = model.encode_target(images(grid.views[target, 0][None]).to(device))
-        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]).to(device), target_code=code,
-                                         env_index=room.expand(len(grid.views[s:s + 64])))["policy"]
-                                   for s in range(0, n, 64)]).cpu().numpy()
-    move = (probabilities[:, FORWARD, None] - probabilities[:, BACKWARD, None]) * HEADINGS[rotation]
-    for c in np.unique(cell, axis=0):
-        states = np.flatnonzero((cell == c).all(axis=1))
-        vector = move[states].mean(axis=0)
-        (u, v) = centre(c)
-        tip = (int(u + vector[0] * px * 0.9), int(v - vector[1] * px * 0.9))
-        if np.hypot(*vector) > 0.05:
-            cv2.arrowedLine(image, (u, v), tip, look.POLICY, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
+    _draw_policy(image, model, grid, code, room, device, cell, rotation, centre, px)
 
     # one example episode
     distance = np.asarray(grid.shortest_path[:, target])
@@ -97,19 +87,7 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
         start = int(np.argmax(np.where(distance > 0, distance, -1)))
     if not 0 <= start < n or distance[start] <= 0:
         raise GridnavError(f"{data}: --start must be a state that can reach the target, got {start}")
-    obs, info = env.reset(seed=seed, options={"env_index": 0, "target": target, "start": start})
-    states, frames = [start], []
-    rng = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        while True:
-            frames.append((obs["current"], obs["target"]))
-            policy = model(images(obs["current"][None]).to(device), env_index=room, target_code=code)["policy"][0].cpu()
-            action = int(policy.argmax()) if greedy else int(torch.multinomial(policy, 1, generator=rng))
-            obs, _, terminated, truncated, info = env.step(action)
-            states.append(info["state"])
-            if terminated or truncated:
-                frames.append((obs["current"], obs["target"]))
-                break
+    states, frames, terminated = _episode(env, model, code, room, device, target, start, seed, greedy)
     points = [centre(cell[s]) for s in states]
     colour = look.REACHED if terminated else look.MISSED
     for a, b in itertools.pairwise(points):
@@ -134,6 +112,42 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     return canvas, states, video, bool(terminated)
 
 
+def _draw_policy(image, model, grid, code, room, device, cell, rotation, centre, px):
+    """An arrow from each cell of ``image``: the policy's expected move there toward the
+    target (``code``), over the cell's headings, where it is longer than 5% of a cell."""
+    n = len(grid.next_state)
+    with torch.no_grad():
+        probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]).to(device), target_code=code,
+                                         env_index=room.expand(len(grid.views[s:s + 64])))["policy"]
+                                   for s in range(0, n, 64)]).cpu().numpy()
+    move = (probabilities[:, FORWARD, None] - probabilities[:, BACKWARD, None]) * HEADINGS[rotation]
+    for c in np.unique(cell, axis=0):
+        states = np.flatnonzero((cell == c).all(axis=1))
+        vector = move[states].mean(axis=0)
+        (u, v) = centre(c)
+        tip = (int(u + vector[0] * px * 0.9), int(v - vector[1] * px * 0.9))
+        if np.hypot(*vector) > 0.05:
+            cv2.arrowedLine(image, (u, v), tip, look.POLICY, max(1, px // 14), cv2.LINE_AA, tipLength=0.35)
+
+
+def _episode(env, model, code, room, device, target: int, start: int, seed: int, greedy: bool):
+    """(states, (current, target) view pairs, reached) of one episode from ``start``, actions
+    sampled with a generator seeded by ``seed`` (or the most likely with ``greedy``)."""
+    obs, info = env.reset(seed=seed, options={"env_index": 0, "target": target, "start": start})
+    states, frames = [start], []
+    rng = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        while True:
+            frames.append((obs["current"], obs["target"]))
+            policy = model(images(obs["current"][None]).to(device), env_index=room, target_code=code)["policy"][0].cpu()
+            action = int(policy.argmax()) if greedy else int(torch.multinomial(policy, 1, generator=rng))
+            obs, _, terminated, truncated, info = env.step(action)
+            states.append(info["state"])
+            if terminated or truncated:
+                frames.append((obs["current"], obs["target"]))
+                return states, frames, terminated
+
+
 def _frame(current, target, image, agent, px):
     """current view | target view | map with the agent, as one BGR frame."""
     h = image.shape[0]
@@ -147,10 +161,7 @@ def _frame(current, target, image, agent, px):
 
 def write_outputs(image, video, out: Path, video_path: Path | None, fps: int = 4):
     """The PNG and, if asked, the MP4, each written atomically."""
-    from gridnav.data.preview import png_bytes
-    from gridnav.outputs import atomic_output
-
-    data = png_bytes(image, out, "the plot")
+    data = look.png_bytes(image, out, "the plot")
     with atomic_output(out) as tmp:
         tmp.write_bytes(data)
     if video_path is not None:

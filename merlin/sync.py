@@ -4,7 +4,7 @@ A3C's workers each act on a few episodes and apply their own gradients to shared
 without locks. Here one process steps ``workers × envs_per_worker`` episodes together in a
 :class:`gridnav.env.GridVectorEnv` on the training device (CPU or CUDA) and makes one update
 from all their ``t_max``-step rollouts, with the same n-step returns (truncated episodes
-bootstrapped from their last state), the same loss (:func:`merlin.trainer.a3c_loss`: its
+bootstrapped from their last state), the same loss (:func:`merlin.learner.actor_critic_loss`: its
 routing of the RL, room-classifier and next-best-action terms), gradient clip, optimiser
 and learning-rate schedule. Episodes are drawn over the rooms uniformly at random (A3C's
 workers take their rooms in turn). :class:`Synchronous` reports finished episodes and loss
@@ -21,13 +21,12 @@ to stop, and every rank stops with it.
 
 import os
 
-import numpy as np
 import torch
 
 from gridnav.env.vector_env import GridVectorEnv
 from gridnav.errors import GridnavError
 
-from .learner import _fresh_stats, a3c_loss, learning_rate, n_step_returns
+from .learner import LossSums, actor_critic_loss, apply_update, episode_record, n_step_returns
 from .models import images
 
 
@@ -151,11 +150,9 @@ class Synchronous:
                     final = {k: infos["final_info"][k][rows].cpu().numpy()
                              for k in ("env_index", "steps", "collisions", "shortest_path")}
                     success = terminated[rows].cpu().numpy()
-                    for j in range(len(rows)):
-                        finished.append((int(final["env_index"][j]), {
-                            "success": bool(success[j]), "length": int(final["steps"][j]),
-                            "collisions": int(final["collisions"][j]),
-                            "shortest_path": int(final["shortest_path"][j])}))
+                    finished.extend(episode_record(final["env_index"][j], success[j], final["steps"][j],
+                                                   final["collisions"][j], final["shortest_path"][j])
+                                    for j in range(len(rows)))
                     codes[rows] = model.encode_target(images(obs["target"][rows]))
                 info = infos
             bootstrap = model(images(obs["current"]), env_index=info["env_index"], target_code=codes)["value"]
@@ -163,43 +160,35 @@ class Synchronous:
         return finished, bootstrap
 
     def reports(self):
-        config, model, optimizer = self.config, self.model, self.optimizer
-        stats = _fresh_stats(self.n_envs)
+        config, model = self.config, self.model
+        sums = LossSums(self.n_envs)
         shape = (-1,) + tuple(self.currents.shape[2:])
+
+        def reduce_gradients():
+            all_reduce_gradients(model, config.loss_reduction, self.size)
+
         while self.step < config.steps and not self._stop_now():
+            # 1. rollout
             finished, bootstrap = self._collect()
             self.step += self.actions.numel() * self.size
+            # 2. returns and losses
             returns = n_step_returns(self.rewards, self.terminated, self.truncated, bootstrap, self.truncated_value,
                                      config.gamma)
-            loss, terms = a3c_loss(model, config, images(self.currents.reshape(shape)),
-                                   images(self.targets.reshape(shape)), self.actions.reshape(-1),
-                                   self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4))
-            optimizer.zero_grad(set_to_none=False)
-            loss.backward()
-            if self.size > 1:
-                all_reduce_gradients(model, config.loss_reduction, self.size)
-            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
-            lr = learning_rate(config, self.step) * self.lr_scale
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            optimizer.step()
+            loss, terms = actor_critic_loss(model, config, images(self.currents.reshape(shape)),
+                                            images(self.targets.reshape(shape)), self.actions.reshape(-1),
+                                            self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4))
+            # 3. step (with several ranks, on the gradients of all of them)
+            lr = apply_update(model, self.optimizer, config, loss, self.step, self.lr_scale,
+                              reduce_gradients if self.size > 1 else None)
             self.updates += 1
-            rooms = self.rooms.reshape(-1)
-            for name, values in terms.items():
-                stats[name] += torch.bincount(rooms, weights=values.detach().double(),
-                                              minlength=self.n_envs).cpu().numpy()
-            stats["samples"] += torch.bincount(rooms, minlength=self.n_envs).cpu().numpy()
-            stats["updates"] += 1
+            # 4. log, per environment (rank 0 gathers every rank's)
+            sums.add(self.rooms, terms)
             if self.size > 1:
                 finished = [item for part in _gather(finished, self.size) for item in part]
-            if stats["updates"] >= 20:
+            if sums.due:
                 if self.size > 1:
-                    parts = _gather(stats, self.size)
-                    stats = {name: sum(part[name] for part in parts) for name in stats}
-                for e in np.flatnonzero(stats["samples"]):
-                    yield "losses", int(e), {name: float(stats[name][e]) for name in stats if name != "updates"} | {
-                        "lr": lr}
-                stats = _fresh_stats(self.n_envs)
+                    sums.total(_gather(sums.sums, self.size))
+                yield from sums.reports(lr)
             for room, result in finished:
                 yield "episode", room, dict(result, step=self.step)
         yield "done", 0, None

@@ -13,8 +13,8 @@ from conftest import make_grid
 
 from gridnav.data.dataset import write_grid
 from merlin.config import TrainConfig
+from merlin.learner import actor_critic_loss
 from merlin.models import build_model
-from merlin.trainer import a3c_loss
 
 
 def free_port() -> int:
@@ -46,7 +46,7 @@ def _rank(rank, size, port, reduction, out):
     model = build_model(config, 2)
     half = len(_batch()[0]) // size
     mine = [part[rank * half:(rank + 1) * half] for part in _batch()]
-    loss, _ = a3c_loss(model, config, *mine)
+    loss, _ = actor_critic_loss(model, config, *mine)
     loss.backward()
     all_reduce_gradients(model, config.loss_reduction, size)
     if rank == 0:
@@ -63,7 +63,7 @@ def test_the_applied_gradient_is_the_single_process_gradient_on_the_union_of_the
     torch.manual_seed(0)
     config = _config(reduction)
     model = build_model(config, 2)
-    loss, _ = a3c_loss(model, config, *_batch())
+    loss, _ = actor_critic_loss(model, config, *_batch())
     loss.backward()
     reduced = torch.load(out)
     assert len(reduced) > 10

@@ -64,7 +64,7 @@ def test_experiment_table(tmp_path):
     from dataclasses import replace
 
     from merlin.config import saved_config as read_saved
-    from merlin.experiment import run_state
+    from merlin.runs import run_state
 
     made = read_saved(json.loads(saved_config.read_text()), "saved")
     assert run_state(saved_config.parent, made) == "finished"
@@ -207,11 +207,11 @@ def test_experiment_ablation_rows_are_named_by_key(tmp_path):
 def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_the_same(tmp_path, monkeypatch):
     import os
 
-    import merlin.evaluate
-    from merlin.experiment import evaluated
+    import merlin.runs
+    from merlin.runs import evaluate_or_reuse as evaluated
 
     calls = []
-    monkeypatch.setattr(merlin.evaluate, "evaluate", lambda run, files, **k: calls.append(k) or {"n": len(calls)})
+    monkeypatch.setattr(merlin.runs, "evaluate", lambda run, files, **k: calls.append(k) or {"n": len(calls)})
     run, data = tmp_path / "run", tmp_path / "a.h5"
     run.mkdir()
     (run / "checkpoint.pt").write_bytes(b"weights 1")
@@ -225,7 +225,7 @@ def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 4}
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 4} and len(calls) == 4
     assert len(list((run / "evaluations").glob("*.json"))) == 4 and not list(run.rglob("*partial*"))
-    monkeypatch.setattr(merlin.evaluate, "REPORT_FORMAT", merlin.evaluate.REPORT_FORMAT + 1)  # reports gain a field
+    monkeypatch.setattr(merlin.runs, "REPORT_FORMAT", merlin.runs.REPORT_FORMAT + 1)  # reports gain a field
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5}  # a kept one is made again
     assert len(list((run / "evaluations").glob("*.json"))) == 4  # and the one it replaces is gone
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5} and len(calls) == 5
@@ -233,7 +233,7 @@ def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_
 
 def test_only_an_empty_folder_or_a_run_without_a_checkpoint_is_replaced(tmp_path):
     from merlin.config import TrainConfig
-    from merlin.experiment import _other_run
+    from merlin.runs import _other_run
 
     config = TrainConfig(data=["a.h5"], steps=400)
     run = tmp_path / "run"
@@ -278,11 +278,11 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert abs(size["Joint Expert, MERLIN's size"] - size["MERLIN"]) < 0.01 * size["MERLIN"]
     assert size["Joint Expert"] < 0.6 * size["MERLIN"]  # two rooms: two experts
     # the command, on two of the rows (all nine take too long for the test suite)
-    import merlin.evaluate
+    import merlin.runs
 
     evaluations = []
-    evaluate = merlin.evaluate.evaluate
-    monkeypatch.setattr(merlin.evaluate, "evaluate", lambda *a, **k: evaluations.append(k) or evaluate(*a, **k))
+    evaluate = merlin.runs.evaluate
+    monkeypatch.setattr(merlin.runs, "evaluate", lambda *a, **k: evaluations.append(k) or evaluate(*a, **k))
     out = tmp_path / "ablation"
     args = ["experiment", "ablation", "--data", *files, "--out", str(out), "--rows", "zhu-rc,joint", "--steps", "200",
             "--seeds", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config",
@@ -345,7 +345,8 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     from dataclasses import replace
 
     from merlin.config import TrainConfig
-    from merlin.experiment import run_state, trained
+    from merlin.runs import run_state
+    from merlin.runs import train_or_reuse as trained
 
     path = tmp_path / "wide.h5"
     write_grid(path, make_grid(np.ones((2, 3), bool), views=1, size=40, seed=0, name="wide"))
@@ -384,7 +385,7 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
 
 
 def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path):
-    from merlin.experiment import write_curves
+    from merlin.report import write_curves
 
     def run(name, evaluations):
         folder = tmp_path / name
@@ -402,13 +403,13 @@ def test_curves_add_the_frozen_evaluations_beside_the_training_episodes(tmp_path
     one, two = cv2.imread(str(tmp_path / "one.png")), cv2.imread(str(tmp_path / "two.png"))
     assert one.shape[0] == two.shape[0] and two.shape[1] == 2 * one.shape[1]  # a second panel: the frozen weights
 
-    from merlin.experiment import _colours, frozen_curve
+    from merlin.report import frozen_curve, label_colours
 
     labels = ["MERLIN", "Joint Expert", "Zhu2017 + MERLIN's LayerNorm", "Expert_1", "Expert_2", *"abcdefg"]
-    colours = _colours(labels)
+    colours = label_colours(labels)
     assert colours["MERLIN"] == "tab:red" and colours["Joint Expert"] == "tab:blue"
     assert len(set(colours.values())) == len(labels)  # every row its own: none shares MERLIN's or the JE's
-    assert len(_colours([*labels, *"hijklmnop"])) == len(labels) + 9  # more rows than colours: they repeat
+    assert len(label_colours([*labels, *"hijklmnop"])) == len(labels) + 9  # more rows than colours: they repeat
     assert frozen_curve(tmp_path / "b") == ([1000, 2000], [pytest.approx(0.15), pytest.approx(0.25)])
     assert frozen_curve(tmp_path / "c") == ([], [])
 
@@ -445,7 +446,7 @@ def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
 def test_noise_labels_average_only_seeds_of_one_configuration(tmp_path):
     from gridnav.errors import GridnavError
     from merlin.config import TrainConfig
-    from merlin.experiment import seed_groups
+    from merlin.runs import seed_groups
 
     def run(name, trained, **options):
         folder = tmp_path / name

@@ -14,7 +14,8 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import import_graph  # noqa: E402  (tools/import_graph.py)
 
-#: every public name of every module at the 0.1 layout (tools/public_names.py d9bdc09)
+#: every public name of every module of the flat layout (tools/public_names.py 7405cc3 d9bdc09: before
+#: and after the import cycles were broken)
 OLD = json.loads((ROOT / "tests" / "data" / "public_names.json").read_text())["modules"]
 
 
@@ -72,3 +73,12 @@ def test_a_name_that_never_existed_is_still_an_import_error():
         importlib.import_module("gridnav.no_such_module")
     with pytest.raises(ImportError):
         exec("from gridnav.real import no_such_name")
+
+
+def test_the_report_helpers_import_without_torch():
+    import subprocess
+
+    code = ("import sys; import merlin.report, merlin.config\n"
+            "print(','.join(m for m in ('torch', 'mujoco') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -85,7 +85,7 @@ def test_too_small_images_are_refused():
 
 def test_zhu2017_ablation_variants_keep_the_default_layout_and_route_the_room_loss():
     from merlin.config import TrainConfig
-    from merlin.trainer import a3c_loss
+    from merlin.learner import actor_critic_loss
 
     torch.manual_seed(0)
     default = Zhu2017(heads=1, image_size=40, feature_dim=64)
@@ -101,7 +101,7 @@ def test_zhu2017_ablation_variants_keep_the_default_layout_and_route_the_room_lo
                                variant(current, target[:1].expand_as(target))["policy"])
     config = TrainConfig(model="zhu2017", room_weight=0.0)
     rooms = torch.tensor([0, 1, 2, 0, 1, 2])
-    rl, _ = a3c_loss(variant, config, current, target, torch.tensor([0, 1, 2, 3, 0, 1]), rooms, torch.randn(6))
+    rl, _ = actor_critic_loss(variant, config, current, target, torch.tensor([0, 1, 2, 3, 0, 1]), rooms, torch.randn(6))
     rl.backward()
     assert not _touched(variant.room_classifier)  # the RL loss never reaches the room classifier
     variant.zero_grad()

@@ -12,17 +12,13 @@ from conftest import make_grid
 from gridnav.cli import main
 from gridnav.data.dataset import write_grid
 from gridnav.errors import GridnavError
+from merlin.a3c import worker_environments
 from merlin.checkpoint import load_checkpoint
 from merlin.config import TrainConfig, config_from_dict, read_config_file
 from merlin.evaluate import evaluate, markdown_table
+from merlin.learner import build_optimizer, n_step_returns, restore_optimizer
 from merlin.models import build_model
-from merlin.trainer import (
-    build_optimizer,
-    n_step_returns,
-    restore_optimizer,
-    train,
-    worker_environments,
-)
+from merlin.trainer import train
 
 
 def test_n_step_returns_against_a_hand_computed_reference():
@@ -360,13 +356,13 @@ def _gradients(model, loss):
 
 @pytest.mark.parametrize("kind, reduction", [("paper", "sum"), ("cross_entropy", "sum"), ("paper", "mean")])
 def test_the_trainers_own_loss_routes_gradients_as_the_paper_says(kind, reduction):
-    """Through a3c_loss, the function the workers learn with: the room classifier's gradient is
+    """Through actor_critic_loss, the function both engines learn with: the room classifier's gradient is
     the RC loss's alone, the experts', attention's and heads' the RL loss's alone, the action
     predictor's (an option) its own loss's alone, and the extractor gets the sum of them."""
     from dataclasses import replace
 
+    from merlin.learner import actor_critic_loss
     from merlin.models import Merlin, action_loss, room_loss
-    from merlin.trainer import a3c_loss
 
     torch.manual_seed(0)
     model = Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=32, hidden=16, aux_actions=True)
@@ -379,8 +375,8 @@ def test_the_trainers_own_loss_routes_gradients_as_the_paper_says(kind, reductio
     config = TrainConfig(room_loss=kind, room_weight=0.7, aux_actions=0.3, loss_reduction=reduction)
     scale = 1 / 6 if reduction == "mean" else 1.0
     batch = (current, target, actions, rooms, returns, optimal)
-    full = _gradients(model, a3c_loss(model, config, *batch)[0])
-    rl = _gradients(model, a3c_loss(model, replace(config, room_weight=0.0, aux_actions=0.0), *batch)[0])
+    full = _gradients(model, actor_critic_loss(model, config, *batch)[0])
+    rl = _gradients(model, actor_critic_loss(model, replace(config, room_weight=0.0, aux_actions=0.0), *batch)[0])
     out = model(current, target)
     rc = _gradients(model, scale * 0.7 * room_loss(out["room_logits"], rooms, kind, reduce=False).sum())
     out = model(current, target)
@@ -404,7 +400,7 @@ def test_the_trainers_own_loss_routes_gradients_as_the_paper_says(kind, reductio
 def test_the_loss_mean_is_the_sum_over_the_batch_size():
     from dataclasses import replace
 
-    from merlin.trainer import a3c_loss
+    from merlin.learner import actor_critic_loss
 
     torch.manual_seed(0)
     model = build_model(TrainConfig(image_size=40, feature_dim=32, hidden=16), 2)
@@ -412,8 +408,8 @@ def test_the_loss_mean_is_the_sum_over_the_batch_size():
     batch = (torch.rand(5, 3, 40, 40, generator=g), torch.rand(5, 3, 40, 40, generator=g),
              torch.tensor([0, 1, 2, 3, 0]), torch.tensor([0, 1, 1, 0, 1]), torch.randn(5, generator=g))
     config = TrainConfig()
-    total = a3c_loss(model, config, *batch)[0]
-    mean = a3c_loss(model, replace(config, loss_reduction="mean"), *batch)[0]
+    total = actor_critic_loss(model, config, *batch)[0]
+    mean = actor_critic_loss(model, replace(config, loss_reduction="mean"), *batch)[0]
     torch.testing.assert_close(mean, total / 5)
 
 
@@ -445,7 +441,7 @@ def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor, monk
 
 
 def test_learning_rate_schedules():
-    from merlin.trainer import learning_rate
+    from merlin.learner import learning_rate
 
     linear, constant = TrainConfig(steps=1000, lr=1e-3, lr_schedule="linear"), TrainConfig(steps=1000, lr=1e-3)
     assert constant.lr_schedule == "constant"  # the default: a convergence step independent of the budget
@@ -473,7 +469,7 @@ def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
     """The rollout's buffers are allocated once and refilled for every update; every episode
     that ends is reported once and restarted in its slot."""
     from gridnav.env import GridNavEnv, load_environments, optimal_actions
-    from merlin.trainer import Episodes, Rollout, collect
+    from merlin.a3c import Episodes, Rollout, collect
 
     torch.manual_seed(0)
     config = small([corridor], max_steps=3, t_max=4, aux_actions=1.0)

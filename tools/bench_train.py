@@ -59,8 +59,8 @@ def flops_per_step(config, n_envs: int) -> float:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
+    from merlin.learner import actor_critic_loss
     from merlin.models import build_model
-    from merlin.trainer import a3c_loss
 
     model = build_model(config, n_envs)
     s, b = config.image_size, 16
@@ -72,8 +72,8 @@ def flops_per_step(config, n_envs: int) -> float:
     optimal = torch.zeros(b, 4, dtype=torch.bool)
     optimal[:, 0] = True
     with FlopCounterMode(display=False) as learn:
-        loss, _ = a3c_loss(model, config, current, target, torch.zeros(b, dtype=torch.long), rooms, torch.zeros(b),
-                           optimal)
+        loss, _ = actor_critic_loss(model, config, current, target, torch.zeros(b, dtype=torch.long), rooms,
+                                    torch.zeros(b), optimal)
         loss.backward()
     return (act.get_total_flops() + learn.get_total_flops()) / b
 

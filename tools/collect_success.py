@@ -1,4 +1,4 @@
-"""Success of a run's frozen weights on the trainer's own rollout code (``merlin.trainer.collect``).
+"""Success of a run's frozen weights on the trainer's own rollout code (``merlin.a3c.collect``).
 
     python tools/collect_success.py RUN [--env 0] [--episodes 600] [--seed 5]
 
@@ -24,8 +24,8 @@ def main():
     import torch
 
     from gridnav.env import GridNavEnv, load_environments
+    from merlin.a3c import Episodes, Rollout, collect
     from merlin.evaluate import load_run
-    from merlin.trainer import Episodes, Rollout, collect
 
     config, model, step = load_run(args.run)
     torch.set_num_threads(1)

@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def frozen_success(run: Path) -> dict[int, float]:
     """{column k: mean success % over the environments} of the run's frozen evaluations."""
-    from merlin.experiment import frozen_curve
+    from merlin.report import frozen_curve
 
     every = json.loads((run / "config.json").read_text()).get("eval_every") or 0
     steps, success = frozen_curve(run) if every else ([], [])

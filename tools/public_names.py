@@ -1,6 +1,8 @@
 """The public names each module of gridnav and merlin defines at a git revision, as JSON.
 
-    python tools/public_names.py REV > tests/data/public_names.json
+    python tools/public_names.py REV [REV ...] > tests/data/public_names.json
+
+With several revisions, each module's names at all of them (a module that any of them has).
 
 A name is public when it does not start with ``_``: the module's functions, classes,
 assigned constants, and the names it re-exports on purpose (an import marked ``noqa: F401``).
@@ -29,19 +31,21 @@ def public_names(source: str) -> list[str]:
     return sorted(n for n in names if not n.startswith("_"))
 
 
-def main(rev: str):
-    files = subprocess.run(["git", "ls-tree", "-r", "--name-only", rev, "gridnav/", "merlin/"], check=True,
-                           capture_output=True, text=True).stdout.split()
+def main(revisions: list[str]):
     out = {}
-    for path in files:
-        if not path.endswith(".py") or path.count("/") != 1 or path.endswith("__main__.py"):
-            continue
-        source = subprocess.run(["git", "show", f"{rev}:{path}"], check=True, capture_output=True, text=True).stdout
-        module = path.removesuffix(".py").replace("/", ".").removesuffix(".__init__")
-        out[module] = public_names(source)
-    json.dump({"revision": rev, "modules": out}, sys.stdout, indent=1, sort_keys=True)
+    for rev in revisions:
+        files = subprocess.run(["git", "ls-tree", "-r", "--name-only", rev, "gridnav/", "merlin/"], check=True,
+                               capture_output=True, text=True).stdout.split()
+        for path in files:
+            if not path.endswith(".py") or path.count("/") != 1 or path.endswith("__main__.py"):
+                continue
+            source = subprocess.run(["git", "show", f"{rev}:{path}"], check=True, capture_output=True,
+                                    text=True).stdout
+            module = path.removesuffix(".py").replace("/", ".").removesuffix(".__init__")
+            out[module] = sorted(set(out.get(module, [])) | set(public_names(source)))
+    json.dump({"revisions": revisions, "modules": out}, sys.stdout, indent=1, sort_keys=True)
     print()
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    main(sys.argv[1:])
