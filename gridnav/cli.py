@@ -570,7 +570,7 @@ def render_scene(scene, output, size, progress, card, **options):
 @card_options
 def merge(parts, output, card):
     """Merge the part files of `render-scene --shard` into one grid file."""
-    from gridnav.sim.render_scene import merge_parts
+    from gridnav.data.parts import merge_parts
 
     merge_parts(parts, output, echo=click.echo, card=card)
 

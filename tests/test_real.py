@@ -3,6 +3,7 @@
 import json
 import shutil
 import struct
+from pathlib import Path
 
 import cv2
 import h5py
@@ -357,3 +358,33 @@ def test_pattern_in_metres_and_rotation_indices(tmp_path):
     grid = load_grid(out)
     assert grid.num_states == 8
     np.testing.assert_allclose(grid.view_pose[:, 0, :2] - grid.pose[:, :2], [[0.02, -0.01]] * 8, atol=1e-6)
+
+
+def _shot(cell, rotation, error_m=0.0, order=0, name=None):
+    from gridnav.real.importer import Shot
+
+    return Shot(Path(name or f"{cell}_{rotation}_{order}.png"), name or f"{cell}_{rotation}_{order}.png", cell,
+                rotation, (0.0, 0.0, 0.0), error_m=error_m, order=order)
+
+
+def test_only_cells_photographed_at_all_four_rotations_become_states():
+    from gridnav.real.importer import photographed_states
+
+    kept = [_shot((0, 0), r) for r in range(4)] + [_shot((1, 0), r) for r in (0, 2)] + [_shot((0, 0), 1, order=1)]
+    by_state, missing, complete = photographed_states(kept)
+    assert complete == [(0, 0)] and missing == {(1, 0): [1, 3]}
+    assert by_state[((0, 0), 1)] == [1, 6] and by_state[((1, 0), 2)] == [5]
+
+
+def test_a_states_views_are_its_shots_best_pose_first_then_input_order():
+    from gridnav.data.grid import build_grid
+    from gridnav.real.importer import photographed_states, view_order
+
+    kept = [_shot((5, 7), r) for r in range(4)]
+    kept += [_shot((5, 7), 0, error_m=0.2, order=1), _shot((5, 7), 0, error_m=0.0, order=2)]
+    by_state, _, complete = photographed_states(kept)
+    graph = build_grid(np.ones((1, 1), dtype=bool))
+    order = view_order(graph, by_state, kept, np.array(complete[0]), step=0.5)
+    first = int(np.flatnonzero(graph.rotation == 0)[0])
+    assert order[first] == [0, 5, 4]  # error 0 (input order 0, then 2), then error 0.2 m
+    assert sorted(len(o) for o in order) == [1, 1, 1, 3]

@@ -9,7 +9,6 @@ and :mod:`gridnav.data.validate` its checks. A minimal round trip::
     grid = load_grid("kitchen.h5")          # everything in memory
 """
 
-import json
 import math
 import os
 from contextlib import contextmanager
@@ -20,8 +19,8 @@ import h5py
 import numpy as np
 
 from gridnav import __version__
-from gridnav.data import checksums
-from gridnav.data.card import Card, read_card
+from gridnav.data import checksums, layout
+from gridnav.data.card import Card
 from gridnav.data.grid import iter_shortest_paths
 from gridnav.data.hdf5 import (
     READ_ERRORS,
@@ -29,11 +28,9 @@ from gridnav.data.hdf5 import (
     read_rows,  # noqa: F401  (public here too)
     unreadable,
 )
+from gridnav.data.layout import Camera, Header, Noise, Occupancy
 from gridnav.data.schema import (
-    ACTION_NAMES,
     NOISE_MODELS,
-    NUM_ROTATIONS,
-    SCHEMA,
     SCHEMA_VERSION,
     SOURCES,
     distance_dtype,
@@ -67,56 +64,6 @@ DISTANCE_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle":
 CHECKSUM = {"fletcher32": True}
 #: Target size of a chunk of ``graph/shortest_path`` rows.
 DISTANCE_CHUNK_BYTES = 1 << 20
-
-
-@dataclass
-class Camera:
-    """The ``camera`` group: the intrinsics of every view in the file.
-
-    intrinsics : (3, 3) float64 pinhole matrix in pixels; NaN entries where the source did
-    not record them (likewise ``fovy_deg`` and ``height_m``).
-    """
-
-    width: int
-    height: int
-    fovy_deg: float
-    intrinsics: np.ndarray
-    height_m: float
-    undistorted: bool = True
-
-    @classmethod
-    def pinhole(cls, width: int, height: int, fovy_deg: float, height_m: float, undistorted: bool = True):
-        """A camera with square pixels and the principal point at the image centre."""
-        f = (height / 2) / np.tan(np.radians(fovy_deg) / 2)
-        intrinsics = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], dtype=np.float64)
-        return cls(int(width), int(height), float(fovy_deg), intrinsics, float(height_m), bool(undistorted))
-
-
-@dataclass
-class Noise:
-    """The ``noise`` group: how the views other than view 0 were perturbed.
-
-    ratio : standard deviation (gaussian) or half-width (uniform) of the x, y position
-    offsets as a fraction of the grid step; yaw_deg : the same for the yaw, in degrees.
-    """
-
-    model: str = "none"
-    ratio: float = 0.0
-    yaw_deg: float = 0.0
-    seed: int = 0
-
-
-@dataclass
-class Occupancy:
-    """The optional ``map/occupancy`` raster: a top-down free-space image for previews.
-
-    raster : (rows, cols) uint8, 255 free, 0 occupied; row r, column c covers world
-    ``x = origin[0] + (c + 0.5)·resolution``, ``y = origin[1] + (r + 0.5)·resolution``.
-    """
-
-    raster: np.ndarray
-    origin: tuple[float, float]
-    resolution: float
 
 
 @dataclass
@@ -157,31 +104,89 @@ class Grid:
     def num_views(self) -> int:
         return self.rgb.shape[1]
 
+    @property
+    def header(self) -> Header:
+        """Everything but the views and distances, as :class:`GridWriter` takes it."""
+        return Header(env_name=self.env_name, source=self.source, grid_step_m=self.grid_step_m, cell=self.cell,
+                      rotation=self.rotation, pose=self.pose, next_state=self.next_state, camera=self.camera,
+                      num_views=self.num_views, noise=self.noise, provenance=self.provenance,
+                      depth=self.depth is not None, occupancy=self.occupancy, card=self.card)
 
-class GridWriter:
-    """Write one grid file, views a block of states at a time, atomically.
 
-    Everything but the views is given up front; :meth:`write_views` then fills the views
-    in any order. The file is written under a temporary name in the target's folder
-    (``.NAME.partial-PID``), flushed and fsynced, and renamed onto the target only when
-    :meth:`commit` finds every state written: an interrupted or failed write never leaves
-    a file at the target path (an existing file there stays as it was). Used as a context
-    manager, it commits on a clean exit and discards the temporary file on an exception.
+class StagedFile:
+    """An HDF5 file written under a temporary name in the target's folder
+    (``.NAME.partial-PID``) and renamed onto the target only when it is complete, so that an
+    interrupted or failed write never leaves a file at the target path (an existing file
+    there stays as it was). Used as a context manager, it commits on a clean exit and
+    discards the temporary file on an exception. Subclasses check what they wrote in
+    :meth:`commit` before :meth:`_publish`."""
+
+    def _stage(self, path):
+        self.path = Path(path)
+        self._file = None
+        self._tmp = partial_path(self.path)  # first: a read-only folder is named as such, stale temporaries go
+
+    def commit(self):
+        self._publish()
+
+    def _publish(self, before_close=None):
+        """Flush, close and rename the file onto the target (``before_close(file)`` first,
+        signals deferred); on any failure the temporary is removed and the target left as it was."""
+        if self._file is None:
+            return
+        try:
+            with deferred_signals():
+                if before_close is not None:
+                    before_close(self._file)
+                self._file.close()
+                self._file = None
+                publish(self._tmp, self.path)
+        except BaseException:
+            self.discard()
+            raise
+
+    def discard(self):
+        """Drop the temporary file; the target path is left as it was. Idempotent."""
+        discard(self._tmp)  # first: frees the space even if closing fails on a full disk
+        if self._file is not None:
+            try:
+                self._file.close()
+            except Exception:  # a failed close of a file already removed (a full disk): nothing to keep
+                mark_hdf5_unclosed()
+            finally:
+                self._file = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+class GridWriter(StagedFile):
+    """Write one grid file, views a block of states at a time, atomically (:class:`StagedFile`).
+
+    Everything but the views is given up front, as a :class:`~gridnav.data.layout.Header`
+    (or its fields as keywords); :meth:`write_views` then fills the views in any order, and
+    :meth:`commit` publishes the file (flushed and fsynced) only when every state is written.
 
     shortest_path : (N, N), or None to compute it here by breadth-first search.
     """
 
-    def __init__(self, path, *, env_name: str, source: str, grid_step_m: float, cell, rotation, pose,
-                 next_state, camera: Camera, num_views: int, noise: Noise | None = None,
-                 provenance: dict | None = None, shortest_path=None, depth: bool = False,
-                 occupancy: Occupancy | None = None, compression: str = "none", card: Card | None = None):
+    def __init__(self, path, header: Header | None = None, *, shortest_path=None, compression: str = "none",
+                 **fields):
+        header = Header(**fields) if header is None else header
         self.path = Path(path)
-        self.card = (card or Card()).checked(str(self.path))
-        cell = np.asarray(cell, dtype=np.int32)
+        self.card = (header.card or Card()).checked(str(self.path))
+        cell = np.asarray(header.cell, dtype=np.int32)
         n = len(cell)
-        noise = noise or Noise()
-        _check_metadata(self.path, source, grid_step_m, camera, noise, n, num_views)
-        _check_graph(self.path, cell, rotation, next_state, pose)
+        noise = header.noise or Noise()
+        camera, num_views = header.camera, header.num_views
+        _check_metadata(self.path, header.source, header.grid_step_m, camera, noise, n, num_views)
+        _check_graph(self.path, cell, header.rotation, header.next_state, header.pose)
         if compression not in IMAGE_COMPRESSION:
             raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, "
                                f"got {compression!r}")
@@ -191,68 +196,46 @@ class GridWriter:
         self._written = np.zeros(n, dtype=bool)
         h, w = self.image_shape
         pixels = n * self.num_views * h * w
-        self._file = None
-        self._tmp = partial_path(self.path)  # first: a read-only folder is named as such, stale temporaries go
-        images = pixels * (3 + (4 if depth else 0)) * (1 if compression == "none" else 0.5)
+        self._stage(self.path)
+        images = pixels * (3 + (4 if header.depth else 0)) * (1 if compression == "none" else 0.5)
         check_free_space(self.path, int(images + n * n // 5 + 64 * n * self.num_views), "the grid file")
         try:
             self._file = h5py.File(self._tmp, "w")
-            self._write_header(env_name, source, grid_step_m, cell, rotation, pose, next_state, camera,
-                               noise, provenance or {}, shortest_path, depth, occupancy)
+            self._write_header(header, cell, noise, shortest_path)
         except BaseException:
             self.discard()
             raise
 
-    def _write_header(self, env_name, source, grid_step_m, cell, rotation, pose, next_state, camera, noise,
-                      provenance, shortest_path, depth, occupancy):
+    def _write_header(self, header: Header, cell, noise, shortest_path):
         f, n, k = self._file, self.num_states, self.num_views
         h, w = self.image_shape
-        f.attrs.update({
-            "schema": SCHEMA,
-            "schema_version": SCHEMA_VERSION,
-            "env_name": str(env_name),
-            "source": source,
-            "grid_step_m": float(grid_step_m),
-            "num_rotations": NUM_ROTATIONS,
-            "action_names": list(ACTION_NAMES),
-            "created_with": __version__,
-            "provenance": json.dumps(provenance, sort_keys=True, default=str),
-            **self.card.attrs(),
-        })
-        rotation = np.asarray(rotation, dtype=np.uint8)
-        next_state = np.asarray(next_state, dtype=np.int32)
-        f.create_dataset("states/cell", data=cell)
-        f.create_dataset("states/rotation", data=rotation)
-        f.create_dataset("states/pose", data=np.asarray(pose, dtype=np.float32))
-        f.create_dataset("graph/next_state", data=next_state)
+        f.attrs.update(header.root_attrs(__version__, self.card))
+        rotation = np.asarray(header.rotation, dtype=np.uint8)
+        next_state = np.asarray(header.next_state, dtype=np.int32)
+        f.create_dataset(layout.CELL, data=cell)
+        f.create_dataset(layout.ROTATION, data=rotation)
+        f.create_dataset(layout.POSE, data=np.asarray(header.pose, dtype=np.float32))
+        f.create_dataset(layout.NEXT_STATE, data=next_state)
         self._write_distances(cell, rotation, next_state, shortest_path)
-        f.create_dataset("observations/rgb", shape=(n, k, h, w, 3), dtype=np.uint8,
-                         chunks=(1, k, h, w, 3), **self._image_filters, **CHECKSUM)
+        f.create_dataset(layout.RGB, shape=(n, k, h, w, 3), dtype=np.uint8, chunks=(1, k, h, w, 3),
+                         **self._image_filters, **CHECKSUM)
         small = (min(n, 4096), k)
-        f.create_dataset("observations/pose", shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
+        f.create_dataset(layout.VIEW_POSE, shape=(n, k, 3), dtype=np.float32, chunks=small + (3,),
                          compression="gzip", **CHECKSUM)
-        f.create_dataset("observations/valid", shape=(n, k), dtype=bool, chunks=small, compression="gzip",
-                         **CHECKSUM)
+        f.create_dataset(layout.VALID, shape=(n, k), dtype=bool, chunks=small, compression="gzip", **CHECKSUM)
         self._depth = None
-        if depth:
-            self._depth = f.create_dataset("observations/depth", shape=(n, k, h, w), dtype=np.float32,
+        if header.depth:
+            self._depth = f.create_dataset(layout.DEPTH, shape=(n, k, h, w), dtype=np.float32,
                                            chunks=(1, k, h, w), **self._image_filters, **CHECKSUM)
         # poses and validity are small: kept here and written once, at commit
-        self._rgb = f["observations/rgb"]
+        self._rgb = f[layout.RGB]  # opened here, not kept from its creation: the file's bytes stay as they were
         self._view_pose = np.zeros((n, k, 3), dtype=np.float32)
         self._valid = np.zeros((n, k), dtype=bool)
-        cam = f.create_group("camera")
-        cam.attrs.update({
-            "width": int(camera.width), "height": int(camera.height), "fovy_deg": float(camera.fovy_deg),
-            "intrinsics": np.asarray(camera.intrinsics, dtype=np.float64), "height_m": float(camera.height_m),
-            "undistorted": bool(camera.undistorted),
-        })
-        f.create_group("noise").attrs.update({
-            "model": noise.model, "ratio": float(noise.ratio), "yaw_deg": float(noise.yaw_deg),
-            "seed": int(noise.seed),
-        })
-        if occupancy is not None:
-            occ = f.create_dataset("map/occupancy", data=np.asarray(occupancy.raster, dtype=np.uint8),
+        f.create_group(layout.CAMERA).attrs.update(header.camera.attrs())
+        f.create_group(layout.NOISE).attrs.update(noise.attrs())
+        if header.occupancy is not None:
+            occupancy = header.occupancy
+            occ = f.create_dataset(layout.OCCUPANCY, data=np.asarray(occupancy.raster, dtype=np.uint8),
                                    compression="gzip", **CHECKSUM)
             occ.attrs["origin"] = np.asarray(occupancy.origin, dtype=np.float64)
             occ.attrs["resolution"] = float(occupancy.resolution)
@@ -266,7 +249,7 @@ class GridWriter:
         else:
             dtype, blocks = np.int16, iter_shortest_paths(cell, rotation, next_state)
         rows = int(np.clip(DISTANCE_CHUNK_BYTES // max(1, 2 * n), 1, max(1, n)))
-        dset = self._file.create_dataset("graph/shortest_path", shape=(n, n), dtype=dtype,
+        dset = self._file.create_dataset(layout.SHORTEST_PATH, shape=(n, n), dtype=dtype,
                                          chunks=(rows, max(1, n)) if n else None, **DISTANCE_COMPRESSION,
                                          **CHECKSUM)
         for states, block in blocks:
@@ -314,38 +297,19 @@ class GridWriter:
             if len(bad):
                 raise GridnavError(f"{self.path}: {len(bad)} valid views have a pose that is not finite "
                                    f"(NaN or infinite); nothing was written")
-            with deferred_signals():
-                self._file["observations/pose"][...] = self._view_pose
-                self._file["observations/valid"][...] = self._valid
-                self._file.flush()
-                checksums.record(self._file, self._tmp)  # of the bytes as stored (gridnav.data.checksums)
-                self._file.flush()
-                self._file.close()
-                self._file = None
-                publish(self._tmp, self.path)
         except BaseException:
             self.discard()
             raise
+        self._publish(self._finish)
 
-    def discard(self):
-        """Drop the temporary file; the target path is left as it was. Idempotent."""
-        discard(self._tmp)  # first: frees the space even if closing fails on a full disk
-        if self._file is not None:
-            try:
-                self._file.close()
-            except Exception:  # a failed close of a file already removed (a full disk): nothing to keep
-                mark_hdf5_unclosed()
-            finally:
-                self._file = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()
+    def _finish(self, f):
+        """The small datasets kept in memory, then the checksums of the bytes as stored
+        (:mod:`gridnav.data.checksums`)."""
+        f[layout.VIEW_POSE][...] = self._view_pose
+        f[layout.VALID][...] = self._valid
+        f.flush()
+        checksums.record(f, self._tmp)
+        f.flush()
 
 
 def _check_metadata(path, source, grid_step_m, camera, noise, n, num_views):
@@ -374,11 +338,7 @@ def _check_graph(path, cell, rotation, next_state, pose):
 
 def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):
     """Write a :class:`Grid` held in memory to ``path`` atomically."""
-    with GridWriter(path, env_name=grid.env_name, source=grid.source, grid_step_m=grid.grid_step_m,
-                    cell=grid.cell, rotation=grid.rotation, pose=grid.pose, next_state=grid.next_state,
-                    camera=grid.camera, num_views=grid.num_views, noise=grid.noise, provenance=grid.provenance,
-                    shortest_path=grid.shortest_path, depth=grid.depth is not None,
-                    occupancy=grid.occupancy, compression=compression, card=grid.card) as writer:
+    with GridWriter(path, grid.header, shortest_path=grid.shortest_path, compression=compression) as writer:
         for start in range(0, grid.num_states, block):
             stop = start + block
             writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],
@@ -433,32 +393,15 @@ class GridFile:
 
     def _read_metadata(self):
         f = self._file
-        a = f.attrs
-        self.schema_version = str(a["schema_version"])
-        self.env_name = str(a["env_name"])
-        self.source = str(a["source"])
-        self.grid_step_m = float(a["grid_step_m"])
-        self.created_with = str(a["created_with"])
-        self.provenance = json.loads(a["provenance"])
-        self.card = read_card(a)
-        c = f["camera"].attrs
-        self.camera = Camera(int(c["width"]), int(c["height"]), float(c["fovy_deg"]),
-                             np.asarray(c["intrinsics"], dtype=np.float64), float(c["height_m"]),
-                             bool(c["undistorted"]))
-        z = f["noise"].attrs
-        self.noise = Noise(str(z["model"]), float(z["ratio"]), float(z["yaw_deg"]), int(z["seed"]))
-        self.cell = f["states/cell"][()]
-        self.rotation = f["states/rotation"][()]
-        self.pose = f["states/pose"][()]
-        self.next_state = f["graph/next_state"][()]
-        self.rgb = f["observations/rgb"]
-        self.depth = f.get("observations/depth", None)
-        self.shortest_path = f["graph/shortest_path"]
-        self.occupancy = None
-        if "map/occupancy" in f:
-            occ = f["map/occupancy"]
-            self.occupancy = Occupancy(occ[()], tuple(float(v) for v in occ.attrs["origin"]),
-                                       float(occ.attrs["resolution"]))
+        self.header = header = Header.read(f)
+        self.schema_version = str(f.attrs["schema_version"])
+        self.created_with = str(f.attrs["created_with"])
+        for name in ("env_name", "source", "grid_step_m", "provenance", "card", "camera", "noise", "cell", "rotation",
+                     "pose", "next_state", "occupancy"):
+            setattr(self, name, getattr(header, name))
+        self.rgb = f[layout.RGB]
+        self.depth = f.get(layout.DEPTH, None)
+        self.shortest_path = f[layout.SHORTEST_PATH]
 
     @property
     def num_states(self) -> int:
@@ -480,11 +423,11 @@ class GridFile:
 
     def view_poses(self) -> np.ndarray:
         with self.reading():
-            return self._file["observations/pose"][()]
+            return self._file[layout.VIEW_POSE][()]
 
     def valid(self) -> np.ndarray:
         with self.reading():
-            return self._file["observations/valid"][()]
+            return self._file[layout.VALID][()]
 
     def distances(self) -> np.ndarray:
         """(N, N) ``graph/shortest_path``, read whole."""
@@ -493,7 +436,7 @@ class GridFile:
 
     def load(self, *, depth: bool = True) -> Grid:
         """Read the whole file into memory, after checking that it fits."""
-        names = ["observations/rgb", "graph/shortest_path"] + (["observations/depth"] if depth and self.depth else [])
+        names = [layout.RGB, layout.SHORTEST_PATH] + ([layout.DEPTH] if depth and self.depth else [])
         need = sum(self._file[name].size * self._file[name].dtype.itemsize for name in names)
         available = available_memory()
         if need > 0.8 * available:

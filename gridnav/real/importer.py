@@ -36,8 +36,21 @@ from pathlib import Path
 
 import numpy as np
 
+from gridnav.data.dataset import GridWriter
+from gridnav.data.grid import build_grid
+from gridnav.data.layout import Camera, Header, Noise, Occupancy
 from gridnav.errors import GridnavError, one_line, os_problem, read_text
-from gridnav.outputs import check_output, discard, partial_path, provenance_path, publish, refuse_inputs
+from gridnav.outputs import (
+    atomic_output,
+    check_output,
+    discard,
+    file_sha256,
+    partial_path,
+    provenance_path,
+    publish,
+    refuse_inputs,
+)
+from gridnav.real.calibration import ImageTransform, load_calibration
 from gridnav.real.config import OCCUPANCY_RESOLUTION_M, ImportConfig
 
 IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"}
@@ -539,18 +552,77 @@ def occupancy_walls(free: np.ndarray, origin_xy, step, raster, raster_origin, re
 
 def import_real(config: ImportConfig, echo=print, card=None) -> dict:
     """Import the photo folder into a grid file, with the dataset card ``card``, and write its
-    coverage report; returns the report."""
-    from gridnav.data.dataset import Camera, GridWriter, Noise, Occupancy
-    from gridnav.data.grid import build_grid
-    from gridnav.outputs import file_sha256
-    from gridnav.real.calibration import ImageTransform, load_calibration
-
+    coverage report; returns the report. The phases, in order: the shots and the checks that
+    need no photo (:func:`_shots_checked`), the photos' reference size and transform
+    (:func:`_reference`), decoding (:func:`decode_shots`), the states photographed
+    (:func:`photographed_states`), the grid (:func:`_grid`), each state's views
+    (:func:`view_order`), the file and its report written together (:func:`_write`)."""
     started = time.perf_counter()
     output = Path(config.output)
+    report = Report()
+    shots, layout, calibration = _shots_checked(config, report, output)
+    max_pixels = int(config.max_photo_megapixels * 1e6)
+    source_size, transform = _reference(config, shots, calibration, max_pixels)
+    kept, images, hashes = decode_shots(config, shots, source_size, transform, calibration, max_pixels, report)
+    by_state, missing, complete = photographed_states(kept)
+    if missing and config.require_all_rotations:
+        listed = "; ".join(f"cell {c}: {m}" for c, m in sorted(missing.items())[:5])
+        raise GridnavError(f"{config.folder}: {len(missing)} photographed cells lack rotations ({listed}) and "
+                           f"--require-all-rotations is set; nothing was written")
+    if config.strict and report.rejected:
+        first = report.rejected[0]
+        raise GridnavError(f"{config.folder}: {len(report.rejected)} files rejected and --strict is set (first: "
+                           f"{first['file']}: {first['reason']}); nothing was written")
+    if not complete:
+        _write_report(output, report, config, layout, None, missing, kept, [], [])
+        raise GridnavError(f"{config.folder}: no valid state remains: no photographed cell has all four "
+                           f"rotations ({len(kept)} photos accepted, {len(report.rejected)} rejected); "
+                           f"nothing was written (the coverage report is in {_report_path(output)})")
+    graph, low, origin_xy, occupancy, dropped = _grid(config, complete)
+    step = float(config.grid_step)
+    order = view_order(graph, by_state, kept, low, step)
+    pose = np.column_stack([origin_xy[0] + graph.cell[:, 0] * step, origin_xy[1] + graph.cell[:, 1] * step,
+                            graph.rotation * (np.pi / 2)]).astype(np.float32)
+    fovy = (float(np.degrees(2 * np.arctan2(config.height / 2, transform.intrinsics[1, 1])))
+            if calibration else float("nan"))
+    camera = Camera(config.width, config.height, fovy, transform.intrinsics, float("nan"), bool(calibration))
+    provenance = {
+        "command": "gridnav import-real",
+        "options": {key: provenance_path(value) if key in PATH_OPTIONS and value else str(value)
+                    for key, value in vars(config).items()},
+        "layout": layout, "images": len(kept), "images_sha256": hashlib.sha256(
+            "".join(sorted(hashes.values())).encode()).hexdigest(),
+        "inputs_sha256": {provenance_path(p): file_sha256(p) for p in (config.poses, config.calibration, config.blocked,
+                                                           config.occupancy) if p},
+        "grid_origin": list(origin_xy), "cells_without_all_rotations": len(missing),
+        "cells_not_connected": len(dropped),
+    }
+    header = Header(env_name=config.env_name or Path(config.folder).resolve().name, source="real",
+                    grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
+                    next_state=graph.next_state, camera=camera, num_views=max(len(o) for o in order),
+                    noise=Noise("none"), provenance=provenance, occupancy=occupancy, card=card)
+    result, used = _write(output, header, order, kept, images,
+                          lambda used: _coverage(output, report, config, layout, graph, missing, kept,
+                                                 [len(o) for o in order], used, dropped))
+    seconds = time.perf_counter() - started
+    echo(f"{output}: {result['states']} states ({result['cells']} cells), {len(used)} photos, "
+         f"{len(report.rejected)} rejected, {len(missing)} cells lacking rotations, in {seconds:.1f} s; "
+         f"coverage report {_report_path(output)}")
+    for item in report.rejected[:20]:
+        echo(f"  rejected {item['file']}: {item['reason']}")
+    if len(report.rejected) > 20:
+        echo(f"  ... and {len(report.rejected) - 20} more (see the report)")
+    for warning in report.warnings:
+        echo(f"  warning: {warning}")
+    return result
+
+
+def _shots_checked(config: ImportConfig, report: Report, output: Path):
+    """(shots, layout, calibration): the shots the folder names, after every check that needs
+    no photo decoded (the grid step, inputs not overwritten, the output writable, the span)."""
     if not config.grid_step or not (math.isfinite(config.grid_step) and config.grid_step > 0):
         raise GridnavError("pass --grid-step: the grid step α in metres at which the photos were taken "
                            f"(a finite number > 0, got {config.grid_step})")
-    report = Report()
     shots, layout = collect_shots(config, report)
     inputs = [shot.path for shot in shots] + [config.poses, config.calibration, config.blocked, config.occupancy,
                                              Path(config.folder) / "info.txt"]
@@ -561,10 +633,13 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
     calibration = load_calibration(config.calibration) if config.calibration else None
     if calibration:
         report.warnings += [f"{Path(config.calibration).name}: {w}" for w in calibration.warnings]
+    return shots, layout, calibration
 
-    # the photos' size: the most common one their headers declare (a single odd photo, however
-    # large, never becomes the reference), else the first photo's
-    max_pixels = int(config.max_photo_megapixels * 1e6)
+
+def _reference(config: ImportConfig, shots, calibration, max_pixels: int):
+    """(source size, transform): the photos' size is the most common one their headers declare
+    (a single odd photo, however large, never becomes the reference), else the first photo's;
+    the transform undistorts (with a calibration) and resizes to the output size."""
     with ThreadPoolExecutor(max(1, config.workers)) as pool:
         sizes = list(pool.map(lambda shot: upright_size(shot.path, max_pixels), shots))
     declared = Counter(size for size in sizes if size is not None)
@@ -582,8 +657,14 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
                            f"calibration of the camera that took the photos")
     source_size = (calibration.width, calibration.height) if calibration else first_size
     transform = ImageTransform(source_size, (config.width, config.height), calibration) if source_size else None
+    return source_size, transform
 
-    # decode, undistort and resize every shot, both cores at once (OpenCV and libjpeg release the GIL)
+
+def decode_shots(config: ImportConfig, shots, source_size, transform, calibration, max_pixels: int,
+                 report: Report):
+    """(kept shots, their images, name -> SHA-256): every shot decoded, undistorted and
+    resized, both cores at once (OpenCV and libjpeg release the GIL); a photo that does not
+    decode, has another size or repeats another's bytes is rejected in ``report``."""
     def process(shot):
         image, digest, notes, problem = decode(shot.path, max_pixels)
         if image is not None and (image.shape[1], image.shape[0]) != source_size:
@@ -609,8 +690,13 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
             report.note(shot.name, note)
         kept.append(shot)
         images.append(image)
+    return kept, images, hashes
 
-    # states: every photographed (cell, rotation); cells need all four rotations
+
+def photographed_states(kept) -> tuple[dict, dict, list]:
+    """(by_state, missing, complete) of the kept shots: (cell, rotation) -> the shots'
+    indices; cell -> the rotations it lacks; the cells photographed at all four rotations,
+    sorted (only those become states)."""
     by_state = defaultdict(list)
     for index, shot in enumerate(kept):
         by_state[(shot.cell, shot.rotation)].append(index)
@@ -618,21 +704,14 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
     for cell, rotation in by_state:
         rotations[cell].add(rotation)
     missing = {cell: sorted({0, 1, 2, 3} - r) for cell, r in rotations.items() if len(r) < 4}
-    if missing and config.require_all_rotations:
-        listed = "; ".join(f"cell {c}: {m}" for c, m in sorted(missing.items())[:5])
-        raise GridnavError(f"{config.folder}: {len(missing)} photographed cells lack rotations ({listed}) and "
-                           f"--require-all-rotations is set; nothing was written")
     complete = sorted(c for c, r in rotations.items() if len(r) == 4)
-    if config.strict and report.rejected:
-        first = report.rejected[0]
-        raise GridnavError(f"{config.folder}: {len(report.rejected)} files rejected and --strict is set (first: "
-                           f"{first['file']}: {first['reason']}); nothing was written")
-    if not complete:
-        _write_report(output, report, config, layout, None, missing, kept, [], [])
-        raise GridnavError(f"{config.folder}: no valid state remains: no photographed cell has all four "
-                           f"rotations ({len(kept)} photos accepted, {len(report.rejected)} rejected); "
-                           f"nothing was written (the coverage report is in {_report_path(output)})")
+    return by_state, missing, complete
 
+
+def _grid(config: ImportConfig, complete):
+    """(graph, low, origin_xy, occupancy, dropped): the grid of the complete cells (indices
+    from ``low``, their smallest cell), with the blocked moves and the occupancy map's walls;
+    ``dropped``: the cells outside the largest connected part."""
     cells = np.array(complete)
     low = cells.min(axis=0)
     free = np.zeros(tuple(cells.max(axis=0) - low + 1), dtype=bool)
@@ -649,39 +728,30 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
         occupancy = Occupancy(raster, raster_origin, resolution)
     graph = build_grid(free, blocked=np.concatenate(walls))
     dropped = sorted(set(map(tuple, (cells - low).tolist())) - set(map(tuple, graph.cell.tolist())))
+    return graph, low, origin_xy, occupancy, dropped
 
-    # views: the shots of each state, best first
-    n = graph.num_states
-    order = [sorted(by_state[(tuple(int(v) for v in c + low), int(r))],
-                    key=lambda i: (kept[i].error_m + step * kept[i].error_deg / 90.0, kept[i].order, kept[i].name))
-             for c, r in zip(graph.cell, graph.rotation)]
-    k = max(len(o) for o in order)
-    pose = np.column_stack([origin_xy[0] + graph.cell[:, 0] * step, origin_xy[1] + graph.cell[:, 1] * step,
-                            graph.rotation * (np.pi / 2)]).astype(np.float32)
-    fovy = (float(np.degrees(2 * np.arctan2(config.height / 2, transform.intrinsics[1, 1])))
-            if calibration else float("nan"))
-    camera = Camera(config.width, config.height, fovy, transform.intrinsics, float("nan"), bool(calibration))
-    provenance = {
-        "command": "gridnav import-real",
-        "options": {key: provenance_path(value) if key in PATH_OPTIONS and value else str(value)
-                    for key, value in vars(config).items()},
-        "layout": layout, "images": len(kept), "images_sha256": hashlib.sha256(
-            "".join(sorted(hashes.values())).encode()).hexdigest(),
-        "inputs_sha256": {provenance_path(p): file_sha256(p) for p in (config.poses, config.calibration, config.blocked,
-                                                           config.occupancy) if p},
-        "grid_origin": list(origin_xy), "cells_without_all_rotations": len(missing),
-        "cells_not_connected": len(dropped),
-    }
+
+def view_order(graph, by_state: dict, kept, low, step: float) -> list[list[int]]:
+    """Per state of ``graph``, the indices of its kept shots, best first: the smallest pose
+    error (metres, plus a quarter turn counted as a grid step), then the input order, then the
+    name."""
+    return [sorted(by_state[(tuple(int(v) for v in c + low), int(r))],
+                   key=lambda i: (kept[i].error_m + step * kept[i].error_deg / 90.0, kept[i].order, kept[i].name))
+            for c, r in zip(graph.cell, graph.rotation)]
+
+
+def _write(output: Path, header: Header, order, kept, images, coverage) -> tuple[dict, list]:
+    """Write the grid file and its coverage report (``coverage(used shots)``), both or neither:
+    the report is written before the grid file is published, so that a report that cannot be
+    written (a full disk) leaves no grid file without its report. Returns (report, used shots)."""
+    k, (h, w) = header.num_views, (header.camera.height, header.camera.width)
     used = []
     report_tmp = None
     try:
-        with GridWriter(output, env_name=config.env_name or Path(config.folder).resolve().name, source="real",
-                        grid_step_m=step, cell=graph.cell, rotation=graph.rotation, pose=pose,
-                        next_state=graph.next_state, camera=camera, num_views=k, noise=Noise("none"),
-                        provenance=provenance, occupancy=occupancy, card=card) as writer:
-            for s in range(n):
-                views = np.zeros((1, k, config.height, config.width, 3), dtype=np.uint8)
-                view_pose = np.repeat(pose[s:s + 1, None], k, axis=1)
+        with GridWriter(output, header) as writer:
+            for s in range(header.num_states):
+                views = np.zeros((1, k, h, w, 3), dtype=np.uint8)
+                view_pose = np.repeat(header.pose[s:s + 1, None], k, axis=1)
                 valid = np.zeros((1, k), dtype=bool)
                 for slot, i in enumerate(order[s]):
                     views[0, slot] = images[i]
@@ -689,10 +759,7 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
                     valid[0, slot] = True
                     used.append(kept[i])
                 writer.write_views(s, views, view_pose, valid)
-            # the report is written before the grid file is published, so that a report that cannot be
-            # written (a full disk) leaves no grid file without its report: both or neither
-            result = _coverage(output, report, config, layout, graph, missing, kept, [len(o) for o in order], used,
-                               dropped)
+            result = coverage(used)
             report_tmp = partial_path(_report_path(output))
             report_tmp.write_text(json.dumps(result, indent=2))
         publish(report_tmp, _report_path(output))
@@ -700,17 +767,7 @@ def import_real(config: ImportConfig, echo=print, card=None) -> dict:
         if report_tmp is not None:
             discard(report_tmp)
         raise
-    seconds = time.perf_counter() - started
-    echo(f"{output}: {result['states']} states ({result['cells']} cells), {len(used)} photos, "
-         f"{len(report.rejected)} rejected, {len(missing)} cells lacking rotations, in {seconds:.1f} s; "
-         f"coverage report {_report_path(output)}")
-    for item in report.rejected[:20]:
-        echo(f"  rejected {item['file']}: {item['reason']}")
-    if len(report.rejected) > 20:
-        echo(f"  ... and {len(report.rejected) - 20} more (see the report)")
-    for warning in report.warnings:
-        echo(f"  warning: {warning}")
-    return result
+    return result, used
 
 
 def _check_span(config: ImportConfig, shots):
@@ -733,8 +790,6 @@ def _report_path(output: Path) -> Path:
 
 def _write_report(output, report, config, layout, graph, missing, kept, shots_per_state, used, dropped=()):
     """The coverage report (:func:`_coverage`), written atomically beside ``output``."""
-    from gridnav.data.dataset import atomic_output
-
     result = _coverage(output, report, config, layout, graph, missing, kept, shots_per_state, used, dropped)
     with atomic_output(_report_path(output)) as tmp:
         tmp.write_text(json.dumps(result, indent=2))

@@ -1,4 +1,4 @@
-"""``gridnav render-scene`` and ``gridnav merge``: a MuJoCo scene into a grid environment file.
+"""``gridnav render-scene``: a MuJoCo scene into a grid environment file (or shards' part files).
 
 The pipeline: free cells and clear moves from the scene's collision geometry
 (:mod:`gridnav.sim.scene`), the grid and its shortest paths (:mod:`gridnav.data.grid`), K views of
@@ -13,11 +13,10 @@ same seed gives the same file whatever the number of workers or shards.
 
 Shards: ``--shard I/N`` renders the I-th of N contiguous ranges of states into a *part* file
 (schema ``gridnav.grid.part``: the header of the final file and the views of its range);
-``gridnav merge`` checks that the parts come from the same scene and options, that they
-cover every state exactly once, and writes the grid file.
+``gridnav merge`` (:mod:`gridnav.data.parts`) checks that the parts come from the same scene
+and options, that they cover every state exactly once, and writes the grid file.
 """
 
-import json
 import sys
 import time
 from collections import deque
@@ -27,14 +26,15 @@ from pathlib import Path
 import numpy as np
 
 from gridnav.data.card import Card
-from gridnav.errors import GridnavError
+from gridnav.data.dataset import GridWriter
+from gridnav.data.layout import Camera, Header, Noise
+from gridnav.data.parts import PART_SCHEMA, PartWriter, merge_parts  # noqa: F401  (public here too)
 from gridnav.robot import (
     DEFAULT_CAMERA_HEIGHT_M,
 )
 from gridnav.sim.config import RenderConfig
 from gridnav.sim.render import SHADOW_SIZE
 
-PART_SCHEMA = "gridnav.grid.part"
 #: States per task sent to a worker process.
 TASK_STATES = 8
 
@@ -220,7 +220,6 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     dataset card ``card`` (a :class:`gridnav.data.annotate.Card`); returns a summary."""
     from tqdm import tqdm
 
-    from gridnav.data.dataset import Camera, Noise
     from gridnav.outputs import check_output, refuse_inputs
     from gridnav.sim.render import select_gl
 
@@ -260,13 +259,15 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
             "free_cells": plan.provenance["free_cells"]}
 
 
-def _open_grid(config, plan, camera, noise, card):
-    from gridnav.data.dataset import GridWriter
+def _header(config, plan, camera, noise, card) -> Header:
+    """The grid file's header: the planned scene, rendered with ``config``."""
+    return Header(env_name=plan.env_name, source="sim", grid_step_m=plan.grid_step_m, cell=plan.cell,
+                  rotation=plan.rotation, pose=plan.pose, next_state=plan.next_state, camera=camera,
+                  num_views=config.samples, noise=noise, provenance=plan.provenance, depth=config.depth, card=card)
 
-    return GridWriter(config.output, env_name=plan.env_name, source="sim", grid_step_m=plan.grid_step_m,
-                      cell=plan.cell, rotation=plan.rotation, pose=plan.pose, next_state=plan.next_state,
-                      camera=camera, num_views=config.samples, noise=noise, provenance=plan.provenance,
-                      depth=config.depth, card=card)
+
+def _open_grid(config, plan, camera, noise, card):
+    return GridWriter(config.output, _header(config, plan, camera, noise, card))
 
 
 def _shard_range(n: int, index: int, count: int) -> tuple[int, int]:
@@ -274,179 +275,7 @@ def _shard_range(n: int, index: int, count: int) -> tuple[int, int]:
     return int(bounds[index]), int(bounds[index + 1])
 
 
-class _PartWriter:
-    """A shard's part file: the final file's header and the views of states ``start .. stop - 1``."""
-
-    def __init__(self, path, header: dict, arrays: dict, start: int, stop: int, k: int, h: int, w: int,
-                 depth: bool):
-        import h5py
-
-        from gridnav.outputs import check_free_space, partial_path
-
-        self.path = Path(path)
-        self._tmp = partial_path(self.path)
-        check_free_space(self.path, (stop - start) * k * h * w * (3 + (4 if depth else 0)), "the part file")
-        self._file = h5py.File(self._tmp, "w")
-        try:
-            self._write_header(header, arrays, start, stop, k, h, w, depth)
-        except BaseException:
-            self.__exit__(BaseException)
-            raise
-
-    def _write_header(self, header, arrays, start, stop, k, h, w, depth):
-        f = self._file
-        f.attrs["schema"] = PART_SCHEMA
-        f.attrs["header"] = json.dumps(header, sort_keys=True)
-        f.attrs["start"], f.attrs["stop"] = start, stop
-        for name, value in arrays.items():
-            f.create_dataset(f"header/{name}", data=value)
-        m = stop - start
-        f.create_dataset("rgb", shape=(m, k, h, w, 3), dtype=np.uint8, chunks=(1, k, h, w, 3), fletcher32=True)
-        f.create_dataset("pose", shape=(m, k, 3), dtype=np.float32)
-        if depth:
-            f.create_dataset("depth", shape=(m, k, h, w), dtype=np.float32, chunks=(1, k, h, w), fletcher32=True)
-
-    def write_views(self, offset, rgb, pose, valid, depth):
-        self._file["rgb"][offset:offset + len(rgb)] = rgb
-        self._file["pose"][offset:offset + len(rgb)] = pose
-        if depth is not None:
-            self._file["depth"][offset:offset + len(rgb)] = depth
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, exc_type, *exc):
-        from gridnav.outputs import deferred_signals, discard, mark_hdf5_unclosed, publish
-
-        if exc_type is not None:
-            discard(self._tmp)  # first: frees the space even if closing fails on a full disk
-            try:
-                self._file.close()
-            except Exception:
-                mark_hdf5_unclosed()
-            return
-        try:
-            with deferred_signals():
-                self._file.close()
-                publish(self._tmp, self.path)
-        except BaseException:
-            discard(self._tmp)
-            raise
-
-
 def _open_part(config, plan, camera, noise, start, stop, card):
-    header = {"env_name": plan.env_name, "grid_step_m": plan.grid_step_m, "provenance": plan.provenance,
-              "camera": {"width": camera.width, "height": camera.height, "fovy_deg": camera.fovy_deg,
-                         "height_m": camera.height_m},
-              "noise": asdict(noise), "samples": config.samples, "depth": config.depth,
-              "shard_count": config.shard[1], "card": card.attrs()}
-    arrays = {"cell": plan.cell, "rotation": plan.rotation, "pose": plan.pose, "next_state": plan.next_state}
-    return _PartWriter(config.output, header, arrays, start, stop, config.samples, config.height, config.width,
-                       config.depth)
+    return PartWriter(config.output, _header(config, plan, camera, noise, card), start, stop, config.shard[1])
 
 
-def merge_parts(parts, output, echo=print, card=None) -> dict:
-    """Write the grid file of a complete set of part files (see the module docstring); its
-    dataset card is the parts' with the fields ``card`` sets replaced."""
-    import h5py
-
-    from gridnav.data.dataset import Camera, GridWriter, Noise
-    from gridnav.data.hdf5 import READ_ERRORS, open_problems, unreadable
-    from gridnav.outputs import provenance_path, refuse_inputs
-
-    refuse_inputs(output, parts)
-    opened = []
-    try:
-        for path in parts:
-            problem = open_problems(path)
-            if problem:
-                raise GridnavError(f"{path}: {problem}")
-            f = h5py.File(path, "r")
-            opened.append((Path(path), f))
-            if f.attrs.get("schema") != PART_SCHEMA:
-                raise GridnavError(f"{path}: not a render-scene part file (expected schema {PART_SCHEMA!r}; "
-                                   f"make parts with gridnav render-scene --shard I/N)")
-        parsed = {path: _part_contents(path, f) for path, f in opened}
-        first_path, _ = opened[0]
-        header, arrays, _, _ = parsed[first_path]
-        for path, _ in opened[1:]:
-            other_header, other_arrays, _, _ = parsed[path]
-            if other_header != header or set(other_arrays) != set(arrays) or any(
-                    not np.array_equal(other_arrays[name], value) for name, value in arrays.items()):
-                raise GridnavError(f"{path}: made from another scene or other options than {first_path}; "
-                                   f"render every shard with the same command")
-        missing = [key for key in ("cell", "rotation", "pose", "next_state") if key not in arrays]
-        if missing:
-            raise GridnavError(f"{first_path}: the part file lacks header/{', header/'.join(missing)}; render it again")
-        n = len(arrays["cell"])
-        ranges = sorted((parsed[path][2], parsed[path][3], path) for path, _ in opened)
-        covered = 0
-        for start, stop, path in ranges:
-            if start != covered:
-                what = (f"states {covered}..{start - 1} are missing" if start > covered
-                        else f"{path} overlaps another part")
-                raise GridnavError(f"{output}: the parts do not cover every state once: {what}")
-            covered = stop
-        if covered != n:
-            raise GridnavError(f"{output}: the parts do not cover every state once: states {covered}..{n - 1} "
-                               f"are missing (expected {header['shard_count']} parts)")
-        try:
-            cam = header["camera"]
-            camera = Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"])
-            provenance = dict(header["provenance"], merged_from=[provenance_path(p) for _, _, p in ranges])
-            noise = Noise(**header["noise"])
-            samples, depth = header["samples"], header["depth"]
-            env_name, step = header["env_name"], header["grid_step_m"]
-            stored = header.get("card", {})
-            card = Card(**{k: tuple(v) if k == "authors" else v for k, v in stored.items()}).merged(card or Card())
-        except (KeyError, TypeError, ValueError) as error:
-            raise GridnavError(f"{first_path}: the part file's header is incomplete ({error!r}); "
-                               f"render it again") from None
-        by_path = {path: f for path, f in opened}
-        with GridWriter(output, env_name=env_name, source="sim", grid_step_m=step,
-                        cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],
-                        next_state=arrays["next_state"], camera=camera, num_views=samples,
-                        noise=noise, provenance=provenance, depth=depth, card=card) as writer:
-            for start, stop, path in ranges:
-                f = by_path[path]
-                for offset in range(0, stop - start, 64):
-                    end = min(offset + 64, stop - start)
-                    try:
-                        rgb, pose = f["rgb"][offset:end], f["pose"][offset:end]
-                        views_depth = f["depth"][offset:end] if "depth" in f else None
-                    except READ_ERRORS as error:
-                        raise GridnavError(f"{path}: {unreadable(error)}") from None
-                    writer.write_views(start + offset, rgb, pose, None, views_depth)
-    finally:
-        for _, f in opened:
-            f.close()
-    echo(f"{output}: merged {len(opened)} parts, {n} states")
-    return {"states": n, "parts": len(opened)}
-
-
-def _part_contents(path, f):
-    """(header, header arrays, start, stop) of an open part file, each problem naming it."""
-    import h5py
-
-    from gridnav.data.hdf5 import READ_ERRORS, storage_problems, unreadable
-
-    try:
-        header = json.loads(f.attrs["header"])
-        if not isinstance(header, dict):
-            raise ValueError("the header is not a JSON object")
-        arrays = {name: f[f"header/{name}"][()] for name in f["header"]}
-        start, stop = int(f.attrs["start"]), int(f.attrs["stop"])
-        for name in ("rgb", "pose"):
-            if not isinstance(f.get(name), h5py.Dataset) or len(f[name]) != stop - start:
-                raise KeyError(f"dataset {name!r} of {stop - start} states")
-            unwritten = storage_problems(name, f[name])
-            if unwritten:
-                raise GridnavError(f"{path}: {unwritten[0]} (the shard did not finish); render it again")
-    except GridnavError:
-        raise
-    except (KeyError, ValueError, TypeError) as error:
-        raise GridnavError(f"{path}: the part file is damaged or incomplete (missing or bad {error}); render the "
-                           f"shard again") from None
-    except READ_ERRORS as error:
-        raise GridnavError(f"{path}: {unreadable(error)}") from None
-    return header, arrays, start, stop

@@ -32,9 +32,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from gridnav.data.dataset import Camera, GridWriter, Noise
+from gridnav.data.dataset import GridWriter
 from gridnav.data.grid import build_grid
 from gridnav.data.hdf5 import READ_ERRORS, open_problems, unreadable
+from gridnav.data.layout import Camera, Header, Noise
 from gridnav.errors import GridnavError
 from gridnav.outputs import check_output, file_sha256, provenance_path, refuse_inputs
 
@@ -141,9 +142,10 @@ def _convert(f, source, out, size, images, renders, depth, depth_scale, grid_ste
                   "cells_in_file": int(shots.any(axis=(2, 3)).sum()), "cells_kept": len(np.unique(cell, axis=0)),
                   "cells_without_every_heading": int((shots.any(axis=(2, 3)) & ~kept).sum())}
     camera = Camera.pinhole(w, h, fovy_deg, camera_height_m, undistorted=False)
-    with GridWriter(out, env_name=env_name or source.stem.removesuffix("_compiled"), source="real", grid_step_m=step,
+    header = Header(env_name=env_name or source.stem.removesuffix("_compiled"), source="real", grid_step_m=step,
                     cell=cell, rotation=rotation, pose=pose, next_state=graph.next_state, camera=camera, num_views=k,
-                    noise=Noise("none"), provenance=provenance, depth=depth, card=card) as writer:
+                    noise=Noise("none"), provenance=provenance, depth=depth, card=card)
+    with GridWriter(out, header) as writer:
         for start in range(0, n, 32):
             block = used[start:start + 32]
             rgb = np.zeros((len(block), k, h, w, 3), np.uint8)

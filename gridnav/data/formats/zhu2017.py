@@ -11,9 +11,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from gridnav.data.dataset import Camera, GridFile, GridWriter
+from gridnav.data.dataset import GridFile, GridWriter
 from gridnav.data.grid import iter_shortest_paths
 from gridnav.data.hdf5 import open_problems, read_rows, storage_problems
+from gridnav.data.layout import Camera, Header
 from gridnav.data.schema import BACKWARD, FORWARD, HEADINGS, NUM_ROTATIONS, TURN_LEFT, TURN_RIGHT
 from gridnav.errors import GridnavError
 from gridnav.outputs import atomic_output, file_sha256, provenance_path, refuse_inputs
@@ -133,9 +134,9 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
                                                     sorted(set(zip(degrees.tolist(), rotation.tolist())))}}
         camera = Camera.pinhole(w, h, fovy_deg, camera_height_m, undistorted=True)
         name = env_name or source.stem
-        with GridWriter(out, env_name=name, source=source_kind, grid_step_m=step, cell=cell,
-                        rotation=rotation, pose=pose, next_state=next_state, camera=camera, num_views=1,
-                        provenance=provenance, card=card) as writer:
+        header = Header(env_name=name, source=source_kind, grid_step_m=step, cell=cell, rotation=rotation, pose=pose,
+                        next_state=next_state, camera=camera, num_views=1, provenance=provenance, card=card)
+        with GridWriter(out, header) as writer:
             for start in range(0, n, BLOCK):
                 views = observation[start:start + BLOCK][:, None]
                 writer.write_views(start, views, pose[start:start + len(views), None])

@@ -1,0 +1,198 @@
+"""The layout of a grid file (schema v1), described once: where each part of the file lives
+and how the header (everything but the views) is written, read and carried in part files.
+
+The writer (:class:`gridnav.data.dataset.GridWriter`), the reader
+(:class:`gridnav.data.dataset.GridFile`), the part files (:mod:`gridnav.data.parts`) and the
+converters (render-scene, import-real, import-zhu, import-kulhanek) all take a
+:class:`Header`, so a schema change is made here. ``data/README.md`` documents the tree.
+"""
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gridnav.data.card import Card, read_card
+from gridnav.data.schema import ACTION_NAMES, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION
+
+# ---------------------------------------------------------------- where things are
+
+CELL = "states/cell"                 # (N, 2) int32
+ROTATION = "states/rotation"         # (N,) uint8
+POSE = "states/pose"                 # (N, 3) float32 nominal x, y, yaw
+NEXT_STATE = "graph/next_state"      # (N, 4) int32
+SHORTEST_PATH = "graph/shortest_path"  # (N, N) int16 or int32
+RGB = "observations/rgb"             # (N, K, H, W, 3) uint8
+VIEW_POSE = "observations/pose"      # (N, K, 3) float32
+VALID = "observations/valid"         # (N, K) bool
+DEPTH = "observations/depth"         # (N, K, H, W) float32, optional
+OCCUPANCY = "map/occupancy"          # (rows, cols) uint8, optional
+CAMERA = "camera"                    # group: the intrinsics (attributes)
+NOISE = "noise"                      # group: the view noise (attributes)
+
+
+# ---------------------------------------------------------------- the header's parts
+
+@dataclass
+class Camera:
+    """The ``camera`` group: the intrinsics of every view in the file.
+
+    intrinsics : (3, 3) float64 pinhole matrix in pixels; NaN entries where the source did
+    not record them (likewise ``fovy_deg`` and ``height_m``).
+    """
+
+    width: int
+    height: int
+    fovy_deg: float
+    intrinsics: np.ndarray
+    height_m: float
+    undistorted: bool = True
+
+    @classmethod
+    def pinhole(cls, width: int, height: int, fovy_deg: float, height_m: float, undistorted: bool = True):
+        """A camera with square pixels and the principal point at the image centre."""
+        f = (height / 2) / np.tan(np.radians(fovy_deg) / 2)
+        intrinsics = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], dtype=np.float64)
+        return cls(int(width), int(height), float(fovy_deg), intrinsics, float(height_m), bool(undistorted))
+
+    def attrs(self) -> dict:
+        """The ``camera`` group's attributes."""
+        return {"width": int(self.width), "height": int(self.height), "fovy_deg": float(self.fovy_deg),
+                "intrinsics": np.asarray(self.intrinsics, dtype=np.float64), "height_m": float(self.height_m),
+                "undistorted": bool(self.undistorted)}
+
+    @classmethod
+    def from_attrs(cls, c):
+        return cls(int(c["width"]), int(c["height"]), float(c["fovy_deg"]),
+                   np.asarray(c["intrinsics"], dtype=np.float64), float(c["height_m"]), bool(c["undistorted"]))
+
+
+@dataclass
+class Noise:
+    """The ``noise`` group: how the views other than view 0 were perturbed.
+
+    ratio : standard deviation (gaussian) or half-width (uniform) of the x, y position
+    offsets as a fraction of the grid step; yaw_deg : the same for the yaw, in degrees.
+    """
+
+    model: str = "none"
+    ratio: float = 0.0
+    yaw_deg: float = 0.0
+    seed: int = 0
+
+    def attrs(self) -> dict:
+        """The ``noise`` group's attributes."""
+        return {"model": self.model, "ratio": float(self.ratio), "yaw_deg": float(self.yaw_deg),
+                "seed": int(self.seed)}
+
+    @classmethod
+    def from_attrs(cls, z):
+        return cls(str(z["model"]), float(z["ratio"]), float(z["yaw_deg"]), int(z["seed"]))
+
+
+@dataclass
+class Occupancy:
+    """The optional ``map/occupancy`` raster: a top-down free-space image for previews.
+
+    raster : (rows, cols) uint8, 255 free, 0 occupied; row r, column c covers world
+    ``x = origin[0] + (c + 0.5)·resolution``, ``y = origin[1] + (r + 0.5)·resolution``.
+    """
+
+    raster: np.ndarray
+    origin: tuple[float, float]
+    resolution: float
+
+
+# ---------------------------------------------------------------- the header
+
+@dataclass
+class Header:
+    """Everything a grid file holds but its views and distances: identity, the states and
+    their move graph, the camera, the view noise, provenance, the card, and which optional
+    parts it has. What every writer gives :class:`~gridnav.data.dataset.GridWriter`.
+
+    cell : (N, 2) int32; rotation : (N,) uint8; pose : (N, 3) nominal x, y, yaw;
+    next_state : (N, 4) int32; num_views : K, the views per state; depth : whether the file
+    stores ``observations/depth``; occupancy : the optional ``map/occupancy`` raster.
+    """
+
+    env_name: str
+    source: str
+    grid_step_m: float
+    cell: np.ndarray
+    rotation: np.ndarray
+    pose: np.ndarray
+    next_state: np.ndarray
+    camera: Camera
+    num_views: int
+    noise: Noise = field(default_factory=Noise)
+    provenance: dict = field(default_factory=dict)
+    depth: bool = False
+    occupancy: Occupancy | None = None
+    card: Card = field(default_factory=Card)
+
+    @property
+    def num_states(self) -> int:
+        return len(self.cell)
+
+    def root_attrs(self, created_with: str, card: Card) -> dict:
+        """The file's root attributes, in the order they are written (``card``: the checked card)."""
+        return {
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "env_name": str(self.env_name),
+            "source": self.source,
+            "grid_step_m": float(self.grid_step_m),
+            "num_rotations": NUM_ROTATIONS,
+            "action_names": list(ACTION_NAMES),
+            "created_with": created_with,
+            "provenance": json.dumps(self.provenance, sort_keys=True, default=str),
+            **card.attrs(),
+        }
+
+    @classmethod
+    def read(cls, f) -> "Header":
+        """The header of an open grid file (h5py), its layout already checked."""
+        a = f.attrs
+        occupancy = None
+        if OCCUPANCY in f:
+            occ = f[OCCUPANCY]
+            occupancy = Occupancy(occ[()], tuple(float(v) for v in occ.attrs["origin"]),
+                                  float(occ.attrs["resolution"]))
+        return cls(env_name=str(a["env_name"]), source=str(a["source"]), grid_step_m=float(a["grid_step_m"]),
+                   cell=f[CELL][()], rotation=f[ROTATION][()], pose=f[POSE][()], next_state=f[NEXT_STATE][()],
+                   camera=Camera.from_attrs(f[CAMERA].attrs), num_views=int(f[RGB].shape[1]),
+                   noise=Noise.from_attrs(f[NOISE].attrs), provenance=json.loads(a["provenance"]),
+                   depth=DEPTH in f, occupancy=occupancy, card=read_card(a))
+
+    # ------------------------------------------------------------ in part files
+
+    #: the states' arrays a part file stores under ``header/``
+    PART_ARRAYS = ("cell", "rotation", "pose", "next_state")
+
+    def part(self, shard_count: int) -> tuple[dict, dict]:
+        """(JSON header, arrays) of a render shard's part file: what :meth:`from_part` needs
+        to make the final file's header. The pinhole camera is stored by its four numbers."""
+        camera = self.camera
+        header = {"env_name": self.env_name, "grid_step_m": self.grid_step_m, "provenance": self.provenance,
+                  "camera": {"width": camera.width, "height": camera.height, "fovy_deg": camera.fovy_deg,
+                             "height_m": camera.height_m},
+                  "noise": {"model": self.noise.model, "ratio": self.noise.ratio, "yaw_deg": self.noise.yaw_deg,
+                            "seed": self.noise.seed},
+                  "samples": self.num_views, "depth": self.depth, "shard_count": shard_count,
+                  "card": self.card.attrs()}
+        return header, {name: getattr(self, name) for name in self.PART_ARRAYS}
+
+    @classmethod
+    def from_part(cls, header: dict, arrays: dict) -> "Header":
+        """The final file's header from a part file's (see :meth:`part`; rendered scenes only).
+        Raises KeyError, TypeError or ValueError where the part's header is incomplete."""
+        cam = header["camera"]
+        stored = header.get("card", {})
+        return cls(env_name=header["env_name"], source="sim", grid_step_m=header["grid_step_m"],
+                   cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],
+                   next_state=arrays["next_state"],
+                   camera=Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"]),
+                   num_views=header["samples"], noise=Noise(**header["noise"]), provenance=dict(header["provenance"]),
+                   depth=header["depth"],
+                   card=Card(**{k: tuple(v) if k == "authors" else v for k, v in stored.items()}))
