@@ -1,5 +1,6 @@
 """The layout of a grid file (schema v1), described once: where each part of the file lives
-and how the header (everything but the views) is written, read and carried in part files.
+(the paths, from :mod:`gridnav.data.schema`, whose dataset table the validator checks) and
+how the header (everything but the views) is written, read and carried in part files.
 
 The writer (:class:`gridnav.data.dataset.GridWriter`), the reader
 (:class:`gridnav.data.dataset.GridFile`), the part files (:mod:`gridnav.data.parts`) and the
@@ -13,23 +14,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gridnav.data.card import Card, read_card
-from gridnav.data.schema import ACTION_NAMES, NUM_ROTATIONS, SCHEMA, SCHEMA_VERSION
-
-# ---------------------------------------------------------------- where things are
-
-CELL = "states/cell"                 # (N, 2) int32
-ROTATION = "states/rotation"         # (N,) uint8
-POSE = "states/pose"                 # (N, 3) float32 nominal x, y, yaw
-NEXT_STATE = "graph/next_state"      # (N, 4) int32
-SHORTEST_PATH = "graph/shortest_path"  # (N, N) int16 or int32
-RGB = "observations/rgb"             # (N, K, H, W, 3) uint8
-VIEW_POSE = "observations/pose"      # (N, K, 3) float32
-VALID = "observations/valid"         # (N, K) bool
-DEPTH = "observations/depth"         # (N, K, H, W) float32, optional
-OCCUPANCY = "map/occupancy"          # (rows, cols) uint8, optional
-CAMERA = "camera"                    # group: the intrinsics (attributes)
-NOISE = "noise"                      # group: the view noise (attributes)
-
+from gridnav.data.schema import (  # noqa: F401  (the paths: public here too, as layout.RGB ...)
+    ACTION_NAMES,
+    CAMERA,
+    CELL,
+    DEPTH,
+    NEXT_STATE,
+    NOISE,
+    NUM_ROTATIONS,
+    OCCUPANCY,
+    POSE,
+    RGB,
+    ROTATION,
+    SCHEMA,
+    SCHEMA_VERSION,
+    SHORTEST_PATH,
+    VALID,
+    VIEW_POSE,
+)
 
 # ---------------------------------------------------------------- the header's parts
 

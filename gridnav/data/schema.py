@@ -33,18 +33,32 @@ def distance_dtype(max_distance: int) -> np.dtype:
     return np.dtype(np.int16) if max_distance <= np.iinfo(np.int16).max else np.dtype(np.int32)
 
 
+#: Where each part of a file lives (the tree of ``data/README.md``).
+CELL = "states/cell"
+ROTATION = "states/rotation"
+POSE = "states/pose"
+RGB = "observations/rgb"
+VIEW_POSE = "observations/pose"
+VALID = "observations/valid"
+DEPTH = "observations/depth"
+NEXT_STATE = "graph/next_state"
+SHORTEST_PATH = "graph/shortest_path"
+OCCUPANCY = "map/occupancy"
+CAMERA = "camera"
+NOISE = "noise"
+
 #: Every dataset of the layout: path, allowed dtypes, shape in the symbols N (states),
 #: K (views per state), H, W (image size), and whether a file must have it.
 DATASETS = (
-    ("states/cell", ("int32",), ("N", 2), True),
-    ("states/rotation", ("uint8",), ("N",), True),
-    ("states/pose", ("float32",), ("N", 3), True),
-    ("observations/rgb", ("uint8",), ("N", "K", "H", "W", 3), True),
-    ("observations/pose", ("float32",), ("N", "K", 3), True),
-    ("observations/valid", ("bool",), ("N", "K"), True),
-    ("observations/depth", ("float32",), ("N", "K", "H", "W"), False),
-    ("graph/next_state", ("int32",), ("N", 4), True),
-    ("graph/shortest_path", ("int16", "int32"), ("N", "N"), True),
+    (CELL, ("int32",), ("N", 2), True),
+    (ROTATION, ("uint8",), ("N",), True),
+    (POSE, ("float32",), ("N", 3), True),
+    (RGB, ("uint8",), ("N", "K", "H", "W", 3), True),
+    (VIEW_POSE, ("float32",), ("N", "K", 3), True),
+    (VALID, ("bool",), ("N", "K"), True),
+    (DEPTH, ("float32",), ("N", "K", "H", "W"), False),
+    (NEXT_STATE, ("int32",), ("N", 4), True),
+    (SHORTEST_PATH, ("int16", "int32"), ("N", "N"), True),
 )
 
 #: Root attributes a file must have, with the Python types their values read as.
