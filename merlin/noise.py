@@ -35,7 +35,7 @@ def run_noise(scenes, runs: dict, out, *, ratios=(0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
     one configuration, e.g. its seeds, trained on the scenes in the same order) is evaluated
     on the renders; a label's figures are the mean over its runs with the 95% confidence
     interval (Student's t; none for one run). Renders are cached under ``REPORT/renders/``,
-    each evaluation in its run folder (:func:`evaluated`), on the runs' own fixed targets when
+    each evaluation in its run folder (:func:`~merlin.runs.evaluate_or_reuse`), on the runs' own fixed targets when
     they were trained toward some. Everything that can be checked is checked before the first
     render (:func:`seed_groups`, :func:`check_noise_runs`, the ratios, the report folder), and
     a refusal leaves no report folder. ``models``: label -> the model its runs must be.

@@ -190,11 +190,11 @@ class Header:
         """The final file's header from a part file's (see :meth:`part`; rendered scenes only).
         Raises KeyError, TypeError or ValueError where the part's header is incomplete."""
         cam = header["camera"]
-        stored = header.get("card", {})
+        stored = header.get("card", {})  # the card's attributes, as the final file gets them
         return cls(env_name=header["env_name"], source="sim", grid_step_m=header["grid_step_m"],
                    cell=arrays["cell"], rotation=arrays["rotation"], pose=arrays["pose"],
                    next_state=arrays["next_state"],
                    camera=Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"]),
                    num_views=header["samples"], noise=Noise(**header["noise"]), provenance=dict(header["provenance"]),
                    depth=header["depth"],
-                   card=Card(**{k: tuple(v) if k == "authors" else v for k, v in stored.items()}))
+                   card=read_card(stored))

@@ -84,8 +84,9 @@ def _dataset(f, source, key, ndim, dtype_kind):
     return item
 
 
-def _convert(f, source, out, size, images, renders, depth, depth_scale, grid_step, env_name, fovy_deg,
-             camera_height_m, invocation, card):
+def _datasets(f, source, size, images, renders, depth):
+    """(grid, positions, pictures, depths or None, size) of an open compiled dataset, each
+    checked against the others (each problem names the file)."""
     groups = sorted(name for name, item in f.items() if isinstance(item, h5py.Group) and "x" in name)
     if size is None:
         if len(groups) != 1:
@@ -117,7 +118,12 @@ def _convert(f, source, out, size, images, renders, depth, depth_scale, grid_ste
     available = 1 if images == "images" else pictures.shape[1]
     if not 1 <= renders <= available:
         raise GridnavError(f"--renders {renders}: {size}/{images} has {available} renderings of each image")
+    return grid, positions, pictures, depths, size
 
+
+def _convert(f, source, out, size, images, renders, depth, depth_scale, grid_step, env_name, fovy_deg,
+             camera_height_m, invocation, card):
+    grid, positions, pictures, depths, size = _datasets(f, source, size, images, renders, depth)
     shots = grid >= 0
     kept = shots.any(axis=3).all(axis=2)  # every heading has an image
     if not kept.any():

@@ -75,27 +75,8 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
     if problem:
         raise GridnavError(f"{source}: {problem}")
     with h5py.File(source, "r") as dump:
-        missing = [key for key in REQUIRED_KEYS if not isinstance(dump.get(key), h5py.Dataset)]
-        if missing:
-            raise GridnavError(f"{source}: not a Zhu et al. 2017 scene dump: missing {', '.join(missing)} "
-                               f"(expected {', '.join(REQUIRED_KEYS)})")
+        n = _check_dump(source, dump)
         observation = dump["observation"]
-        n = observation.shape[0] if observation.ndim else 0
-        shapes = {"observation": ("N", "H", "W", 3), "location": ("N", 2), "rotation": ("N",), "graph": ("N", 4)}
-        for key, shape in shapes.items():
-            found = dump[key].shape
-            if len(found) != len(shape) or any((n if s == "N" else s) != f for s, f in zip(shape, found)
-                                               if s in ("N",) or isinstance(s, int)):
-                pattern = "(" + ", ".join(str(s) for s in shape) + ")"
-                raise GridnavError(f"{source}: {key} has shape {found}, expected {pattern} with N = {n}")
-        for key in shapes:
-            unwritten = storage_problems(key, dump[key])
-            if unwritten:
-                raise GridnavError(f"{source}: {unwritten[0]}")
-        if observation.dtype != np.uint8:
-            raise GridnavError(f"{source}: observation has dtype {observation.dtype}, expected uint8")
-        if n == 0:
-            raise GridnavError(f"{source}: the dump has no state")
         location = dump["location"][()].astype(np.float64)
         degrees = dump["rotation"][()].astype(np.float64)
         graph = dump["graph"][()].astype(np.int64)
@@ -141,6 +122,33 @@ def import_zhu(source, out, *, env_name: str | None = None, grid_step: float | N
                 views = observation[start:start + BLOCK][:, None]
                 writer.write_views(start, views, pose[start:start + len(views), None])
     return {"states": n, "grid_step_m": step, "mirrored_y": mirrored, "distance_mismatches": mismatch}
+
+
+def _check_dump(source, dump) -> int:
+    """The number of states of an open Zhu et al. dump, after checking its datasets' presence,
+    shapes, storage and dtype (each problem names the file)."""
+    missing = [key for key in REQUIRED_KEYS if not isinstance(dump.get(key), h5py.Dataset)]
+    if missing:
+        raise GridnavError(f"{source}: not a Zhu et al. 2017 scene dump: missing {', '.join(missing)} "
+                           f"(expected {', '.join(REQUIRED_KEYS)})")
+    observation = dump["observation"]
+    n = observation.shape[0] if observation.ndim else 0
+    shapes = {"observation": ("N", "H", "W", 3), "location": ("N", 2), "rotation": ("N",), "graph": ("N", 4)}
+    for key, shape in shapes.items():
+        found = dump[key].shape
+        if len(found) != len(shape) or any((n if s == "N" else s) != f for s, f in zip(shape, found)
+                                           if s in ("N",) or isinstance(s, int)):
+            pattern = "(" + ", ".join(str(s) for s in shape) + ")"
+            raise GridnavError(f"{source}: {key} has shape {found}, expected {pattern} with N = {n}")
+    for key in shapes:
+        unwritten = storage_problems(key, dump[key])
+        if unwritten:
+            raise GridnavError(f"{source}: {unwritten[0]}")
+    if observation.dtype != np.uint8:
+        raise GridnavError(f"{source}: observation has dtype {observation.dtype}, expected uint8")
+    if n == 0:
+        raise GridnavError(f"{source}: the dump has no state")
+    return n
 
 
 def _grid_step(source, location) -> float:
