@@ -61,7 +61,8 @@ def serving(root, mode: str = "ranges"):
     server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
     server.root, server.mode, server.requests, server.sent = Path(root), mode, 0, 0
     server.url = f"http://127.0.0.1:{server.server_address[1]}"
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    # a short poll: shutdown() waits up to one interval (the default, 0.5 s, in every test's teardown)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.02}, daemon=True)
     thread.start()
     try:
         yield server

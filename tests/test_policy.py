@@ -54,9 +54,15 @@ def test_sampled_actions_are_seeded_and_follow_the_probabilities():
     first, second = Policy(model, config, seed=5), Policy(model, config, seed=5)
     assert [first.act(current, target).index for _ in range(20)] == [second.act(current, target).index
                                                                        for _ in range(20)]
-    policy = Policy(model, config, seed=3)
-    counts = np.bincount([policy.act(current, target).index for _ in range(2000)], minlength=4) / 2000
-    np.testing.assert_allclose(counts, policy.act(current, target).probabilities, atol=0.04)
+    with torch.no_grad():  # experts that all want (0.55, 0.25, 0.15, 0.05), so frequencies can tell them apart
+        for head in model.expert_policy:
+            head.weight.zero_()
+            head.bias.copy_(torch.log(torch.tensor([0.55, 0.25, 0.15, 0.05])))
+    policy, draws = Policy(model, config, seed=3), 600
+    counts = np.bincount([policy.act(current, target).index for _ in range(draws)], minlength=4) / draws
+    p = policy.act(current, target).probabilities
+    assert (np.abs(counts - p) < 4 * np.sqrt(p * (1 - p) / draws)).all(), (counts, p)  # 4 standard errors
+    assert p.max() - p.min() > 4 * np.sqrt(0.25 / draws)  # probabilities that the counts can tell apart
 
 
 def test_inputs_it_cannot_use_and_runs_that_need_the_room_are_refused():

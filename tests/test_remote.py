@@ -17,10 +17,12 @@ from gridnav.data.remote import RemoteError, fetch
 
 @pytest.fixture
 def served(tmp_path):
-    """A server for a folder holding room.h5 (64x64 views: about 1 MB) and a text file."""
+    """A server for a folder holding room.h5 (64x64 views: about 1 MB), small.h5 (the same
+    room with one 16x16 view a state: what a command's handling of a URL needs) and a text file."""
     folder = tmp_path / "site"
     folder.mkdir()
     write_grid(folder / "room.h5", make_grid(size=64, views=4, name="room"))
+    write_grid(folder / "small.h5", make_grid(size=16, views=1, name="room"))
     (folder / "notes.txt").write_text("not a grid file\n" * 1000)
     with serving(folder) as server:
         server.folder = folder
@@ -40,18 +42,18 @@ def test_a_grid_file_reads_over_http_lazily(served):
 
 
 def test_the_commands_that_read_a_file_take_a_url(served, tmp_path):
-    url = f"{served.url}/room.h5"
+    url = f"{served.url}/small.h5"
     runner = CliRunner()
     result = runner.invoke(main, ["info", url])
     assert result.exit_code == 0 and "room (sim)" in result.output and url in result.output
     facts = json.loads(runner.invoke(main, ["info", "--json", url]).output)
-    assert facts["file_size_bytes"] == (served.folder / "room.h5").stat().st_size
+    assert facts["file_size_bytes"] == (served.folder / "small.h5").stat().st_size
     result = runner.invoke(main, ["validate", "--verify", url])
     assert result.exit_code == 0 and "every dataset's bytes as written" in result.output, result.output
     result = runner.invoke(main, ["preview", url, "-o", str(tmp_path / "p.png")])
     assert result.exit_code == 0 and cv2.imread(str(tmp_path / "p.png")) is not None
     result = runner.invoke(main, ["card", url, "-o", str(tmp_path / "README.md")])
-    assert result.exit_code == 0 and "`room.h5`" in (tmp_path / "README.md").read_text()
+    assert result.exit_code == 0 and "`small.h5`" in (tmp_path / "README.md").read_text()
     result = runner.invoke(main, ["export", "--format", "zhu2017", url, "-o", str(tmp_path / "zhu.h5")])
     assert result.exit_code == 0, result.output
 

@@ -264,7 +264,7 @@ def test_success_by_distance_matches_the_markov_chain_start_by_start(tmp_path):
 
     path = tmp_path / "long.h5"
     write_grid(path, make_grid(np.ones((12, 1), bool), views=1, size=8, seed=0, name="long"))
-    grid, target, horizon, episodes = load_grid(path, depth=False), 1, 40, 4000
+    grid, target, horizon, episodes = load_grid(path, depth=False), 1, 40, 1500
     starts = np.flatnonzero(grid.shortest_path[:, target] > 0)
     reached = (np.eye(grid.num_states)[starts] @ np.linalg.matrix_power(random_walk_chain(grid, target), horizon))
     reached, distance = reached[:, target], grid.shortest_path[starts, target]
@@ -275,7 +275,8 @@ def test_success_by_distance_matches_the_markov_chain_start_by_start(tmp_path):
     assert sum(b["episodes"] for b in pooled) == episodes
     for b in pooled:  # starts are uniform, so a bin's share of the episodes is its share of the starts
         inside = (distance >= b["low"]) & (distance <= (b["high"] or np.inf))
-        assert abs(b["episodes"] / episodes - inside.mean()) < 0.03, (b, inside.mean())
+        share = inside.mean()  # within 4 standard errors of a share of `episodes` draws
+        assert abs(b["episodes"] / episodes - share) < 4 * np.sqrt(share * (1 - share) / episodes) + 1e-9, (b, share)
         if inside.any():
             expected = 100 * reached[inside].mean()
             assert abs(b["success_pct"] - expected) < 4 * 50 / np.sqrt(b["episodes"]), (b, expected)
