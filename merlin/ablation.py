@@ -21,8 +21,11 @@ setting too large for the whole table.
 from dataclasses import fields, replace
 from pathlib import Path
 
+from gridnav.outputs import output_folder
+
 from .config import TrainConfig
 from .experiment import check_inputs
+from .models import build_model, parameter_count
 from .report import markdown, mean_ci, mean_ci_text, write_curves, write_tables
 from .runs import evaluate_or_reuse, train_or_reuse
 
@@ -46,8 +49,6 @@ MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_
 def row_configs(base: TrainConfig, n_envs: int, keys=None) -> list[tuple[str, TrainConfig]]:
     """(label, configuration) of every row (of the rows ``keys`` name, in table order): the
     base with the row's model options."""
-    from .models import build_model, parameter_count
-
     defaults = {f.name: f.default for f in fields(TrainConfig) if f.name in MODEL_OPTIONS}
     rows = []
     for key, label, changes in ROWS:
@@ -63,8 +64,6 @@ def row_configs(base: TrainConfig, n_envs: int, keys=None) -> list[tuple[str, Tr
 
 def matching_width(base: TrainConfig, n_envs: int, parameters: int) -> int:
     """The zhu2017 width whose parameter count is closest to ``parameters``."""
-    from .models import build_model, parameter_count
-
     def count(width):
         return parameter_count(build_model(replace(base, model="zhu2017", zhu_heads="shared", zhu_norm=False,
                                                    zhu_room_classifier=False, zhu_width=width), n_envs))
@@ -81,10 +80,6 @@ def run_ablation(files, out, base: TrainConfig, *, seeds: int = 3, episodes: int
     """Train, evaluate (sampled and greedy) and tabulate every row, or the rows whose keys
     ``rows`` lists (see the module docstring); the run folders go under ``runs`` (default
     OUT/runs), which another report may share."""
-    from gridnav.outputs import output_folder
-
-    from .models import build_model, parameter_count
-
     out = Path(out)
     runs = Path(runs) if runs is not None else out / "runs"
     check_inputs(files, out, runs)

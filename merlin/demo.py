@@ -51,6 +51,8 @@ class DemoConfig:
 
 def run_demo(config: DemoConfig, echo=print) -> dict:
     """Render, train, evaluate; returns the evaluation report."""
+    # here, not at the top: the command line reads DemoConfig's defaults for its help, which
+    # must not wait for numpy, h5py and torch
     from gridnav.data.dataset import GridFile
     from gridnav.data.grid import central_state
     from gridnav.data.preview import write_preview

@@ -22,9 +22,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from gridnav.data.remote import is_url
+from gridnav.env import GridNavEnv, Rewards, resolve_device
 from gridnav.errors import GridnavError
+from gridnav.outputs import atomic_outputs
 
 from .checkpoint import load_checkpoint, restore_model
+from .config import saved_config
 from .models import build_model, images
 from .report import markdown
 
@@ -39,8 +43,6 @@ DISTANCE_BINS = ((1, 5), (6, 10), (11, 15), (16, 20), (21, None))
 
 def load_run(run):
     """(config, model in eval mode, step) of the checkpoint in a run folder."""
-    from merlin.config import saved_config
-
     checkpoint = load_checkpoint(run)
     config = saved_config(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
     config = replace(config, data=locate_data(config.data, run))
@@ -55,8 +57,6 @@ def locate_data(paths, run) -> list[str]:
     often relative to where it was trained; a relative path missing from here is looked for
     from the run folder and each folder above it (a run under ``results/.../runs/`` finds the
     repository's ``data/``), and kept as stored when found nowhere (the error names it)."""
-    from gridnav.data.remote import is_url
-
     found = []
     for path in paths:
         if is_url(path):
@@ -92,8 +92,6 @@ def evaluate(run, data=None, *, episodes: int = 1000, greedy: bool = False, seed
     all of them; the result depends on ``seed`` and ``batch``, not on the machine's speed.
     """
 
-    from gridnav.env import resolve_device
-
     config, model, step = load_run(run)
     device = resolve_device(device)
     model.to(device)
@@ -127,8 +125,6 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
     measures (see :func:`evaluate`). ``environments``: the files already loaded (with their
     targets), as :func:`gridnav.env.load_environments` gives them. ``device``: where the model
     is (its inputs go there)."""
-    from gridnav.env import GridNavEnv, Rewards
-
     device = torch.device(device)
 
     if targets is not None and len(targets) != len(data):
@@ -285,8 +281,6 @@ IDENTITY = ("steps", "files", "episodes", "greedy", "seed", "max_steps")
 
 
 def _file_identity(path: str) -> str:
-    from gridnav.data.remote import is_url
-
     return path if is_url(path) else str(Path(path).resolve())
 
 
@@ -301,8 +295,6 @@ def report_identity(report: dict) -> dict:
 def planned_identity(run, data=None, *, episodes: int = DEFAULT_EPISODES, greedy: bool = False, seed: int = 0,
                      max_steps: int | None = None) -> dict:
     """:func:`report_identity` of the evaluation :func:`evaluate` would make, known before it runs."""
-    from merlin.config import saved_config
-
     checkpoint = load_checkpoint(run)
     config = saved_config(checkpoint["config"], str(Path(run) / "checkpoint.pt"))
     training = [_file_identity(f) for f in locate_data(config.data, run)]
@@ -377,8 +369,6 @@ def report_path(run, planned: dict, out=None, *, replace: bool = False) -> tuple
 
 def write_report(report: dict, out: Path):
     """``out``.json and ``out``.md, each written atomically."""
-    from gridnav.outputs import atomic_outputs
-
     out = Path(out)
     with atomic_outputs([out.with_suffix(".json"), out.with_suffix(".md")]) as (json_tmp, md_tmp):
         json_tmp.write_text(json.dumps(report, indent=2))

@@ -27,6 +27,7 @@ import torch
 from gridnav.data.schema import ACTION_NAMES
 from gridnav.errors import GridnavError
 
+from .evaluate import load_run
 from .models import images
 
 
@@ -62,8 +63,6 @@ class Policy:
     @classmethod
     def load(cls, run, **options) -> "Policy":
         """The policy of the checkpoint in the run folder ``run`` (loaded with weights_only)."""
-        from .evaluate import load_run
-
         config, model, _ = load_run(Path(run))
         return cls(model, config, **options)
 

@@ -28,9 +28,7 @@ class Environment:
 
 def load_environments(paths, image_size: int = 64, targets=None) -> list[Environment]:
     """Read grid files into memory, resizing every view once to ``image_size``."""
-    import cv2
-
-    from gridnav.errors import GridFileError
+    import cv2  # OpenCV: imported by the commands that step environments, not by every reader
 
     if not paths:
         raise GridnavError("no grid file given: pass at least one file written by render-scene or import-real")

@@ -1,11 +1,16 @@
 """The bundled scenes rendered at their defaults: ``gridnav data``, cached.
 
 A file is rendered again only when its scene file or the rendering options changed: the
-file's provenance records both (the scene's SHA-256 and every option).
+file's provenance records both (the scene's SHA-256 and every option). Imported when the
+command line is built (``gridnav demo``'s help shows :data:`PAPER_SCENES`), so the renderer
+and the validator are imported inside the functions that use them.
 """
 
 import json
 from pathlib import Path
+
+from gridnav.errors import GridnavError
+from gridnav.outputs import file_sha256
 
 
 def _bundled_folder() -> Path:
@@ -28,8 +33,7 @@ PAPER_SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5, workers: int = 2, seed: int = 0,
                    echo=print) -> list[Path]:
     """Render the named bundled scenes into ``out/NAME.h5`` unless an up-to-date file is there."""
-    from gridnav.errors import GridnavError
-    from gridnav.sim.render_scene import RenderConfig
+    from gridnav.sim.render_scene import RenderConfig  # numpy, h5py: not at `gridnav --help` (see the top)
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -50,9 +54,7 @@ def rendered(config, *, progress: bool | None = None, echo=print) -> Path:
     the file already there when it was made from the same scene bytes (SHA-256) with every
     option the same and validates, else rendered again. The one render cache of gridnav:
     ``gridnav data``, ``gridnav demo``, ``experiment noise`` and the benchmarks use it."""
-    from gridnav.data.validate import validate
-    from gridnav.errors import GridnavError
-    from gridnav.outputs import file_sha256
+    from gridnav.data.validate import validate  # numpy, h5py: not at `gridnav --help` (see the top)
     from gridnav.sim.render_scene import render_scene
 
     path = Path(config.output)
