@@ -16,7 +16,7 @@ import import_graph  # noqa: E402  (tools/import_graph.py)
 
 #: every public name of every module of the flat layout (tools/public_names.py 7405cc3 d9bdc09: before
 #: and after the import cycles were broken)
-OLD = json.loads((ROOT / "tests" / "data" / "public_names.json").read_text())["modules"]
+OLD = json.loads((ROOT / "tests" / "snapshots" / "public_names.json").read_text())["modules"]
 
 
 def test_no_module_imports_itself_through_others():

@@ -1,6 +1,6 @@
 """The public names each module of gridnav and merlin defines at a git revision, as JSON.
 
-    python tools/public_names.py REV [REV ...] > tests/data/public_names.json
+    python tools/public_names.py REV [REV ...] > tests/snapshots/public_names.json
 
 With several revisions, each module's names at all of them (a module that any of them has).
 
