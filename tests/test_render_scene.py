@@ -152,8 +152,8 @@ def test_loading_a_scene_first_does_not_leave_mujoco_on_a_backend_that_cannot_re
     MUJOCO_GL unset: mujoco used to take its default (glfw, needs a display) and the render
     failed to create a GL context."""
     scene = write_scene(tmp_path)
-    code = (f"from gridnav.scene import load_model; load_model({str(scene)!r})\n"
-            "from gridnav.render_scene import RenderConfig, render_scene\n"
+    code = (f"from gridnav.sim.scene import load_model; load_model({str(scene)!r})\n"
+            "from gridnav.sim.render_scene import RenderConfig, render_scene\n"
             f"render_scene(RenderConfig(scene={str(scene)!r}, output={str(tmp_path / 'o.h5')!r}, width=16, "
             "height=16, samples=1), progress=False)")
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
