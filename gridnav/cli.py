@@ -490,6 +490,39 @@ def import_kulhanek(file, output, image_group, images, renders, depth, depth_sca
                f"{result['images']} photos, grid step {result['grid_step_m']:g} m{dropped}")
 
 
+@main.command("import-mesh", short_help="Make a MuJoCo scene folder of an interior's meshes (glTF, OBJ, PLY, Habitat).")
+@click.argument("file", type=existing_file)
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="The scene folder to make (new, or empty): NAME.xml, meshes/, textures/, import.json.")
+@click.option("--name", help="The scene's name and its MJCF's [default: the input's name].")
+@click.option("--up", type=click.Choice(["auto", "y", "z"]), default="auto", show_default=True,
+              help="The mesh's up axis (auto: the smallest extent of a room-like mesh, else y for glTF and OBJ, "
+                   "z for PLY); a scene file's assets say their own.")
+@click.option("--scale", default=1.0, show_default=True, type=FiniteRange(min=0, min_open=True),
+              help="Metres per unit of the mesh.")
+@click.option("--class", "label", help="The semantic class of a single mesh.")
+@click.option("--grid-step", default=robot.DEFAULT_GRID_STEP_M, show_default=True,
+              type=FiniteRange(min=0, min_open=True),
+              help="The scene's default grid step in metres (gridnav_grid_step).")
+@click.option("--resolution", default=0.05, show_default=True, type=FiniteRange(0.005, 1.0),
+              help="Metres per cell of the collision raster made from the triangles.")
+@click.option("--texture-size", default=1024, show_default=True, type=click.IntRange(16, 8192),
+              help="Longest side of a stored texture (larger ones are resized).")
+@click.option("--max-triangles", default=2_000_000, show_default=True, type=click.IntRange(1),
+              help="Refuse a mesh declaring more triangles (checked before it is decoded).")
+def import_mesh(file, output, name, up, scale, label, grid_step, resolution, texture_size, max_triangles):
+    """Make a self-contained MuJoCo scene folder from a mesh (.glb, .gltf, .obj with its .mtl, .ply), a
+    Habitat .scene_instance.json or a gridnav scene .toml: visual meshes and PNG textures, collision
+    boxes from the triangles (not the meshes' hulls), the floor at z = 0. render-scene, preview,
+    drive and data take the folder's NAME.xml like a bundled scene."""
+    from gridnav.sim.import_mesh import ImportMeshConfig
+    from gridnav.sim.import_mesh import import_mesh as run
+
+    run(ImportMeshConfig(input=str(file), output=str(output), name=name, up=up, scale=scale, label=label,
+                         grid_step=grid_step, resolution=resolution, texture_size=texture_size,
+                         max_triangles=max_triangles), echo=click.echo)
+
+
 def _size(ctx, param, value):
     try:
         width, height = (int(v) for v in value.lower().split("x"))

@@ -58,7 +58,7 @@ def read_text(path, what: str) -> str:
 EXTRAS = {
     "mujoco": ("MuJoCo", "render"), "simplejpeg": ("simplejpeg (strict JPEG decoding)", "real"),
     "torch": ("PyTorch", "train"), "matplotlib": ("matplotlib", "train"),
-    "tensorboard": ("TensorBoard", "tensorboard"), "trimesh": ("trimesh", "scenes"),
+    "tensorboard": ("TensorBoard", "tensorboard"), "trimesh": ("trimesh", "render"), "PIL": ("Pillow", "render"),
 }
 
 

@@ -49,19 +49,24 @@ def grid_file(tmp_path):
 
 #: The real photos and calibration the importer's tests use (read-only, beside the checkout).
 REAL_FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "real"
+#: The public test meshes the mesh importer's tests use (read-only, beside the checkout).
+MESH_FIXTURES = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "meshes"
 
 
 def pytest_report_header(config):
-    if REAL_FIXTURES.is_dir():
-        return f"real-photo fixtures: {REAL_FIXTURES}"
-    return (f"WARNING: no real-photo fixtures at {REAL_FIXTURES}: the importer's tests on real photos "
-            f"(tests/test_real.py) are skipped, so gridnav.real is not tested by this run")
+    lines = []
+    for folder, what, tests in ((REAL_FIXTURES, "real-photo", "tests/test_real.py"),
+                                (MESH_FIXTURES, "mesh", "the fixture cases of tests/test_sim_import_mesh.py")):
+        lines.append(f"{what} fixtures: {folder}" if folder.is_dir() else
+                     f"WARNING: no {what} fixtures at {folder}: {tests} are skipped")
+    return lines
 
 
 def pytest_terminal_summary(terminalreporter):
-    if not REAL_FIXTURES.is_dir():
-        terminalreporter.write_line(f"WARNING: tests/test_real.py was skipped: no real-photo fixtures at "
-                                    f"{REAL_FIXTURES}", yellow=True, bold=True)
+    for folder, tests in ((REAL_FIXTURES, "tests/test_real.py was"),
+                          (MESH_FIXTURES, "the fixture cases of tests/test_sim_import_mesh.py were")):
+        if not folder.is_dir():
+            terminalreporter.write_line(f"WARNING: {tests} skipped: no fixtures at {folder}", yellow=True, bold=True)
 
 
 def tiny_run(folder, **options):

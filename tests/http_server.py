@@ -4,6 +4,8 @@ changes between requests)."""
 
 import os
 import re
+import socket
+import sys
 import threading
 from contextlib import contextmanager
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -49,16 +51,25 @@ class Handler(BaseHTTPRequestHandler):
             self.wfile.write(body[:len(body) // 2])  # then the connection drops
             self.wfile.flush()
             self.close_connection = True
+            self.connection.shutdown(socket.SHUT_RDWR)  # at once, whoever else holds the socket
             return
         self.wfile.write(body)
         server.sent += len(body)
+
+
+class QuietServer(ThreadingHTTPServer):
+    def handle_error(self, request, client_address):
+        """A client that hung up mid-response (the tests' cut connections do) is not an error to
+        print: its traceback would land in the output a test reads."""
+        if not isinstance(sys.exc_info()[1], (BrokenPipeError, ConnectionResetError)):
+            super().handle_error(request, client_address)
 
 
 @contextmanager
 def serving(root, mode: str = "ranges"):
     """A server for the files under ``root``; yields it (``.url`` its base address, ``.mode``
     changeable, ``.requests`` and ``.sent`` its counters)."""
-    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    server = QuietServer(("127.0.0.1", 0), Handler)
     server.root, server.mode, server.requests, server.sent = Path(root), mode, 0, 0
     server.url = f"http://127.0.0.1:{server.server_address[1]}"
     # a short poll: shutdown() waits up to one interval (the default, 0.5 s, in every test's teardown)

@@ -179,7 +179,9 @@ def test_gridnav_card_writes_the_markdown_and_its_preview_together(tmp_path):
 def test_a_card_for_sharing_names_files_and_hashes_without_the_writers_folders(tmp_path, monkeypatch):
     from scenes import write_scene
 
-    monkeypatch.delenv("GRIDNAV_FULL_PATHS", raising=False)
+    # unset now, and unset again afterwards: `--full-paths` below sets it in this process
+    monkeypatch.setenv("GRIDNAV_FULL_PATHS", "")
+    monkeypatch.delenv("GRIDNAV_FULL_PATHS")
     scene = write_scene(tmp_path)
     out = tmp_path / "room.h5"
     rendered = CliRunner().invoke(main, ["render-scene", str(scene), "-o", str(out), "--size", "16x16", "--samples",

@@ -1,0 +1,256 @@
+"""gridnav import-mesh: meshes and composed scenes into MuJoCo scene folders, on the public test
+meshes in ../shared/fixtures/meshes and on meshes made here with trimesh."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import MESH_FIXTURES
+
+from gridnav.cli import main
+from gridnav.errors import GridnavError
+
+trimesh = pytest.importorskip("trimesh")
+if importlib.util.find_spec("mujoco") is None:  # not imported here: mujoco fixes its GL backend at import
+    pytest.skip("needs MuJoCo (the [render] extra)", allow_module_level=True)
+from PIL import Image  # noqa: E402  (with trimesh: the [render] extra)
+
+from gridnav.sim.import_mesh import (  # noqa: E402
+    ImportMeshConfig,
+    floor_height,
+    import_mesh,
+    rectangles,
+    surface_points,
+)
+
+fixtures = pytest.mark.skipif(not MESH_FIXTURES.is_dir(), reason=f"no mesh fixtures at {MESH_FIXTURES}")
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def imported(tmp_path, source, **options):
+    out = tmp_path / "scene"
+    result = import_mesh(ImportMeshConfig(input=str(source), output=str(out), **options), echo=lambda line: None)
+    return out, result
+
+
+def grid_of(out, result, step=0.5):
+    from gridnav.sim.scene import scene_grid
+
+    return scene_grid(out / result["scene"], grid_step=step)
+
+
+def room_shell(path, size=(4.0, 3.0, 2.5)):
+    """A closed box room seen from inside (one mesh, normals inward), with a crate in a corner."""
+    shell = trimesh.creation.box(extents=size)
+    shell.invert()
+    shell.apply_translation([size[0] / 2, size[1] / 2, size[2] / 2])
+    crate = trimesh.creation.box(extents=(0.8, 0.8, 0.6))
+    crate.apply_translation([0.5, 0.5, 0.3])
+    trimesh.Scene({"shell": shell, "crate": crate}).export(path)  # glTF: stored Y-up by its specification
+    return path
+
+
+def test_a_room_shell_is_free_inside_and_its_walls_and_furniture_block(tmp_path):
+    out, result = imported(tmp_path, room_shell(tmp_path / "room.glb", size=(4.0, 3.0, 2.5)), up="z")
+    assert (out / "room.xml").is_file() and (out / "import.json").is_file() and not list(tmp_path.glob(".*partial*"))
+    assert abs(result["floor_m2"] - 12.0) < 0.7  # the floor's own area (4 x 3 m), to the raster
+    grid = grid_of(out, result)
+    # 8 x 6 cells of 0.5 m, centred 0.25 m from the walls: free but for the crate's four (a hull would block all)
+    assert grid.free.shape == (8, 6) and grid.free.sum() == 48 - 4 and not grid.free[:2, :2].any()
+    from gridnav.sim.scene import scene_grid
+
+    wide = scene_grid(out / result["scene"], grid_step=0.5, robot_radius=0.3)  # 0.3 m from the centres: the walls
+    assert not wide.free[0, :].any() and not wide.free[:, 0].any() and wide.free[3:6, 2:4].all()
+
+
+def test_the_up_axis_the_floor_and_the_scale(tmp_path):
+    source = room_shell(tmp_path / "room.glb", size=(4.0, 3.0, 2.5))
+    _out, result = imported(tmp_path, source, up="z", scale=2.0)
+    assert abs(result["floor_m2"] - 48.0) < 2.0  # scaled by 2: 8 x 6 m
+    shifted = trimesh.creation.box(extents=(3, 3, 0.1))
+    shifted.apply_translation([0, 0, 5.0])  # a floor slab 5 m up: the floor goes to z = 0
+    parts = [type("P", (), {"vertices": shifted.vertices, "faces": shifted.faces})]
+    assert abs(floor_height(parts) - 5.05) < 0.02
+
+
+def test_rectangles_cover_exactly_the_marked_cells():
+    rng = np.random.default_rng(0)
+    mask = rng.random((17, 11)) < 0.4
+    covered = np.zeros_like(mask, dtype=int)
+    for i0, j0, i1, j1 in rectangles(mask):
+        covered[i0:i1 + 1, j0:j1 + 1] += 1
+    np.testing.assert_array_equal(covered, mask.astype(int))  # every cell once, nothing else
+    assert rectangles(np.ones((5, 4), bool)) == [(0, 0, 4, 3)]
+
+
+def test_surface_points_are_no_further_apart_than_asked():
+    triangle = np.array([[[0, 0, 0], [2.0, 0, 0], [0, 1.0, 0]]])
+    points = surface_points(triangle, 0.1)
+    assert points[:, 0].max() == pytest.approx(2.0) and points[:, 1].max() == pytest.approx(1.0)
+    grid = np.array(np.meshgrid(np.linspace(0.01, 1.3, 20), np.linspace(0.01, 0.3, 5))).reshape(2, -1).T
+    inside = grid[grid[:, 0] / 2 + grid[:, 1] < 1]
+    nearest = np.min(np.linalg.norm(points[None, :, :2] - inside[:, None], axis=2), axis=1)
+    assert nearest.max() < 0.1
+
+
+def _quad_glb(path, image):
+    """A 1 x 1 m textured quad standing on the floor (v = 1 at its top), a floor under it."""
+    quad = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], faces=[[0, 1, 2], [0, 2, 3]],
+                           visual=trimesh.visual.TextureVisuals(uv=[[0, 0], [1, 0], [1, 1], [0, 1]], image=image),
+                           process=False)
+    floor = trimesh.creation.box(extents=(4, 4, 0.02))
+    floor.apply_translation([0.5, 1.0, -0.01])
+    trimesh.Scene({"quad": quad, "floor": floor}).export(path)
+    return path
+
+
+def test_textures_are_kept_upright_and_in_their_colours(tmp_path):
+    pixels = np.zeros((64, 64, 3), np.uint8)
+    pixels[:32] = (230, 20, 20)   # the image's top half red
+    pixels[32:] = (20, 20, 230)   # its bottom half blue
+    out, result = imported(tmp_path, _quad_glb(tmp_path / "quad.glb", Image.fromarray(pixels)), up="z")
+    assert len(list((out / "textures").glob("*.png"))) == 1
+    code = ("import sys, numpy as np; from gridnav.sim.render import ViewRenderer, select_gl; select_gl('auto')\n"
+            "from gridnav.sim.scene import load_model\n"
+            "with ViewRenderer(load_model(sys.argv[1]), 64, 64, 40) as r:\n"
+            "    np.save(sys.argv[2], r.render(0.5, -1.5, np.pi / 2, 0.5))")  # facing the quad, from 1.5 m
+    subprocess.run([sys.executable, "-c", code, str(out / result["scene"]), str(tmp_path / "view.npy")], check=True,
+                   capture_output=True)
+    view = np.load(tmp_path / "view.npy").astype(int)
+    top, bottom = view[20, 32], view[44, 32]
+    assert top[0] > top[2] + 40 and bottom[2] > bottom[0] + 40, (top, bottom)
+
+
+def test_a_scans_vertex_colours_are_baked_into_a_texture(tmp_path):
+    scan = trimesh.creation.box(extents=(3, 3, 0.1))
+    scan.apply_translation([0, 0, -0.05])
+    scan.visual.vertex_colors = np.tile([200, 120, 40, 255], (len(scan.vertices), 1))
+    scan.export(tmp_path / "scan.ply")
+    out, _result = imported(tmp_path, tmp_path / "scan.ply")
+    (texture,) = (out / "textures").glob("*.png")
+    assert tuple(np.asarray(Image.open(texture))[0, 0][:3]) == (200, 120, 40)
+    assert "vt " in next((out / "meshes").glob("*.obj")).read_text()
+
+
+def test_a_missing_texture_is_one_warning_and_the_base_colour(tmp_path):
+    (tmp_path / "room.mtl").write_text("newmtl wall\nKd 0.8 0.2 0.2\nmap_Kd missing texture.png\n")
+    (tmp_path / "room.obj").write_text("mtllib room.mtl\nusemtl wall\nv -2 -2 0\nv 2 -2 0\nv 2 2 0\nv -2 2 0\n"
+                                       "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n")
+    lines = []
+    result = import_mesh(ImportMeshConfig(input=str(tmp_path / "room.obj"), output=str(tmp_path / "s"), up="z"),
+                         echo=lines.append)
+    assert (tmp_path / "s" / "room.xml").is_file() and not list((tmp_path / "s" / "textures").iterdir())
+    assert 'rgba="0.8 0.2 0.2 1"' in (tmp_path / "s" / "room.xml").read_text()
+    assert len(result["warnings"]) <= 1 and all("warning" in line for line in lines[:-1])
+
+
+@fixtures
+@pytest.mark.slow
+def test_the_habitat_room_glb_imports_renders_and_keeps_its_furniture_out_of_the_free_area(tmp_path):
+    out, result = imported(tmp_path, MESH_FIXTURES / "habitat-sim" / "simple_room.glb")
+    grid = grid_of(out, result)
+    floor_cells = result["floor_m2"] / 0.25
+    assert 0.5 * floor_cells < grid.free.sum() < 0.98 * floor_cells  # the table and the box take their place
+    h5 = tmp_path / "room.h5"
+    rendered = run("render-scene", out / result["scene"], "-o", h5, "--size", "16x16", "--samples", "1",
+                   "--grid-step", "1.0", "--workers", "1")
+    assert rendered.exit_code == 0, rendered.output
+    assert run("validate", h5).exit_code == 0
+
+
+@fixtures
+def test_a_composed_scene_file_places_textured_objects_with_their_classes(tmp_path):
+    meshes = MESH_FIXTURES
+    scene = tmp_path / "scene.toml"
+    scene.write_text(f"""
+[stage]
+mesh = "{meshes / 'habitat-sim' / 'simple_room.glb'}"
+up = "z"
+
+[[objects]]
+mesh = "{meshes / 'habitat-sim' / 'chair.glb'}"
+translation = [-3.0, 3.0, 0.15]
+yaw_deg = 90
+class = "chair"
+
+[[objects]]
+mesh = "{meshes / 'trimesh' / 'fuze.obj'}"
+translation = [-1.5, 3.0, 0.15]
+scale = 4.0
+up = "z"
+class = "bottle"
+""")
+    out, result = imported(tmp_path, scene)
+    assert result["labels"] == ["bottle", "chair"] and result["parts"] == 9
+    assert len(list((out / "textures").glob("*.png"))) == 2  # the chair's embedded JPEG, fuze's "fuze uv.jpg"
+    record = json.loads((out / "import.json").read_text())
+    assert set(record["inputs"]) == {"simple_room.glb", "chair.glb", "fuze.obj"}
+
+
+@fixtures
+def test_a_habitat_scene_instance_takes_the_dataset_configs_overrides(tmp_path):
+    instance = MESH_FIXTURES / "habitat-sim" / "dataset_0" / "scenes" / "dataset_test_scene.scene_instance.json"
+    _out, result = imported(tmp_path, instance)
+    assert result["labels"] == ["dataset_test_object1", "dataset_test_object2"]
+    # the stage config scales by 2 but the dataset's template modified_test_stage by 1: a 20 x 20 m floor
+    assert 200 < result["floor_m2"] <= 405
+
+
+@pytest.mark.parametrize("case, message", [
+    ("draco", "KHR_draco_mesh_compression (Draco mesh compression), which gridnav does not decode"),
+    ("too_many", "more than the limit of 10 (simplify the mesh, or raise the limit with --max-triangles)"),
+    ("nan", "not finite"),
+    ("no_faces", "holds no triangles"),
+    ("unknown_key", "unknown key 'colour'"),
+    ("missing_asset", "which is not a file beside it"),
+    ("inside_input", "holds the input"),
+])
+def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, case, message):
+    source, out = tmp_path / "in" / "x.obj", tmp_path / "out"
+    source.parent.mkdir()
+    source.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    if case == "draco":
+        source = source.with_suffix(".gltf")
+        source.write_text(json.dumps({"asset": {"version": "2.0"}, "extensionsRequired":
+                                      ["KHR_draco_mesh_compression"]}))
+    elif case == "too_many":
+        source.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * 11)
+    elif case == "nan":
+        source.write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
+    elif case == "no_faces":
+        source.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    elif case in ("unknown_key", "missing_asset"):
+        source = source.with_suffix(".toml")
+        source.write_text('[stage]\nmesh = "x.obj"\ncolour = "red"\n' if case == "unknown_key"
+                          else '[stage]\nmesh = "nowhere.glb"\n')
+        (source.parent / "x.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    elif case == "inside_input":
+        out = source.parent
+    args = ["import-mesh", source, "-o", out] + (["--max-triangles", "10"] if case == "too_many" else [])
+    result = run(*args)
+    assert result.exit_code == 1, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("Error:")]
+    assert len(lines) == 1 and message in lines[0], result.output
+    assert "Traceback" not in result.output and not (tmp_path / "out").exists()
+    assert not [p for p in tmp_path.rglob("*") if "partial" in p.name]
+
+
+def test_import_mesh_help():
+    result = run("import-mesh", "--help")
+    assert result.exit_code == 0 and "--max-triangles" in result.output
+
+
+def test_an_existing_scene_folder_is_never_replaced(tmp_path):
+    source = room_shell(tmp_path / "room.glb")
+    (tmp_path / "scene").mkdir()
+    (tmp_path / "scene" / "keep.txt").write_text("mine")
+    with pytest.raises(GridnavError, match="exists and is not an empty folder"):
+        imported(tmp_path, source)
+    assert (tmp_path / "scene" / "keep.txt").read_text() == "mine"
