@@ -254,3 +254,26 @@ def test_an_existing_scene_folder_is_never_replaced(tmp_path):
     with pytest.raises(GridnavError, match="exists and is not an empty folder"):
         imported(tmp_path, source)
     assert (tmp_path / "scene" / "keep.txt").read_text() == "mine"
+
+
+def test_a_gltf_with_external_buffers_and_an_obj_with_transparent_materials(tmp_path):
+    quad = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [1, 0, 1], [0, 0, 1]], faces=[[0, 1, 2], [0, 2, 3]],
+                           visual=trimesh.visual.TextureVisuals(uv=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                                                                image=Image.new("RGB", (8, 8), (200, 50, 50))),
+                           process=False)
+    floor = trimesh.creation.box(extents=(3, 3, 0.02))
+    files = trimesh.Scene({"quad": quad, "floor": floor}).export(file_type="gltf")
+    (tmp_path / "gltf").mkdir()
+    for name, data in files.items():
+        (tmp_path / "gltf" / name).write_bytes(data)
+    assert any(name.endswith(".bin") for name in files)  # the buffers are files of their own
+    out, result = imported(tmp_path, tmp_path / "gltf" / "model.gltf", up="z")
+    assert result["parts"] == 2 and len(list((out / "textures").glob("*.png"))) == 1
+    (tmp_path / "t.mtl").write_text("newmtl glass\nKd 0.2 0.6 0.9\nd 0.4\nnewmtl wall\nKd 0.9 0.9 0.8\nTr 0.25\n")
+    (tmp_path / "t.obj").write_text("mtllib t.mtl\nusemtl glass\nv 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n"
+                                    "usemtl wall\nv 0 0 1\nv 1 0 1\nv 1 1 1\nf 4 5 6\n")
+    mesh_out = tmp_path / "obj"
+    import_mesh(ImportMeshConfig(input=str(tmp_path / "t.obj"), output=str(mesh_out), up="z"),
+                echo=lambda line: None)
+    xml = (mesh_out / "t.xml").read_text()  # one triangle a part: padded to MuJoCo's four vertices, and compiled
+    assert 'rgba="0.2 0.6 0.902 0.4"' in xml and 'rgba="0.902 0.902 0.8 0.75"' in xml

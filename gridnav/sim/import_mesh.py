@@ -364,6 +364,7 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
     for line in dict.fromkeys(handler.lines):
         warn(f"{asset.path.name}: {line} (its base colour is used)")
     up = asset.up if asset.up != "auto" else up_axis(asset.path, scene)
+    alphas = mtl_opacity(asset.path) if asset.path.suffix.lower() == ".obj" else {}
     frame = np.eye(4)
     frame[:3, :3] = UP[up] * asset.scale
     frame = asset.placement @ frame
@@ -382,6 +383,9 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
         if np.linalg.det(world[:3, :3]) < 0:  # a mirroring transform: keep the faces' winding outward
             faces = faces[:, ::-1]
         uv, rgba, image = _appearance(geometry, asset, texture_size, warn)
+        material_name = getattr(getattr(geometry.visual, "material", None), "name", None)
+        if material_name in alphas:  # trimesh keeps Kd but not an MTL's d / Tr
+            rgba = np.append(rgba[:3], alphas[material_name])
         if uv is None and getattr(geometry.visual, "kind", None) == "vertex":
             vertices, faces, uv, image = _bake_vertex_colours(vertices, faces, geometry.visual.vertex_colors)
             rgba = np.ones(4)
@@ -390,6 +394,36 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
     if not parts:
         raise GridnavError(f"{asset.path}: holds no triangles (no mesh with faces)")
     return parts
+
+
+def mtl_opacity(obj: Path) -> dict[str, float]:
+    """Material name -> opacity from the MTL files an OBJ names (``d``, or ``Tr`` = 1 − d),
+    for the materials that set one."""
+    opacity, names = {}, []
+    try:
+        with open(obj, "rb") as stream:
+            names = [line.split(None, 1)[1].decode("utf-8", "replace").strip() for line in stream
+                     if line.startswith(b"mtllib ") and len(line.split(None, 1)) == 2]
+    except OSError:
+        return {}
+    for name in names:
+        current = None
+        try:
+            text = (obj.parent / name).read_text(encoding="utf-8", errors="replace")
+        except OSError:
+            continue  # a missing MTL: trimesh has warned of it
+        for line in text.splitlines():
+            fields = line.split()
+            if len(fields) >= 2 and fields[0] == "newmtl":
+                current = line.split(None, 1)[1].strip()
+            elif len(fields) >= 2 and current and fields[0] in ("d", "Tr"):
+                try:
+                    value = float(fields[-1])
+                except ValueError:
+                    continue
+                if math.isfinite(value):
+                    opacity[current] = min(1.0, max(0.0, value if fields[0] == "d" else 1.0 - value))
+    return opacity
 
 
 def up_axis(path: Path, scene) -> str:
@@ -678,10 +712,15 @@ def _write_folder(folder: Path, scene_name: str, parts, config, floor_z) -> dict
 
 
 def _write_obj(path: Path, part: Part):
-    """The part as an OBJ of one shape: positions, texture coordinates where it has them, faces."""
-    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in part.vertices]
-    if part.uv is not None:
-        lines += [f"vt {u:.6f} {v:.6f}" for u, v in part.uv]
+    """The part as an OBJ of one shape: positions, texture coordinates where it has them, faces.
+    MuJoCo takes a mesh of four vertices or more: a smaller one gets unused copies of its first."""
+    vertices, uv = part.vertices, part.uv
+    if len(vertices) < 4:
+        vertices = np.concatenate([vertices, np.repeat(vertices[:1], 4 - len(vertices), axis=0)])
+        uv = None if uv is None else np.concatenate([uv, np.repeat(uv[:1], 4 - len(uv), axis=0)])
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in vertices]
+    if uv is not None:
+        lines += [f"vt {u:.6f} {v:.6f}" for u, v in uv]
         lines += [f"f {a}/{a} {b}/{b} {c}/{c}" for a, b, c in part.faces + 1]
     else:
         lines += [f"f {a} {b} {c}" for a, b, c in part.faces + 1]
