@@ -113,7 +113,10 @@ def remove_stale_partials(path: Path) -> list[Path]:
         if pid == os.getpid() or pid_alive(pid):
             continue
         try:
-            discard(candidate)
+            if candidate.is_dir() and not candidate.is_symlink():  # a folder being made (import-mesh)
+                shutil.rmtree(candidate)
+            else:
+                discard(candidate)
             removed.append(candidate)
         except OSError:
             pass

@@ -166,6 +166,7 @@ def test_the_habitat_room_glb_imports_renders_and_keeps_its_furniture_out_of_the
 
 
 @fixtures
+@pytest.mark.slow
 def test_a_composed_scene_file_places_textured_objects_with_their_classes(tmp_path):
     meshes = MESH_FIXTURES
     scene = tmp_path / "scene.toml"
@@ -195,6 +196,7 @@ class = "bottle"
 
 
 @fixtures
+@pytest.mark.slow
 def test_a_habitat_scene_instance_takes_the_dataset_configs_overrides(tmp_path):
     instance = MESH_FIXTURES / "habitat-sim" / "dataset_0" / "scenes" / "dataset_test_scene.scene_instance.json"
     _out, result = imported(tmp_path, instance)
@@ -277,3 +279,11 @@ def test_a_gltf_with_external_buffers_and_an_obj_with_transparent_materials(tmp_
                 echo=lambda line: None)
     xml = (mesh_out / "t.xml").read_text()  # one triangle a part: padded to MuJoCo's four vertices, and compiled
     assert 'rgba="0.2 0.6 0.902 0.4"' in xml and 'rgba="0.902 0.902 0.8 0.75"' in xml
+
+
+def test_a_killed_imports_half_made_folder_is_removed_by_the_next(tmp_path):
+    stale = tmp_path / ".scene.partial-999999"  # a process that no longer runs
+    (stale / "meshes").mkdir(parents=True)
+    (stale / "meshes" / "a.obj").write_text("v 0 0 0\n")
+    imported(tmp_path, room_shell(tmp_path / "room.glb"), up="z")
+    assert not stale.exists() and (tmp_path / "scene" / "room.xml").is_file()

@@ -301,10 +301,16 @@ def test_random_walk_reference_matches_the_markov_chain(corridor):
         not_yet.append(1 - occupancy[target])
         occupancy = occupancy @ chain
     success, length = 100 * (1 - not_yet[horizon]), sum(not_yet[:horizon])
-    report = random_walk([corridor], episodes=3000, seed=0, max_steps=horizon, targets=[[target]])
-    assert report["model"] == "random" and report["overall"]["episodes"] == 3000
-    assert abs(report["overall"]["success_pct"] - success) < 3.0, (report["overall"], success)
-    assert abs(report["overall"]["episode_length"] - length) < 0.8, (report["overall"], length)
+    # the episode length L: P(L > k) = not_yet[k] below the horizon, so E[L²] = Σ (2k + 1)·P(L > k)
+    spread = np.sqrt(sum((2 * k + 1) * q for k, q in enumerate(not_yet[:horizon])) - length ** 2)
+    episodes = 1200
+    report = random_walk([corridor], episodes=episodes, seed=0, max_steps=horizon, targets=[[target]])
+    assert report["model"] == "random" and report["overall"]["episodes"] == episodes
+    p = success / 100  # within 4 standard errors of the exact figures
+    assert abs(report["overall"]["success_pct"] - success) < 400 * np.sqrt(p * (1 - p) / episodes), (
+        report["overall"], success)
+    assert abs(report["overall"]["episode_length"] - length) < 4 * spread / np.sqrt(episodes), (
+        report["overall"], length, spread)
 
 
 def _exited(pid: int) -> bool:

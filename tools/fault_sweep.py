@@ -16,6 +16,7 @@ Prints one row per case and the count of cases that break the promise.
 
 import argparse
 import hashlib
+import json
 import os
 import shutil
 import signal
@@ -130,6 +131,15 @@ def cases():
         "annotate", grid(d), "--citation", text(d, "refs.bib", "@article{x, title = }")], {2}
     yield "info of a URL nobody serves", lambda d: ["info", "http://127.0.0.1:9/none.h5"], {1}
     yield "import-kulhanek of a file without their keys", lambda d: ["import-kulhanek", grid(d), "-o", d / "k.h5"], {1}
+    # interiors (issue 25): meshes and scene files import-mesh refuses
+    yield "import-mesh of a text file named .obj", lambda d: ["import-mesh", text(d, "x.obj", "not a mesh\n"), "-o",
+                                                                d / "scene"], {1}
+    yield "import-mesh of a Draco glTF", lambda d: ["import-mesh", text(d, "x.gltf", json.dumps(
+        {"asset": {"version": "2.0"}, "extensionsRequired": ["KHR_draco_mesh_compression"]})), "-o", d / "scene"], {1}
+    yield "import-mesh of a scene file with an unknown key", lambda d: [
+        "import-mesh", text(d, "s.toml", '[stage]\nmesh = "x.glb"\nsize = 3\n'), "-o", d / "scene"], {1}
+    yield "import-mesh --max-triangles 0", lambda d: ["import-mesh", text(d, "x.obj", "v 0 0 0\nf 1 1 1\n"),
+                                                      "-o", d / "scene", "--max-triangles", "0"], {2}
     # the commands added since (issue 23): drive, experiment noise and ablation, card, and the last side files
     drive = ["drive", lambda: RUN.run, "--scene", lambda: RUN.scene, "--episodes", "2", "--drift", "0"]
     yield "drive --start 99999", lambda d: [*drive, "--start", "99999", "--out", d / "out"], {1}
