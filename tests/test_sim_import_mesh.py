@@ -5,6 +5,7 @@ import importlib.util
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -192,7 +193,15 @@ class = "bottle"
     assert result["labels"] == ["bottle", "chair"] and result["parts"] == 9
     assert len(list((out / "textures").glob("*.png"))) == 2  # the chair's embedded JPEG, fuze's "fuze uv.jpg"
     record = json.loads((out / "import.json").read_text())
-    assert set(record["inputs"]) == {"simple_room.glb", "chair.glb", "fuze.obj"}
+    assert {Path(name).name for name in record["inputs"]} == {"simple_room.glb", "chair.glb", "fuze.obj"}
+    chairs = [g["geom"] for g in record["geoms"] if g["class"] == "chair"]
+    assert len(chairs) == 1 and record["geoms"][0]["class"] is None  # the stage has no class
+    import mujoco  # after the import above has chosen the GL backend
+
+    model = mujoco.MjModel.from_xml_path(str(out / result["scene"]))
+    label = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TEXT, f"gridnav_class:{chairs[0]}")
+    start, size = model.text_adr[label], model.text_size[label]
+    assert bytes(model.text_data[start:start + size - 1]).decode() == "chair"  # carried into the MJCF
 
 
 @fixtures

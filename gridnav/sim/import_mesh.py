@@ -659,6 +659,9 @@ def _write_folder(folder: Path, scene_name: str, parts, config, floor_z) -> dict
         assets.append(f'    <material name="{part.name}" {material}/>')
         geoms.append(f'    <geom name="{part.name}" type="mesh" mesh="{part.name}" material="{part.name}" '
                      f'contype="0" conaffinity="0" group="1"/>')
+    # each visual geom's instance and class, for the MJCF's readers (segmentation)
+    texts = [f'    <text name="gridnav_instance:{p.name}" data="{p.instance}"/>' for p in parts]
+    texts += [f'    <text name="gridnav_class:{p.name}" data="{_attribute(p.label)}"/>' for p in parts if p.label]
     vertices = np.concatenate([p.vertices for p in parts])
     lo = vertices[:, :2].min(axis=0) - config.resolution
     hi = vertices[:, :2].max(axis=0) + config.resolution
@@ -690,6 +693,7 @@ def _write_folder(folder: Path, scene_name: str, parts, config, floor_z) -> dict
   </visual>
   <custom>
     <numeric name="gridnav_grid_step" data="{config.grid_step:g}"/>
+{chr(10).join(texts)}
   </custom>
   <asset>
     <texture name="gridnav_sky" type="skybox" builtin="gradient" rgb1="0.75 0.8 0.85" rgb2="0.95 0.95 0.95"
@@ -708,6 +712,8 @@ def _write_folder(folder: Path, scene_name: str, parts, config, floor_z) -> dict
     return {"scene": f"{scene_name}.xml", "parts": len(parts), "collision_boxes": boxes,
             "floor_m2": float(floor.sum() * r * r), "floor_z_in_input": float(floor_z),
             "labels": sorted({p.label for p in parts if p.label}),
+            "geoms": [{"geom": p.name, "instance": p.instance, "class": p.label, "triangles": len(p.faces),
+                       "texture": p.image is not None} for p in parts],
             "bands_m": [list(b) for b in BANDS], "resolution_m": r}
 
 
@@ -725,6 +731,13 @@ def _write_obj(path: Path, part: Part):
     else:
         lines += [f"f {a} {b} {c}" for a, b, c in part.faces + 1]
     path.write_text("\n".join(lines) + "\n")
+
+
+def _attribute(text: str) -> str:
+    """``text`` as an XML attribute value (quotes and markup escaped)."""
+    from xml.sax.saxutils import quoteattr
+
+    return quoteattr(str(text))[1:-1]
 
 
 def _slug(text: str) -> str:
