@@ -296,3 +296,12 @@ def test_a_killed_imports_half_made_folder_is_removed_by_the_next(tmp_path):
     (stale / "meshes" / "a.obj").write_text("v 0 0 0\n")
     imported(tmp_path, room_shell(tmp_path / "room.glb"), up="z")
     assert not stale.exists() and (tmp_path / "scene" / "room.xml").is_file()
+
+
+def test_the_output_folders_parents_are_made_and_a_refusal_makes_none(tmp_path):
+    source = room_shell(tmp_path / "room.glb")
+    refused = run("import-mesh", source, "-o", tmp_path / "new" / "scene", "--max-triangles", "1")
+    assert refused.exit_code == 1 and not (tmp_path / "new").exists()
+    made = run("import-mesh", source, "-o", tmp_path / "new" / "scene", "--up", "z")
+    assert made.exit_code == 0, made.output
+    assert (tmp_path / "new" / "scene" / "room.xml").is_file()

@@ -43,7 +43,14 @@ from pathlib import Path
 import numpy as np
 
 from gridnav.errors import GridnavError, one_line
-from gridnav.outputs import discard, file_sha256, partial_path, provenance_path
+from gridnav.outputs import (
+    check_output_folder,
+    discard,
+    file_sha256,
+    output_folder,
+    partial_path,
+    provenance_path,
+)
 from gridnav.robot import DEFAULT_GRID_STEP_M
 
 #: Height bands above the floor (metres) whose occupancy becomes collision boxes: a robot of
@@ -593,6 +600,7 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
         raise GridnavError(f"{out}: holds the input {source}; pass an -o outside the input's folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise GridnavError(f"{out}: exists and is not an empty folder; pass another -o (nothing is replaced)")
+    check_output_folder(out.parent)  # made below, when the folder is written (a refusal makes none)
     for name, value, low in (("--scale", config.scale, 0), ("--grid-step", config.grid_step, 0),
                              ("--resolution", config.resolution, 0)):
         if not (math.isfinite(value) and value > low):
@@ -617,9 +625,20 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
     for part, name in zip(parts, names):
         part.name = name
     scene_name = _slug(config.name or source.name.split(".")[0])
+    with output_folder(out.parent):
+        result = _publish_folder(out, scene_name, parts, config, floor_z, assets, source, warnings)
+    echo(f"{out / (scene_name + '.xml')}: {len(parts)} parts, {result['triangles']:,} triangles, "
+         f"{result['collision_boxes']} collision boxes; floor {result['floor_m2']:.1f} m² at z = {floor_z:.3f} of "
+         f"the input; render it with gridnav render-scene {out / (scene_name + '.xml')}")
+    return result
+
+
+def _publish_folder(out, scene_name, parts, config, floor_z, assets, source, warnings) -> dict:
+    """Write the folder under a temporary name beside ``out``, check that MuJoCo compiles it,
+    and rename it into place; on any failure nothing is left."""
     tmp = partial_path(out)
     try:
-        tmp.mkdir(parents=True)
+        tmp.mkdir()
         result = _write_folder(tmp, scene_name, parts, config, floor_z)
         from gridnav.sim.scene import load_model  # MuJoCo: only to check the result compiles
 
@@ -637,9 +656,6 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
             shutil.rmtree(tmp, ignore_errors=True)
         discard(tmp)
         raise
-    echo(f"{out / (scene_name + '.xml')}: {len(parts)} parts, {result['triangles']:,} triangles, "
-         f"{result['collision_boxes']} collision boxes; floor {result['floor_m2']:.1f} m² at z = {floor_z:.3f} of "
-         f"the input; render it with gridnav render-scene {out / (scene_name + '.xml')}")
     return result
 
 
