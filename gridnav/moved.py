@@ -47,6 +47,9 @@ MOVED = {
 class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     """Finds a moved module's old name and loads it as the module it moved to."""
 
+    def __init__(self):
+        self._specs = {}  # old name -> the moved module's own spec, between create and exec
+
     def find_spec(self, name, path=None, target=None):
         if name not in MOVED:
             return None
@@ -56,7 +59,7 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         new = MOVED[spec.name]
         if isinstance(new, str):
             module = importlib.import_module(new)
-            self.own_spec = module.__spec__  # the import system sets __spec__ to the alias's; put back below
+            self._specs[spec.name] = module.__spec__  # the import system sets the alias's; put back below
             return module
         merged = types.ModuleType(spec.name, f"The names of {', '.join(new)} (moved).")
         for source in map(importlib.import_module, new):
@@ -66,8 +69,9 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
     def exec_module(self, module):
         """Nothing to run (the module it moved to ran when it was imported); a moved module
         keeps its own ``__spec__``, so it still reports, and reloads as, its new name."""
-        if isinstance(MOVED[module.__spec__.name], str):
-            module.__spec__ = self.own_spec
+        own = self._specs.pop(module.__spec__.name, None)
+        if own is not None:
+            module.__spec__ = own
 
 
 def install():

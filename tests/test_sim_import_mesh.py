@@ -149,7 +149,24 @@ def test_a_missing_texture_is_one_warning_and_the_base_colour(tmp_path):
                          echo=lines.append)
     assert (tmp_path / "s" / "room.xml").is_file() and not list((tmp_path / "s" / "textures").iterdir())
     assert 'rgba="0.8 0.2 0.2 1"' in (tmp_path / "s" / "room.xml").read_text()
-    assert len(result["warnings"]) <= 1 and all("warning" in line for line in lines[:-1])
+    assert result["warnings"] == ["room.obj: names 'missing texture.png', which is missing; the base colour is used "
+                                  "instead"]
+    assert lines[0] == "  warning: " + result["warnings"][0] and len(lines) == 2  # the warning, the summary
+    # a .gltf naming an image file that is not beside it: the same
+    quad = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], faces=[[0, 1, 2], [0, 2, 3]],
+                           visual=trimesh.visual.TextureVisuals(uv=[[0, 0], [1, 0], [1, 1], [0, 1]],
+                                                                image=Image.new("RGB", (8, 8), (200, 50, 50))),
+                           process=False)
+    files = quad.export(file_type="gltf")
+    (tmp_path / "g").mkdir()
+    for name, data in files.items():
+        (tmp_path / "g" / name).write_bytes(data)
+    gltf = json.loads(files["model.gltf"])
+    gltf["images"] = [{"uri": "gone.png"}]
+    (tmp_path / "g" / "model.gltf").write_text(json.dumps(gltf))
+    result = import_mesh(ImportMeshConfig(input=str(tmp_path / "g" / "model.gltf"), output=str(tmp_path / "gs"),
+                                          up="z"), echo=lambda line: None)
+    assert result["warnings"] == ["model.gltf: names 'gone.png', which is missing; the base colour is used instead"]
 
 
 @fixtures

@@ -3,8 +3,9 @@ imported room against a bare ``mujoco.Renderer`` loop and against a bundled room
 
     python tools/bench_import_mesh.py [--size 64] [--samples 1] [--repeat 2]
 
-Imports the fixture interiors of ../shared/fixtures/meshes (a glTF room, a composed scene
-file with a textured chair and an OBJ bottle, a Habitat scene instance) in this process,
+Imports the fixture interiors of ../shared/fixtures/meshes (a glTF room, the composed scene
+file ``results/interiors/furnished_room.toml``: that room with a textured chair and box and an
+OBJ bottle, a Habitat scene instance) in this process,
 best of three after one warm-up (trimesh's and MuJoCo's imports left out), then runs
 ``tools/bench_render.py`` on the imported room and on the bundled ``scenes/kitchen.xml`` at
 the same size and views per state: render-scene against the bare loop over the same poses.
@@ -21,27 +22,6 @@ ROOT = Path(__file__).resolve().parents[1]
 MESHES = ROOT.parent / "shared" / "fixtures" / "meshes"
 
 
-def composed_scene(folder: Path) -> Path:
-    path = folder / "composed.toml"
-    path.write_text(f"""[stage]
-mesh = "{MESHES / 'habitat-sim' / 'simple_room.glb'}"
-up = "z"
-
-[[objects]]
-mesh = "{MESHES / 'habitat-sim' / 'chair.glb'}"
-translation = [-3.0, 3.0, 0.15]
-class = "chair"
-
-[[objects]]
-mesh = "{MESHES / 'trimesh' / 'fuze.obj'}"
-translation = [-1.5, 3.0, 0.15]
-scale = 4.0
-up = "z"
-class = "bottle"
-""")
-    return path
-
-
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=64)
@@ -55,7 +35,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         inputs = {"simple_room.glb": MESHES / "habitat-sim" / "simple_room.glb",
-                  "composed.toml (room, chair, bottle)": composed_scene(tmp),
+                  "results/interiors/furnished_room.toml": ROOT / "results" / "interiors" / "furnished_room.toml",
                   "Habitat dataset_test_scene": MESHES / "habitat-sim" / "dataset_0" / "scenes" /
                   "dataset_test_scene.scene_instance.json"}
         print(f"{'input':<38}{'parts':>6}{'triangles':>11}{'boxes':>7}{'floor m²':>10}{'import s':>10}")

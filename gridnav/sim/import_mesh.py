@@ -197,7 +197,7 @@ def habitat_assets(path) -> list[Asset]:
     each asset's own ``up`` (default +Y) brings it into that world first."""
     path = Path(path)
     instance = _json(path)
-    root, templates = _habitat_dataset(path)
+    dataset, templates = _habitat_dataset(path)
     assets = []
     stage = instance.get("stage_instance")
     entries = ([("stage", stage)] if stage else []) + [("object", o) for o in instance.get("object_instances", [])]
@@ -207,7 +207,7 @@ def habitat_assets(path) -> list[Asset]:
         name = entry.get("template_name")
         if not name:
             raise GridnavError(f"{path}: {kind} instance {index} has no template_name")
-        config_path, attributes = _habitat_template(path, root, templates, kind, name)
+        config_path, attributes = _habitat_template(path, dataset, templates, kind, name)
         asset = attributes.get("render_asset")
         if not asset:
             raise GridnavError(f"{config_path}: names no render_asset")
@@ -261,7 +261,8 @@ def _json(path: Path) -> dict:
 
 
 def _habitat_dataset(path: Path):
-    """(dataset folder, {(kind, handle): (config file or None, attribute overrides)})."""
+    """(dataset config file, {(kind, handle): (config file or None, attribute overrides)}); the
+    config file is None (and the folder above ``path``'s the dataset) where there is none."""
     for folder in [path.parent, *path.parents]:
         configs = sorted(folder.glob("*.scene_dataset_config.json"))
         if configs:
@@ -272,19 +273,21 @@ def _habitat_dataset(path: Path):
                     original = entry.get("original_file")
                     templates[(kind, entry.get("template_handle"))] = (
                         (folder / original).resolve() if original else None, entry.get("attributes", {}))
-            return folder, templates
-    return path.parent.parent, {}
+            return configs[0], templates
+    return None, {}
 
 
-def _habitat_template(path, root, templates, kind, name):
+def _habitat_template(path, dataset, templates, kind, name):
+    """(config file, attributes) of a template: its file's, with the dataset config's overrides."""
     suffix = ".stage_config.json" if kind == "stage" else ".object_config.json"
+    root = dataset.parent if dataset else path.parent.parent
     config_path, overrides = templates.get((kind, name), (None, {}))
     if config_path is None:
         found = sorted(root.rglob(Path(name).name + suffix)) if not overrides.get("render_asset") else []
         if found:
             config_path = found[0]
         elif overrides.get("render_asset"):
-            return root / "dataset", dict(overrides)  # a template made in the dataset config alone
+            return dataset, dict(overrides)  # a template the dataset config makes alone
         else:
             raise GridnavError(f"{path}: no {kind} template {name!r} (no {name}{suffix} under {root}, none in the "
                                "scene dataset config)")
@@ -344,7 +347,7 @@ def _gltf_json(path: Path) -> dict:
 
 
 class _Warnings(logging.Handler):
-    """trimesh's warnings while one file loads (a texture it could not find or decode)."""
+    """trimesh's warnings while one file loads (a texture it could not decode, ...)."""
 
     def __init__(self):
         super().__init__(logging.WARNING)
@@ -368,10 +371,12 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
                            f"{one_line(error)[:200]})") from None
     finally:
         log.removeHandler(handler)
+    alphas, missing = read_mtl(asset.path) if asset.path.suffix.lower() == ".obj" else ({}, [])
+    for name in dict.fromkeys(missing + missing_gltf_images(asset.path)):
+        warn(f"{asset.path.name}: names {name!r}, which is missing; the base colour is used instead")
     for line in dict.fromkeys(handler.lines):
-        warn(f"{asset.path.name}: {line} (its base colour is used)")
+        warn(f"{asset.path.name}: trimesh: {line}")
     up = asset.up if asset.up != "auto" else up_axis(asset.path, scene)
-    alphas = mtl_opacity(asset.path) if asset.path.suffix.lower() == ".obj" else {}
     frame = np.eye(4)
     frame[:3, :3] = UP[up] * asset.scale
     frame = asset.placement @ frame
@@ -389,9 +394,9 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
         vertices = vertices @ world[:3, :3].T + world[:3, 3]
         if np.linalg.det(world[:3, :3]) < 0:  # a mirroring transform: keep the faces' winding outward
             faces = faces[:, ::-1]
-        uv, rgba, image = _appearance(geometry, asset, texture_size, warn)
+        uv, rgba, image = _appearance(geometry, asset, texture_size)
         material_name = getattr(getattr(geometry.visual, "material", None), "name", None)
-        if material_name in alphas:  # trimesh keeps Kd but not an MTL's d / Tr
+        if material_name in alphas:
             rgba = np.append(rgba[:3], alphas[material_name])
         if uv is None and getattr(geometry.visual, "kind", None) == "vertex":
             vertices, faces, uv, image = _bake_vertex_colours(vertices, faces, geometry.visual.vertex_colors)
@@ -403,26 +408,32 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
     return parts
 
 
-def mtl_opacity(obj: Path) -> dict[str, float]:
-    """Material name -> opacity from the MTL files an OBJ names (``d``, or ``Tr`` = 1 − d),
-    for the materials that set one."""
-    opacity, names = {}, []
+def read_mtl(obj: Path) -> tuple[dict[str, float], list[str]]:
+    """(material name -> opacity, missing textures) of the MTL files an OBJ names: ``d``, or
+    ``Tr`` = 1 − d, for the materials that set one (trimesh keeps ``Kd`` but not these), and
+    the ``map_Kd`` files that are not there (trimesh drops them without a word)."""
+    opacity, missing, names = {}, [], []
     try:
         with open(obj, "rb") as stream:
             names = [line.split(None, 1)[1].decode("utf-8", "replace").strip() for line in stream
                      if line.startswith(b"mtllib ") and len(line.split(None, 1)) == 2]
     except OSError:
-        return {}
+        return {}, []
     for name in names:
         current = None
         try:
             text = (obj.parent / name).read_text(encoding="utf-8", errors="replace")
         except OSError:
-            continue  # a missing MTL: trimesh has warned of it
+            missing.append(name)
+            continue
         for line in text.splitlines():
             fields = line.split()
             if len(fields) >= 2 and fields[0] == "newmtl":
                 current = line.split(None, 1)[1].strip()
+            elif len(fields) >= 2 and fields[0] == "map_Kd":
+                texture = fields[-1] if fields[1].startswith("-") else line.split(None, 1)[1].strip()
+                if not (obj.parent / name).parent.joinpath(texture).is_file():
+                    missing.append(texture)
             elif len(fields) >= 2 and current and fields[0] in ("d", "Tr"):
                 try:
                     value = float(fields[-1])
@@ -430,7 +441,16 @@ def mtl_opacity(obj: Path) -> dict[str, float]:
                     continue
                 if math.isfinite(value):
                     opacity[current] = min(1.0, max(0.0, value if fields[0] == "d" else 1.0 - value))
-    return opacity
+    return opacity, missing
+
+
+def missing_gltf_images(path: Path) -> list[str]:
+    """The image files a ``.gltf`` names that are not beside it (embedded images are never missing)."""
+    if path.suffix.lower() != ".gltf":
+        return []
+    return [image["uri"] for image in _gltf_json(path).get("images", [])
+            if isinstance(image.get("uri"), str) and not image["uri"].startswith("data:")
+            and not (path.parent / image["uri"]).is_file()]
 
 
 def up_axis(path: Path, scene) -> str:
@@ -443,7 +463,7 @@ def up_axis(path: Path, scene) -> str:
     return "z" if path.suffix.lower() == ".ply" else "y"
 
 
-def _appearance(geometry, asset, texture_size, warn):
+def _appearance(geometry, asset, texture_size):
     """(uv or None, rgba, PIL image or None) of a primitive: base colour factor and texture."""
     visual = geometry.visual
     rgba = np.array([0.7, 0.7, 0.7, 1.0])
@@ -606,8 +626,7 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
         if not (math.isfinite(value) and value > low):
             raise GridnavError(f"{name} must be a finite number > 0, got {value}")
     assets = assets_of(source, up=config.up, scale=config.scale, label=config.label)
-    triangles = {str(a.path): estimate_triangles(a.path) for a in assets}
-    total = sum(triangles.values())
+    total = sum(estimate_triangles(a.path) for a in assets)
     if total > config.max_triangles:
         raise GridnavError(f"{source}: about {total:,} triangles, more than the limit of {config.max_triangles:,} "
                            f"(simplify the mesh, or raise the limit with --max-triangles)")
