@@ -409,11 +409,13 @@ def card_command(file, output):
               help="How many states the contact sheet shows.")
 @click.option("--views", "columns", default=4, show_default=True, type=click.IntRange(1, 64),
               help="How many views of each state it shows.")
-def preview(file, output, cell_px, rows, columns):
+@click.option("--overlay", type=click.Choice(["none", "class", "instance"]), default="none", show_default=True,
+              help="Tint the views by their class or instance ids (a file rendered with --segmentation).")
+def preview(file, output, cell_px, rows, columns, overlay):
     """Draw a top-down map of the states and moves beside a contact sheet of views."""
     from gridnav.data.preview import write_preview
 
-    height, width, _ = write_preview(file, output, cell_px=cell_px, rows=rows, columns=columns)
+    height, width, _ = write_preview(file, output, cell_px=cell_px, rows=rows, columns=columns, overlay=overlay)
     click.echo(f"wrote {output} ({width}x{height})")
 
 
@@ -501,6 +503,9 @@ def import_kulhanek(file, output, image_group, images, renders, depth, depth_sca
 @click.option("--scale", default=1.0, show_default=True, type=FiniteRange(min=0, min_open=True),
               help="Metres per unit of the mesh.")
 @click.option("--class", "label", help="The semantic class of a single mesh.")
+@click.option("--classes", type=existing_file,
+              help='A class mapping (TOML): [classes] of "NODE-PATTERN" = "CLASS" lines, matched against node '
+                   'and instance names; it wins over a scene file\'s classes.')
 @click.option("--grid-step", default=robot.DEFAULT_GRID_STEP_M, show_default=True,
               type=FiniteRange(min=0, min_open=True),
               help="The scene's default grid step in metres (gridnav_grid_step).")
@@ -510,7 +515,7 @@ def import_kulhanek(file, output, image_group, images, renders, depth, depth_sca
               help="Longest side of a stored texture (larger ones are resized).")
 @click.option("--max-triangles", default=2_000_000, show_default=True, type=click.IntRange(1),
               help="Refuse a mesh declaring more triangles (checked before it is decoded).")
-def import_mesh(file, output, name, up, scale, label, grid_step, resolution, texture_size, max_triangles):
+def import_mesh(file, output, name, up, scale, label, classes, grid_step, resolution, texture_size, max_triangles):
     """Make a self-contained MuJoCo scene folder from a mesh (.glb, .gltf, .obj with its .mtl, .ply), a
     Habitat .scene_instance.json or a gridnav scene .toml: visual meshes and PNG textures, collision
     boxes from the triangles (not the meshes' hulls), the floor at z = 0. render-scene, preview,
@@ -519,6 +524,7 @@ def import_mesh(file, output, name, up, scale, label, grid_step, resolution, tex
     from gridnav.sim.import_mesh import import_mesh as run
 
     run(ImportMeshConfig(input=str(file), output=str(output), name=name, up=up, scale=scale, label=label,
+                         classes=str(classes) if classes else None,
                          grid_step=grid_step, resolution=resolution, texture_size=texture_size,
                          max_triangles=max_triangles), echo=click.echo)
 
@@ -578,7 +584,9 @@ def _shard(ctx, param, value):
               help="Headless GL backend; auto tries EGL, then OSMesa (MUJOCO_GL, when set, wins).")
 @click.option("--shadows/--no-shadows", default=_rendering("shadows"), show_default=True,
               help="Shadows, with a 256 shadow map (MuJoCo's default 4096 is far slower on software GL).")
-@click.option("--depth", is_flag=True, help="Also store depth images (metres).")
+@click.option("--depth", is_flag=True, help="Also store depth images (metres; inf where nothing is hit).")
+@click.option("--segmentation", is_flag=True,
+              help="Also store each view's instance and class ids, with their label table (schema 1.2).")
 @click.option("--workers", default=_rendering("workers"), show_default=True, type=click.IntRange(1, 256),
               help="Rendering processes.")
 @click.option("--shard", callback=_shard, help="Render only part I of N (1-based) into a part file for `merge`.")

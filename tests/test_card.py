@@ -54,7 +54,7 @@ def test_writers_store_the_card_and_readers_show_it(tmp_path):
     grid.card = card
     write_grid(path, grid)
     with GridFile(path) as f:
-        assert f.card == card and f.schema_version == "1.1"
+        assert f.card == card and f.schema_version == "1.2"
     assert validate(path) == []
     info = CliRunner().invoke(main, ["info", str(path)])
     assert info.exit_code == 0 and "CC-BY-4.0" in info.output and "Ada; Grace" in info.output

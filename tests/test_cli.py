@@ -64,7 +64,7 @@ def test_info(grid_file):
     assert "tiny (sim)" in result.output and "gaussian, ratio 0.1" in result.output
     facts = json.loads(run("info", grid_file, "--json").output)
     assert facts["states"] == 28 and facts["cells"] == 7 and facts["views_per_state"] == 2
-    assert facts["image_width"] == 8 and facts["schema_version"] == "1.1"
+    assert facts["image_width"] == 8 and facts["schema_version"] == "1.2"
     assert facts["file_size_bytes"] == grid_file.stat().st_size
 
 

@@ -47,7 +47,7 @@ def test_lazy_reader_reads_one_state_per_chunk(grid_file):
 def test_file_layout_is_plain_h5py(grid_file):
     with h5py.File(grid_file, "r") as f:
         assert f.attrs["schema"] == "gridnav.grid"
-        assert f.attrs["schema_version"] == "1.1"
+        assert f.attrs["schema_version"] == "1.2"
         assert list(f.attrs["action_names"]) == ["forward", "backward", "turn_left", "turn_right"]
         assert json.loads(f.attrs["provenance"])["seed"] == 0
         assert f["graph/shortest_path"].dtype == np.int16

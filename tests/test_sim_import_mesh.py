@@ -207,12 +207,14 @@ up = "z"
 class = "bottle"
 """)
     out, result = imported(tmp_path, scene)
-    assert result["labels"] == ["bottle", "chair"] and result["parts"] == 9
+    assert result["labels"] == ["bottle", "chair", "cube"] and result["parts"] == 9  # the stage's nodes: Cube...
     assert len(list((out / "textures").glob("*.png"))) == 2  # the chair's embedded JPEG, fuze's "fuze uv.jpg"
     record = json.loads((out / "import.json").read_text())
     assert {Path(name).name for name in record["inputs"]} == {"simple_room.glb", "chair.glb", "fuze.obj"}
     chairs = [g["geom"] for g in record["geoms"] if g["class"] == "chair"]
-    assert len(chairs) == 1 and record["geoms"][0]["class"] is None  # the stage has no class
+    assert len(chairs) == 1 and record["geoms"][0]["class"] == "cube"  # the stage's: from its node's name
+    stage = [g["instance"] for g in record["geoms"] if g["class"] == "cube"]
+    assert len(set(stage)) == 7  # a stage's nodes are instances of their own, an object one instance
     import mujoco  # after the import above has chosen the GL backend
 
     model = mujoco.MjModel.from_xml_path(str(out / result["scene"]))
@@ -226,7 +228,7 @@ class = "bottle"
 def test_a_habitat_scene_instance_takes_the_dataset_configs_overrides(tmp_path):
     instance = MESH_FIXTURES / "habitat-sim" / "dataset_0" / "scenes" / "dataset_test_scene.scene_instance.json"
     _out, result = imported(tmp_path, instance)
-    assert result["labels"] == ["dataset_test_object1", "dataset_test_object2"]
+    assert result["labels"] == ["dataset_test_object1", "dataset_test_object2", "floor"]  # the stage: its node
     # the stage config scales by 2 but the dataset's template modified_test_stage by 1: a 20 x 20 m floor
     assert 200 < result["floor_m2"] <= 405
 
@@ -305,6 +307,14 @@ def test_a_gltf_with_external_buffers_and_an_obj_with_transparent_materials(tmp_
                 echo=lambda line: None)
     xml = (mesh_out / "t.xml").read_text()  # one triangle a part: padded to MuJoCo's four vertices, and compiled
     assert 'rgba="0.2 0.6 0.902 0.4"' in xml and 'rgba="0.902 0.902 0.8 0.75"' in xml
+    # "Tr 1" alone would hide the material: MeshLab writes it for opaque ones (fuze.obj.mtl does)
+    (tmp_path / "t.mtl").write_text("newmtl a\nKd 1 1 1\nTr 1.000000\nnewmtl b\nKd 1 1 1\nd 0.5\nTr 0\n")
+    (tmp_path / "t.obj").write_text("mtllib t.mtl\nusemtl a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n"
+                                    "usemtl b\nv 0 0 1\nv 1 0 1\nv 1 1 1\nf 4 5 6\n")
+    import_mesh(ImportMeshConfig(input=str(tmp_path / "t.obj"), output=str(tmp_path / "obj2"), up="z"),
+                echo=lambda line: None)
+    xml = (tmp_path / "obj2" / "t.xml").read_text()
+    assert 'rgba="1 1 1 1"' in xml and 'rgba="1 1 1 0.5"' in xml  # d wins over Tr
 
 
 def test_a_killed_imports_half_made_folder_is_removed_by_the_next(tmp_path):
@@ -322,3 +332,69 @@ def test_the_output_folders_parents_are_made_and_a_refusal_makes_none(tmp_path):
     made = run("import-mesh", source, "-o", tmp_path / "new" / "scene", "--up", "z")
     assert made.exit_code == 0, made.output
     assert (tmp_path / "new" / "scene" / "room.xml").is_file()
+
+
+def _crate_scene(tmp_path, classes=None):
+    """A 3 x 3 m floor slab (the stage) and a 0.5 m crate on it at x 2.0..2.5, y 1.0..1.5."""
+    floor = trimesh.creation.box(extents=(3.0, 3.0, 0.04))
+    floor.apply_translation([1.5, 1.5, -0.02])
+    trimesh.Scene({"slab": floor}).export(tmp_path / "floor.glb")
+    trimesh.creation.box(extents=(0.5, 0.5, 0.5)).export(tmp_path / "crate.glb")
+    (tmp_path / "room.toml").write_text('[stage]\nmesh = "floor.glb"\nup = "z"\n\n[[objects]]\nmesh = "crate.glb"\n'
+                                        'up = "z"\ntranslation = [2.25, 1.25, 0.25]\nclass = "crate"\n')
+    options = {"classes": str(classes)} if classes else {}
+    return imported(tmp_path, tmp_path / "room.toml", **options)
+
+
+@pytest.mark.slow
+def test_segmentation_and_depth_of_an_imported_scene_are_right(tmp_path):
+    (tmp_path / "classes.toml").write_text('[classes]\n"slab*" = "floor"\n')
+    out, result = _crate_scene(tmp_path, classes=tmp_path / "classes.toml")
+    h5 = tmp_path / "room.h5"
+    rendered = run("render-scene", out / result["scene"], "-o", h5, "--size", "24x24", "--samples", "1",
+                   "--noise", "none", "--segmentation", "--depth", "--workers", "1")
+    assert rendered.exit_code == 0, rendered.output
+    assert run("validate", h5).exit_code == 0
+    from gridnav.data.dataset import load_grid
+
+    grid = load_grid(h5)
+    names = grid.labels.class_name
+    assert names[0] == "background" and set(names) == {"background", "floor", "crate"}
+    assert np.array_equal(np.isinf(grid.depth), grid.instance == 0)  # depth is inf exactly where no geometry is
+    assert (grid.classes[:, 0, 0] == 0).mean() > 0.8  # the top row: mostly sky (the crate where it is near)
+    x, y, _yaw = grid.view_pose[:, 0].T
+    facing = np.flatnonzero((grid.rotation == 0) & (np.abs(y - 1.25) < 0.1) & (x < 1.6))
+    assert len(facing) >= 2
+    centre = grid.depth[facing, 0, 12, 12]  # planar depth at the image centre = the distance to the crate's face
+    assert np.allclose(centre, 2.0 - x[facing], atol=0.03), (centre, 2.0 - x[facing])
+    assert (np.asarray(names)[grid.classes[facing, 0, 12, 12]] == "crate").all()
+    assert (np.asarray(names)[grid.classes[facing, 0, -1]] == "floor").all()  # the bottom row: the floor
+    crate = grid.labels.instance_name.index("object_1_crate")
+    assert (grid.instance[facing, 0, 12, 12] == crate).all()
+
+
+def test_a_class_mapping_file_wins_and_a_bad_one_is_one_error_line(tmp_path):
+    (tmp_path / "classes.toml").write_text('[classes]\n"*crate*" = "box"\n"slab" = "floor"\n')
+    _out, result = _crate_scene(tmp_path, classes=tmp_path / "classes.toml")
+    assert result["labels"] == ["box", "floor"]
+    bad = tmp_path / "bad.toml"
+    for text, message in (('[other]\n"a" = "b"\n', "unknown key 'other'"),
+                          ('[classes]\n"a" = 3\n', "must name a class"),
+                          ("[classes\n", "not a readable TOML class mapping")):
+        bad.write_text(text)
+        refused = run("import-mesh", tmp_path / "room.toml", "-o", tmp_path / "again", "--classes", bad)
+        assert refused.exit_code == 1 and message in refused.output and "Traceback" not in refused.output
+        assert not (tmp_path / "again").exists()
+
+
+def test_the_label_rules_on_a_bundled_scene():
+    from gridnav.sim.bundled import SCENES
+    from gridnav.sim.labels import scene_labels
+    from gridnav.sim.scene import load_model
+
+    model = load_model(SCENES / "kitchen.xml")
+    labels, lookup = scene_labels(model)
+    assert labels.instance_name[0] == labels.class_name[0] == "background" and labels.problems() == []
+    assert labels.class_of("chair_2") == "chair" and labels.class_of("wall_0") == "wall"
+    assert labels.class_of("dining_leg3") == "dining_leg" and labels.class_of("floor") == "floor"
+    assert "ceiling" in labels.instance_name and lookup[0] == 0 and lookup.max() == len(labels.instance_name) - 1

@@ -28,7 +28,7 @@ from gridnav.data.hdf5 import (
     read_rows,  # noqa: F401  (public here too)
     unreadable,
 )
-from gridnav.data.layout import Camera, Header, Noise, Occupancy
+from gridnav.data.layout import Camera, Header, Labels, Noise, Occupancy
 from gridnav.data.schema import (
     NOISE_MODELS,
     SCHEMA_VERSION,
@@ -62,6 +62,8 @@ DISTANCE_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle":
 #: Every chunked dataset gridnav writes carries HDF5's Fletcher-32 checksum per chunk, so that
 #: a reader (``gridnav validate`` reads every chunk) detects bytes changed after writing.
 CHECKSUM = {"fletcher32": True}
+#: Label maps are mostly runs of a few ids: gzip makes them a small share of the views' size.
+LABEL_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 #: Target size of a chunk of ``graph/shortest_path`` rows.
 DISTANCE_CHUNK_BYTES = 1 << 20
 
@@ -74,6 +76,7 @@ class Grid:
     rgb : (N, K, H, W, 3) uint8; view_pose : (N, K, 3) float32; valid : (N, K) bool
     next_state : (N, 4) int32; shortest_path : (N, N) int16 or int32
     depth : (N, K, H, W) float32 metres, optional
+    instance, classes : (N, K, H, W) uint16 label maps (schema 1.2), optional, with ``labels``
     """
 
     env_name: str
@@ -95,6 +98,9 @@ class Grid:
     created_with: str = __version__
     schema_version: str = SCHEMA_VERSION
     card: Card = field(default_factory=Card)
+    instance: np.ndarray | None = None
+    classes: np.ndarray | None = None
+    labels: Labels | None = None
 
     @property
     def num_states(self) -> int:
@@ -110,7 +116,8 @@ class Grid:
         return Header(env_name=self.env_name, source=self.source, grid_step_m=self.grid_step_m, cell=self.cell,
                       rotation=self.rotation, pose=self.pose, next_state=self.next_state, camera=self.camera,
                       num_views=self.num_views, noise=self.noise, provenance=self.provenance,
-                      depth=self.depth is not None, occupancy=self.occupancy, card=self.card)
+                      depth=self.depth is not None, occupancy=self.occupancy, card=self.card,
+                      labels=self.labels if self.instance is not None else None)
 
 
 class StagedFile:
@@ -187,6 +194,8 @@ class GridWriter(StagedFile):
         camera, num_views = header.camera, header.num_views
         _check_metadata(self.path, header.source, header.grid_step_m, camera, noise, n, num_views)
         _check_graph(self.path, cell, header.rotation, header.next_state, header.pose)
+        if header.labels is not None and header.labels.problems():
+            raise GridnavError(f"{self.path}: {header.labels.problems()[0]}; nothing was written")
         if compression not in IMAGE_COMPRESSION:
             raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, "
                                f"got {compression!r}")
@@ -198,6 +207,7 @@ class GridWriter(StagedFile):
         pixels = n * self.num_views * h * w
         self._stage(self.path)
         images = pixels * (3 + (4 if header.depth else 0)) * (1 if compression == "none" else 0.5)
+        images += pixels * (1 if header.labels is not None else 0)  # two uint16 maps, gzip-compressed
         check_free_space(self.path, int(images + n * n // 5 + 64 * n * self.num_views), "the grid file")
         try:
             self._file = h5py.File(self._tmp, "w")
@@ -227,6 +237,13 @@ class GridWriter(StagedFile):
         if header.depth:
             self._depth = f.create_dataset(layout.DEPTH, shape=(n, k, h, w), dtype=np.float32,
                                            chunks=(1, k, h, w), **self._image_filters, **CHECKSUM)
+        self._labels = None
+        if header.labels is not None:
+            self._labels = tuple(f.create_dataset(name, shape=(n, k, h, w), dtype=np.uint16, chunks=(1, k, h, w),
+                                                  **LABEL_COMPRESSION, **CHECKSUM)
+                                 for name in (layout.INSTANCE, layout.CLASS))
+            header.labels.write(f)
+            self._ids = (len(header.labels.instance_name), header.labels.instance_class)
         # poses and validity are small: kept here and written once, at commit
         self._rgb = f[layout.RGB]  # opened here, not kept from its creation: the file's bytes stay as they were
         self._view_pose = np.zeros((n, k, 3), dtype=np.float32)
@@ -260,11 +277,13 @@ class GridWriter(StagedFile):
             else:
                 dset[np.asarray(states)] = block
 
-    def write_views(self, start: int, rgb, pose, valid=None, depth=None):
+    def write_views(self, start: int, rgb, pose, valid=None, depth=None, instance=None, classes=None):
         """Store the views of states ``start .. start + B - 1``.
 
         rgb : (B, K, H, W, 3) uint8; pose : (B, K, 3) actual pose of each view;
-        valid : (B, K) bool, default all True; depth : (B, K, H, W) float32 when the file has depth.
+        valid : (B, K) bool, default all True; depth : (B, K, H, W) float32 when the file has depth;
+        instance, classes : (B, K, H, W) ids of the label table when the file has segmentation
+        (each pixel's class must be its instance's).
         """
         rgb = np.asarray(rgb)
         b = len(rgb)
@@ -281,7 +300,25 @@ class GridWriter(StagedFile):
             if self._depth is None:
                 raise GridnavError(f"{self.path}: depth given but the writer was created with depth=False")
             self._depth[start:start + b] = np.asarray(depth, dtype=np.float32)
+        if (instance is None) != (self._labels is None) or (classes is None) != (self._labels is None):
+            made = "with" if self._labels else "without"
+            raise GridnavError(f"{self.path}: the file was created {made} segmentation: give instance and classes "
+                               f"{'' if self._labels else 'not '}with the views")
+        if instance is not None:
+            self._write_labels(start, np.asarray(instance), np.asarray(classes), expected[:4])
         self._written[start:start + b] = True
+
+    def _write_labels(self, start, instance, classes, shape):
+        count, instance_class = self._ids
+        for name, ids in (("instance", instance), ("classes", classes)):
+            if ids.shape != shape or not np.issubdtype(ids.dtype, np.integer):
+                raise GridnavError(f"{self.path}: {name} must be {shape} integers, got {ids.shape} {ids.dtype}")
+        if instance.size and (instance.min() < 0 or instance.max() >= count):
+            raise GridnavError(f"{self.path}: instance ids must be in 0..{count - 1} (the label table)")
+        if not np.array_equal(instance_class[instance], classes):
+            raise GridnavError(f"{self.path}: a pixel's class differs from its instance's in the label table")
+        self._labels[0][start:start + len(instance)] = instance
+        self._labels[1][start:start + len(instance)] = classes
 
     def commit(self):
         """Flush, fsync and rename the finished file onto the target path; on any failure
@@ -342,7 +379,9 @@ def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):
         for start in range(0, grid.num_states, block):
             stop = start + block
             writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],
-                               None if grid.depth is None else grid.depth[start:stop])
+                               None if grid.depth is None else grid.depth[start:stop],
+                               *((None, None) if grid.instance is None else
+                                 (grid.instance[start:stop], grid.classes[start:stop])))
 
 
 class GridFile:
@@ -351,7 +390,8 @@ class GridFile:
     Opening checks the schema name and version and the layout (each problem names the file;
     run :func:`gridnav.data.validate.validate` for the full checks). ``rgb``, ``depth`` and
     ``shortest_path`` are h5py datasets, read only when sliced; :meth:`views` reads one
-    state's K views, a single chunk read. Use as a context manager, or call :meth:`close`.
+    state's K views, a single chunk read; ``instance`` and ``classes`` the label maps of a
+    file with segmentation (else None), ``labels`` their table. Use as a context manager, or call :meth:`close`.
     """
 
     def __init__(self, path):
@@ -397,10 +437,12 @@ class GridFile:
         self.schema_version = str(f.attrs["schema_version"])
         self.created_with = str(f.attrs["created_with"])
         for name in ("env_name", "source", "grid_step_m", "provenance", "card", "camera", "noise", "cell", "rotation",
-                     "pose", "next_state", "occupancy"):
+                     "pose", "next_state", "occupancy", "labels"):
             setattr(self, name, getattr(header, name))
         self.rgb = f[layout.RGB]
         self.depth = f.get(layout.DEPTH, None)
+        self.instance = f.get(layout.INSTANCE, None) if self.labels else None
+        self.classes = f.get(layout.CLASS, None) if self.labels else None
         self.shortest_path = f[layout.SHORTEST_PATH]
 
     @property
@@ -421,6 +463,14 @@ class GridFile:
         with self.reading():
             return self.rgb[int(state)]
 
+    def segmentation(self, state: int) -> tuple[np.ndarray, np.ndarray]:
+        """(instance, classes), each (K, H, W) uint16: the label maps of one state's views
+        (ids of :attr:`labels`); a file without segmentation raises GridFileError."""
+        if self.instance is None:
+            raise GridFileError(self.path, "has no segmentation", "render it with gridnav render-scene --segmentation")
+        with self.reading():
+            return self.instance[int(state)], self.classes[int(state)]
+
     def view_poses(self) -> np.ndarray:
         with self.reading():
             return self._file[layout.VIEW_POSE][()]
@@ -434,9 +484,12 @@ class GridFile:
         with self.reading():
             return self.shortest_path[()]
 
-    def load(self, *, depth: bool = True) -> Grid:
-        """Read the whole file into memory, after checking that it fits."""
-        names = [layout.RGB, layout.SHORTEST_PATH] + ([layout.DEPTH] if depth and self.depth else [])
+    def load(self, *, depth: bool = True, segmentation: bool = True) -> Grid:
+        """Read the whole file into memory, after checking that it fits (``depth`` and
+        ``segmentation``: whether to read those where the file has them)."""
+        segmentation = segmentation and self.instance is not None
+        names = ([layout.RGB, layout.SHORTEST_PATH] + ([layout.DEPTH] if depth and self.depth else [])
+                 + ([layout.INSTANCE, layout.CLASS] if segmentation else []))
         need = sum(self._file[name].size * self._file[name].dtype.itemsize for name in names)
         available = available_memory()
         if need > 0.8 * available:
@@ -451,6 +504,8 @@ class GridFile:
                 valid=self.valid(), camera=self.camera, noise=self.noise, provenance=self.provenance,
                 depth=self.depth[()] if depth and self.depth is not None else None, occupancy=self.occupancy,
                 created_with=self.created_with, schema_version=self.schema_version, card=self.card,
+                instance=self.instance[()] if segmentation else None,
+                classes=self.classes[()] if segmentation else None, labels=self.labels if segmentation else None,
             )
 
     @property
@@ -478,10 +533,10 @@ class GridFile:
         self.close()
 
 
-def load_grid(path, *, depth: bool = True) -> Grid:
+def load_grid(path, *, depth: bool = True, segmentation: bool = True) -> Grid:
     """Read a whole grid file into memory (see :meth:`GridFile.load`)."""
     with GridFile(path) as f:
-        return f.load(depth=depth)
+        return f.load(depth=depth, segmentation=segmentation)
 
 
 def available_memory() -> int:

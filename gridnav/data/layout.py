@@ -11,14 +11,21 @@ converters (render-scene, import-real, import-zhu, import-kulhanek) all take a
 import json
 from dataclasses import dataclass, field
 
+import h5py
 import numpy as np
 
 from gridnav.data.card import Card, read_card
 from gridnav.data.schema import (  # noqa: F401  (the paths: public here too, as layout.RGB ...)
     ACTION_NAMES,
+    BACKGROUND,
     CAMERA,
     CELL,
+    CLASS,
+    CLASS_NAME,
     DEPTH,
+    INSTANCE,
+    INSTANCE_CLASS,
+    INSTANCE_NAME,
     NEXT_STATE,
     NOISE,
     NUM_ROTATIONS,
@@ -105,6 +112,70 @@ class Occupancy:
     resolution: float
 
 
+@dataclass
+class Labels:
+    """The ``labels/`` table of a file with segmentation (schema 1.2): what the ids stored in
+    ``observations/instance`` and ``observations/class`` mean. Index = id; id 0 of both is
+    :data:`~gridnav.data.schema.BACKGROUND` (no geometry: the sky, beyond the far plane).
+
+    instance_name : (I,) str, unique; instance_class : (I,) the class id of each instance
+    (0 for the background only); class_name : (C,) str, unique.
+    """
+
+    instance_name: list
+    instance_class: np.ndarray
+    class_name: list
+
+    def __post_init__(self):
+        self.instance_name = [str(v) for v in self.instance_name]
+        self.class_name = [str(v) for v in self.class_name]
+        self.instance_class = np.asarray(self.instance_class, dtype=np.uint16)
+
+    def __eq__(self, other):
+        return (isinstance(other, Labels) and self.instance_name == other.instance_name
+                and self.class_name == other.class_name
+                and np.array_equal(self.instance_class, other.instance_class))
+
+    def problems(self) -> list[str]:
+        """What is wrong with the table itself (empty when it is consistent)."""
+        problems = []
+        for what, names in (("instance", self.instance_name), ("class", self.class_name)):
+            if not names or names[0] != BACKGROUND:
+                problems.append(f"labels/{what}_name[0] must be {BACKGROUND!r} (id 0 is no geometry)")
+            if len(set(names)) != len(names):
+                problems.append(f"labels/{what}_name must hold unique names")
+            if len(names) > np.iinfo(np.uint16).max + 1:
+                problems.append(f"labels/{what}_name holds {len(names)} names; ids are uint16 (at most 65536)")
+        if len(self.instance_class) != len(self.instance_name):
+            problems.append(f"labels/instance_class has {len(self.instance_class)} entries but labels/instance_name "
+                            f"{len(self.instance_name)}: one class per instance")
+        elif len(self.instance_class):
+            if int(self.instance_class.max()) >= len(self.class_name):
+                problems.append(f"labels/instance_class holds {int(self.instance_class.max())}, not a class id "
+                                f"(0..{len(self.class_name) - 1})")
+            if self.instance_class[0] != 0 or (self.instance_class[1:] == 0).any():
+                problems.append("labels/instance_class must be 0 for the background (instance 0) and only for it")
+        return problems
+
+    def write(self, f):
+        """The three datasets of the ``labels/`` group of an open h5py file."""
+        text = h5py.string_dtype("utf-8")
+        f.create_dataset(INSTANCE_NAME, data=np.array(self.instance_name, dtype=object), dtype=text)
+        f.create_dataset(INSTANCE_CLASS, data=self.instance_class)
+        f.create_dataset(CLASS_NAME, data=np.array(self.class_name, dtype=object), dtype=text)
+
+    @classmethod
+    def read(cls, f) -> "Labels":
+        return cls(list(f[INSTANCE_NAME].asstr()[()]), f[INSTANCE_CLASS][()], list(f[CLASS_NAME].asstr()[()]))
+
+    def json(self) -> dict:
+        return {"instance_name": self.instance_name, "instance_class": self.instance_class.tolist(),
+                "class_name": self.class_name}
+
+    def class_of(self, instance: str) -> str:
+        return self.class_name[int(self.instance_class[self.instance_name.index(instance)])]
+
+
 # ---------------------------------------------------------------- the header
 
 @dataclass
@@ -115,7 +186,9 @@ class Header:
 
     cell : (N, 2) int32; rotation : (N,) uint8; pose : (N, 3) nominal x, y, yaw;
     next_state : (N, 4) int32; num_views : K, the views per state; depth : whether the file
-    stores ``observations/depth``; occupancy : the optional ``map/occupancy`` raster.
+    stores ``observations/depth``; occupancy : the optional ``map/occupancy`` raster;
+    labels : the label table of a file with segmentation (``observations/instance`` and
+    ``observations/class``), None for a file without.
     """
 
     env_name: str
@@ -132,6 +205,7 @@ class Header:
     depth: bool = False
     occupancy: Occupancy | None = None
     card: Card = field(default_factory=Card)
+    labels: Labels | None = None
 
     @property
     def num_states(self) -> int:
@@ -165,7 +239,8 @@ class Header:
                    cell=f[CELL][()], rotation=f[ROTATION][()], pose=f[POSE][()], next_state=f[NEXT_STATE][()],
                    camera=Camera.from_attrs(f[CAMERA].attrs), num_views=int(f[RGB].shape[1]),
                    noise=Noise.from_attrs(f[NOISE].attrs), provenance=json.loads(a["provenance"]),
-                   depth=DEPTH in f, occupancy=occupancy, card=read_card(a))
+                   depth=DEPTH in f, occupancy=occupancy, card=read_card(a),
+                   labels=Labels.read(f) if INSTANCE in f and CLASS in f else None)
 
     # ------------------------------------------------------------ in part files
 
@@ -182,7 +257,7 @@ class Header:
                   "noise": {"model": self.noise.model, "ratio": self.noise.ratio, "yaw_deg": self.noise.yaw_deg,
                             "seed": self.noise.seed},
                   "samples": self.num_views, "depth": self.depth, "shard_count": shard_count,
-                  "card": self.card.attrs()}
+                  "card": self.card.attrs(), "labels": self.labels.json() if self.labels else None}
         return header, {name: getattr(self, name) for name in self.PART_ARRAYS}
 
     @classmethod
@@ -196,5 +271,5 @@ class Header:
                    next_state=arrays["next_state"],
                    camera=Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"]),
                    num_views=header["samples"], noise=Noise(**header["noise"]), provenance=dict(header["provenance"]),
-                   depth=header["depth"],
-                   card=read_card(stored))
+                   depth=header["depth"], card=read_card(stored),
+                   labels=Labels(**header["labels"]) if header.get("labels") else None)

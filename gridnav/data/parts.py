@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 
 from gridnav.data.card import Card
-from gridnav.data.dataset import GridWriter, StagedFile
+from gridnav.data.dataset import LABEL_COMPRESSION, GridWriter, StagedFile
 from gridnav.data.hdf5 import READ_ERRORS, open_problems, storage_problems, unreadable
 from gridnav.data.layout import Header
 from gridnav.errors import GridnavError
@@ -30,10 +30,15 @@ class PartWriter(StagedFile):
     def __init__(self, path, header: Header, start: int, stop: int, shard_count: int):
         self._stage(path)
         k, h, w = header.num_views, header.camera.height, header.camera.width
-        check_free_space(self.path, (stop - start) * k * h * w * (3 + (4 if header.depth else 0)), "the part file")
+        channels = 3 + (4 if header.depth else 0) + (4 if header.labels else 0)
+        check_free_space(self.path, (stop - start) * k * h * w * channels, "the part file")
         self._file = h5py.File(self._tmp, "w")
         try:
             self._write_header(*header.part(shard_count), start, stop, k, h, w, header.depth)
+            if header.labels:
+                for name in ("instance", "class"):
+                    self._file.create_dataset(name, shape=(stop - start, k, h, w), dtype=np.uint16,
+                                              chunks=(1, k, h, w), fletcher32=True, **LABEL_COMPRESSION)
         except BaseException:
             self.discard()
             raise
@@ -51,13 +56,16 @@ class PartWriter(StagedFile):
         if depth:
             f.create_dataset("depth", shape=(m, k, h, w), dtype=np.float32, chunks=(1, k, h, w), fletcher32=True)
 
-    def write_views(self, offset, rgb, pose, valid, depth):
-        """The views of states ``start + offset ..``; ``valid`` is not stored (every view of a
-        rendered scene is valid)."""
+    def write_views(self, offset, rgb, pose, valid, depth, instance=None, classes=None):
+        """The views of states ``start + offset ..`` (and their label maps where the header has
+        labels); ``valid`` is not stored (every view of a rendered scene is valid)."""
         self._file["rgb"][offset:offset + len(rgb)] = rgb
         self._file["pose"][offset:offset + len(rgb)] = pose
         if depth is not None:
             self._file["depth"][offset:offset + len(rgb)] = depth
+        if instance is not None:
+            self._file["instance"][offset:offset + len(rgb)] = instance
+            self._file["class"][offset:offset + len(rgb)] = classes
 
 
 def merge_parts(parts, output, echo=print, card=None) -> dict:
@@ -106,9 +114,11 @@ def merge_parts(parts, output, echo=print, card=None) -> dict:
                     try:
                         rgb, pose = f["rgb"][offset:end], f["pose"][offset:end]
                         views_depth = f["depth"][offset:end] if "depth" in f else None
+                        labels = ((f["instance"][offset:end], f["class"][offset:end]) if final.labels
+                                  else (None, None))
                     except READ_ERRORS as error:
                         raise GridnavError(f"{path}: {unreadable(error)}") from None
-                    writer.write_views(start + offset, rgb, pose, None, views_depth)
+                    writer.write_views(start + offset, rgb, pose, None, views_depth, *labels)
     finally:
         for _, f in opened:
             f.close()
@@ -139,7 +149,7 @@ def _part_contents(path, f):
             raise ValueError("the header is not a JSON object")
         arrays = {name: f[f"header/{name}"][()] for name in f["header"]}
         start, stop = int(f.attrs["start"]), int(f.attrs["stop"])
-        for name in ("rgb", "pose"):
+        for name in ("rgb", "pose") + (("instance", "class") if header.get("labels") else ()):
             if not isinstance(f.get(name), h5py.Dataset) or len(f[name]) != stop - start:
                 raise KeyError(f"dataset {name!r} of {stop - start} states")
             unwritten = storage_problems(name, f[name])

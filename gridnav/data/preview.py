@@ -5,7 +5,9 @@ line between the centres of two cells wherever a move joins them, a red wall whe
 neighbouring cells are both kept but no move joins them, and a tick at each cell's side
 towards which a state's forward move is allowed. The contact sheet shows up to
 ``rows`` states, evenly spread, with up to ``columns`` of their views (view 0 first; an
-invalid view is crossed out).
+invalid view is crossed out). With ``overlay`` (``class`` or ``instance``, for a file with
+segmentation) each view is tinted by its label map, one colour per id (the background, id 0,
+untinted), and the legend names the ids the sheet shows.
 """
 
 from dataclasses import dataclass
@@ -15,7 +17,7 @@ import numpy as np
 
 from gridnav.data.dataset import GridFile
 from gridnav.data.schema import BACKWARD, FORWARD, HEADINGS
-from gridnav.errors import GridnavError
+from gridnav.errors import GridFileError, GridnavError
 from gridnav.outputs import atomic_output, refuse_inputs
 
 #: Largest side of a drawn map, in pixels: a valid but sparse file (two cells far apart)
@@ -41,13 +43,24 @@ HEADING_NOTE = "heading: rotation 0 faces +x, 1 +y, 2 -x, 3 -y (counter-clockwis
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: int = 4, tile: int = 112) -> np.ndarray:
+OVERLAYS = ("none", "class", "instance")
+#: How many label ids the legend of an overlay names (the most common first).
+LEGEND_LABELS = 12
+
+
+def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: int = 4, tile: int = 112,
+                   overlay: str = "none") -> np.ndarray:
     """(H, W, 3) uint8 BGR preview image of the grid file at ``path``: the map with axes in
     metres, its legend and the states of the contact sheet marked and numbered on it, beside
-    the sheet."""
+    the sheet (its views tinted by their ``overlay`` label map, see the module docstring)."""
+    if overlay not in OVERLAYS:
+        raise GridnavError(f"overlay must be one of {', '.join(OVERLAYS)}, got {overlay!r}")
     with GridFile(path) as grid:
+        if overlay != "none" and grid.labels is None:
+            raise GridFileError(grid.path, f"has no segmentation to overlay (--overlay {overlay})",
+                                "render it with gridnav render-scene --segmentation, or leave --overlay out")
         states = _sheet_states(grid, rows)
-        sheet = _contact_sheet(grid, states, columns, tile)
+        sheet, shown_ids = _contact_sheet(grid, states, columns, tile, overlay)
         shown = min(columns, grid.num_views)
         if cell_px is None:  # the map about as tall as the sheet beside it, less its legend
             cell_px = fitting_cell_px(grid.cell, 620, height=max(260, sheet.shape[0] - 130))
@@ -57,7 +70,8 @@ def render_preview(path, *, cell_px: int | None = None, rows: int = 6, columns: 
             _state_marker(top, frame, grid.pose[state], number)
         mapped = with_axes(top, frame)
         key = legend((*MAP_LEGEND, ("text", TEXT, f"1-{len(states)}: the states at right (arrow: heading)"),
-                      ("text", TEXT, HEADING_NOTE)), max(mapped.shape[1], 420))
+                      ("text", TEXT, HEADING_NOTE), *_label_legend(grid, overlay, shown_ids)),
+                     max(mapped.shape[1], 420))
         views = "view" if grid.num_views == 1 else "views"
         title = (f"{grid.env_name} ({grid.source}): {grid.num_states} states, {grid.num_views} {views} per state "
                  f"of {grid.image_size[1]}x{grid.image_size[0]} (showing {shown}), grid step {grid.grid_step_m:g} m")
@@ -315,8 +329,36 @@ def _sheet_states(grid: GridFile, rows: int) -> list[int]:
     return [int(s) for s in np.unique(np.linspace(0, n - 1, min(rows, n)).round().astype(int))]
 
 
-def _contact_sheet(grid: GridFile, states, columns: int, tile: int) -> np.ndarray:
-    """The views of ``states`` (up to ``columns`` each), a row a state, numbered as on the map."""
+def label_colour(ids: np.ndarray) -> np.ndarray:
+    """(..., 3) uint8 BGR: a distinct, saturated colour per label id (golden-ratio hues)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    hue = ((ids * 0.618033988749895) % 1.0 * 180).astype(np.uint8)
+    value = (200 + 55 * (ids % 2)).astype(np.uint8)
+    hsv = np.stack([hue, np.full_like(hue, 210), value], axis=-1).reshape(-1, 1, 3)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR).reshape(ids.shape + (3,))
+
+
+def _tinted(view, ids):
+    """A BGR view tinted by its label map (same size), the background (id 0) left as it is."""
+    tint = 0.45 * view + 0.55 * label_colour(ids)
+    return np.where(ids[..., None] > 0, tint, view).astype(np.uint8)
+
+
+def _label_legend(grid, overlay, shown_ids):
+    """Legend entries naming the ids the sheet shows, the most common first."""
+    if overlay == "none" or not shown_ids:
+        return ()
+    names = grid.labels.class_name if overlay == "class" else grid.labels.instance_name
+    common = sorted(shown_ids, key=lambda i: -shown_ids[i])
+    entries = [("square", tuple(int(c) for c in label_colour(np.array(i))), names[i]) for i in common[:LEGEND_LABELS]]
+    more = len(common) - LEGEND_LABELS
+    return (("text", TEXT, f"{overlay} overlay:"), *entries,
+            *((("text", TEXT, f"and {more} more"),) if more > 0 else ()))
+
+
+def _contact_sheet(grid: GridFile, states, columns: int, tile: int, overlay: str = "none"):
+    """The views of ``states`` (up to ``columns`` each), a row a state, numbered as on the map,
+    and {label id: pixels} of the overlay's ids shown (background left out)."""
     k = grid.num_views
     columns = min(columns, k)
     h, w = grid.image_size
@@ -324,8 +366,10 @@ def _contact_sheet(grid: GridFile, states, columns: int, tile: int) -> np.ndarra
     label_h = 18
     sheet = np.full((len(states) * (tile_h + label_h), columns * (tile + 4), 3), 255, dtype=np.uint8)
     valid = grid.valid()
+    shown = {}
     for row, state in enumerate(states):
         views = grid.views(state)
+        ids = grid.segmentation(state)[0 if overlay == "instance" else 1] if overlay != "none" else None
         y = row * (tile_h + label_h)
         c = grid.cell[state]
         facing = ("+x", "+y", "-x", "-y")[int(grid.rotation[state]) % 4]
@@ -335,9 +379,14 @@ def _contact_sheet(grid: GridFile, states, columns: int, tile: int) -> np.ndarra
             x = col * (tile + 4)
             view = cv2.resize(views[col], (tile, tile_h), interpolation=cv2.INTER_AREA)
             view = cv2.cvtColor(view, cv2.COLOR_RGB2BGR)
+            if ids is not None:
+                small = cv2.resize(ids[col], (tile, tile_h), interpolation=cv2.INTER_NEAREST)
+                view = _tinted(view, small)
+                for i, count in zip(*np.unique(small[small > 0], return_counts=True)):
+                    shown[int(i)] = shown.get(int(i), 0) + int(count)
             if not valid[state, col]:
                 view = (view * 0.3 + 170).astype(np.uint8)
                 cv2.line(view, (0, 0), (tile - 1, tile_h - 1), WALL, 2)
                 cv2.line(view, (tile - 1, 0), (0, tile_h - 1), WALL, 2)
             sheet[y + label_h:y + label_h + tile_h, x:x + tile] = view
-    return sheet
+    return sheet, shown

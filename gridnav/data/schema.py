@@ -3,7 +3,7 @@
 import numpy as np
 
 SCHEMA = "gridnav.grid"
-SCHEMA_VERSION = "1.1"  # 1.1: the optional dataset card (gridnav.data.card); 1.0 files stay valid
+SCHEMA_VERSION = "1.2"  # 1.1: the optional dataset card; 1.2: optional segmentation; 1.0 and 1.1 files stay valid
 SCHEMA_MAJOR = 1
 
 #: The action order everywhere in gridnav: columns of ``graph/next_state``.
@@ -41,6 +41,16 @@ RGB = "observations/rgb"
 VIEW_POSE = "observations/pose"
 VALID = "observations/valid"
 DEPTH = "observations/depth"
+INSTANCE = "observations/instance"
+CLASS = "observations/class"
+INSTANCE_NAME = "labels/instance_name"
+INSTANCE_CLASS = "labels/instance_class"
+CLASS_NAME = "labels/class_name"
+#: The schema minor version that introduced segmentation (``observations/instance``,
+#: ``observations/class`` and the ``labels/`` table).
+SEGMENTATION_VERSION = (1, 2)
+#: Id 0 of both label maps: no geometry (the sky, beyond the far plane).
+BACKGROUND = "background"
 NEXT_STATE = "graph/next_state"
 SHORTEST_PATH = "graph/shortest_path"
 OCCUPANCY = "map/occupancy"
@@ -57,6 +67,8 @@ DATASETS = (
     (VIEW_POSE, ("float32",), ("N", "K", 3), True),
     (VALID, ("bool",), ("N", "K"), True),
     (DEPTH, ("float32",), ("N", "K", "H", "W"), False),
+    (INSTANCE, ("uint16",), ("N", "K", "H", "W"), False),
+    (CLASS, ("uint16",), ("N", "K", "H", "W"), False),
     (NEXT_STATE, ("int32",), ("N", 4), True),
     (SHORTEST_PATH, ("int16", "int32"), ("N", "N"), True),
 )

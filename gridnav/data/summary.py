@@ -27,6 +27,8 @@ def summary(path) -> dict:
             "image_width": grid.image_size[1],
             "image_height": grid.image_size[0],
             "depth": grid.depth is not None,
+            "segmentation": None if grid.labels is None else {
+                "instances": len(grid.labels.instance_name) - 1, "classes": grid.labels.class_name[1:]},
             "grid_step_m": grid.grid_step_m,
             "noise": {"model": grid.noise.model, "ratio": grid.noise.ratio, "yaw_deg": grid.noise.yaw_deg,
                       "seed": grid.noise.seed},
@@ -50,12 +52,22 @@ def rows(facts: dict) -> list[tuple[str, str]]:
         ("states", f"{facts['states']} ({facts['cells']} cells x 4 rotations)"),
         ("views", f"{facts['views_per_state']} per state, {facts['valid_views']} valid, "
                   f"{facts['image_width']}x{facts['image_height']} RGB{', depth' if facts['depth'] else ''}"),
+        *_segmentation_rows(facts.get("segmentation")),
         ("grid step", f"{facts['grid_step_m']:g} m"),
         ("noise", noise_text),
         ("camera", f"fovy {_or_unknown(camera['fovy_deg'], 'deg')}, height {_or_unknown(camera['height_m'], 'm')}, "
                    f"{'undistorted' if camera['undistorted'] else 'distorted'}"),
         ("file size", f"{facts['file_size_bytes'] / 2**20:.2f} MiB"),
     ]
+
+
+def _segmentation_rows(segmentation) -> list[tuple[str, str]]:
+    if not segmentation:
+        return []
+    classes = segmentation["classes"]
+    named = ", ".join(classes[:8]) + (f" and {len(classes) - 8} more" if len(classes) > 8 else "")
+    return [("segmentation", f"instance and class ids: {segmentation['instances']} instances of "
+                             f"{len(classes)} classes ({named})")]
 
 
 def card_rows(facts: dict) -> list[tuple[str, str]]:

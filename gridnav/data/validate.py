@@ -20,19 +20,26 @@ import numpy as np
 from gridnav.data.card import card_problems
 from gridnav.data.grid import iter_shortest_paths
 from gridnav.data.hdf5 import READ_ERRORS, open_problems, read_rows, storage_problems, unreadable
+from gridnav.data.layout import Labels
 from gridnav.data.schema import (
     ACTION_NAMES,
     BACKWARD,
     CAMERA_ATTRS,
+    CLASS,
+    CLASS_NAME,
     DATASETS,
     FORWARD,
     HEADINGS,
+    INSTANCE,
+    INSTANCE_CLASS,
+    INSTANCE_NAME,
     NOISE_ATTRS,
     NOISE_MODELS,
     NUM_ROTATIONS,
     ROOT_ATTRS,
     SCHEMA,
     SCHEMA_MAJOR,
+    SEGMENTATION_VERSION,
     SOURCES,
     TURN_LEFT,
     TURN_RIGHT,
@@ -77,7 +84,8 @@ def integrity_problems(f: h5py.File) -> list[str]:
     reads as (whose Fletcher-32, zeroed with it, still matches), never a real rendering or photo."""
     problems = []
     valid = f["observations/valid"][()]
-    for name in ("observations/rgb", "observations/depth"):
+    labels = Labels.read(f) if INSTANCE in f else None
+    for name in ("observations/rgb", "observations/depth", INSTANCE, CLASS):
         item = f.get(name)
         if not isinstance(item, h5py.Dataset):
             continue
@@ -100,7 +108,28 @@ def integrity_problems(f: h5py.File) -> list[str]:
                                     f"{start + state}, view {view}), as an unwritten or zeroed chunk reads: "
                                     f"write the file again")
                     break
+            if name == INSTANCE:
+                problem = _label_map_problem(labels, data, f[CLASS][start:start + len(data)], start)
+                if problem:
+                    problems.append(problem)
+                    break
     return problems
+
+
+def _label_map_problem(labels, instance, classes, start) -> str | None:
+    """The first state of a block whose instance ids are outside the label table, or whose
+    class ids are not their instances' classes."""
+    outside = instance >= len(labels.instance_name)
+    if outside.any():
+        state = start + int(np.argwhere(outside)[0][0])
+        return (f"{INSTANCE} of state {state} holds id {int(instance[outside].max())}, outside the label table "
+                f"(0..{len(labels.instance_name) - 1})")
+    wrong = labels.instance_class[instance] != classes
+    if wrong.any():
+        state = start + int(np.argwhere(wrong)[0][0])
+        return (f"{CLASS} of state {state} differs from the class labels/instance_class gives its instance at "
+                f"{int(wrong.sum())} pixels of the block")
+    return None
 
 
 def _fails(item, state) -> bool:
@@ -147,7 +176,31 @@ def layout_problems(f: h5py.File) -> list[str]:
         problems += _noise_problems(f["noise"].attrs)
     if "map" in f:
         problems += _occupancy_problems(f)
+    if INSTANCE in f or CLASS in f or "labels" in f:
+        problems += _label_table_problems(f)
     return problems
+
+
+def _label_table_problems(f) -> list[str]:
+    """A file with segmentation (schema 1.2) has both label maps and the ``labels/`` table."""
+    present = [name for name in (INSTANCE, CLASS, INSTANCE_NAME, INSTANCE_CLASS, CLASS_NAME)
+               if isinstance(f.get(name), h5py.Dataset)]
+    missing = [name for name in (INSTANCE, CLASS, INSTANCE_NAME, INSTANCE_CLASS, CLASS_NAME) if name not in present]
+    if missing:
+        return [f"a file with segmentation has {', '.join(present) or 'a labels group'} but lacks "
+                f"{', '.join(missing)} (segmentation is the two label maps and the label table together)"]
+    version = parse_version(_text(f.attrs["schema_version"]))
+    if version < SEGMENTATION_VERSION:
+        return [f"schema_version is {_text(f.attrs['schema_version'])} but the file has segmentation, which schema "
+                f"{'.'.join(map(str, SEGMENTATION_VERSION))} introduced"]
+    problems = []
+    for name in (INSTANCE_NAME, CLASS_NAME):
+        if f[name].ndim != 1 or not h5py.check_string_dtype(f[name].dtype):
+            problems.append(f"{name} is {f[name].shape} {f[name].dtype}, expected (n,) UTF-8 strings")
+    if f[INSTANCE_CLASS].ndim != 1 or f[INSTANCE_CLASS].dtype != np.uint16:
+        item = f[INSTANCE_CLASS]
+        problems.append(f"{INSTANCE_CLASS} is {item.shape} {item.dtype}, expected (I,) uint16")
+    return problems or Labels.read(f).problems()
 
 
 def _version_problem(attrs) -> str | None:

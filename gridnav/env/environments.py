@@ -34,7 +34,7 @@ def load_environments(paths, image_size: int = 64, targets=None) -> list[Environ
         raise GridnavError("no grid file given: pass at least one file written by render-scene or import-real")
     environments = []
     for index, path in enumerate(paths):
-        grid = load_grid(local_copy(path), depth=False)  # a URL: its cached copy, or read over HTTP
+        grid = load_grid(local_copy(path), depth=False, segmentation=False)  # a URL: its cached copy, or read over HTTP
         if grid.num_states < 2:
             raise GridnavError(f"{path}: only {grid.num_states} state; navigation needs at least two")
         n, k = grid.valid.shape

@@ -42,6 +42,7 @@ class RenderConfig:
     gl: str = "auto"
     shadows: bool = False
     depth: bool = False
+    segmentation: bool = False          # per-view instance and class ids (schema 1.2)
     workers: int = 1
     shard: tuple[int, int] | None = None  # (index, count), index from 0
     floor_geom: str | None = None

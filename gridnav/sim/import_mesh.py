@@ -73,7 +73,9 @@ UNSUPPORTED_GLTF = {"KHR_draco_mesh_compression": "Draco", "EXT_meshopt_compress
 @dataclass
 class Asset:
     """One mesh file placed in the scene: ``up`` (y, z or auto), uniform ``scale``, and the
-    4x4 ``placement`` (metres, Z-up) applied after them; ``label`` names its class."""
+    4x4 ``placement`` (metres, Z-up) applied after them; ``label`` names its class. ``kind``:
+    ``object`` (one instance, one class), or ``stage`` / ``mesh`` (a room: each node an
+    instance of its own, see :func:`part_labels`)."""
 
     path: Path
     up: str = "auto"
@@ -81,6 +83,7 @@ class Asset:
     placement: np.ndarray = field(default_factory=lambda: np.eye(4))
     label: str | None = None
     instance: str = ""
+    kind: str = "mesh"
 
 
 @dataclass
@@ -96,6 +99,7 @@ class Part:
     image: object = None
     label: str | None = None
     instance: str = ""
+    node: str = ""
 
 
 # ---------------------------------------------------------------- what to import
@@ -114,7 +118,7 @@ def assets_of(path, *, up: str = "auto", scale: float = 1.0, label: str | None =
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise GridnavError(f"{path}: not a mesh or scene file gridnav reads (expected {', '.join(MESH_SUFFIXES)}, "
                            f"a Habitat .scene_instance.json or a gridnav scene .toml)")
-    return [Asset(path, up=up, scale=scale, label=label, instance=_slug(path.stem))]
+    return [Asset(path, up=up, scale=scale, label=label, instance=_slug(path.stem), kind="mesh")]
 
 
 def placement(translation=(0.0, 0.0, 0.0), *, yaw_deg: float | None = None, quaternion=None) -> np.ndarray:
@@ -185,7 +189,7 @@ def read_scene_file(path) -> list[Asset]:
         if not (math.isfinite(scale) and scale > 0) or not np.isfinite(place).all():
             raise GridnavError(f"{path}: {where}: scale, translation and rotation must be finite (scale > 0)")
         assets.append(Asset(mesh, up=up, scale=scale, placement=place, label=entry.get("class"),
-                            instance=_slug(entry.get("name") or f"{kind}_{index}_{mesh.stem}")))
+                            instance=_slug(entry.get("name") or f"{kind}_{index}_{mesh.stem}"), kind=kind))
     return assets
 
 
@@ -231,7 +235,7 @@ def habitat_assets(path) -> list[Asset]:
         semantic = attributes.get("semantic_class") or entry.get("semantic_class")
         assets.append(Asset(mesh, up="z", scale=float(scale[0]), placement=world @ place @ local,
                             label=semantic or (None if kind == "stage" else _slug(name)),
-                            instance=_slug(f"{kind}_{index}_{name}")))
+                            instance=_slug(f"{kind}_{index}_{name}"), kind=kind))
     if not assets:
         raise GridnavError(f"{path}: the scene instance places no stage and no object")
     return assets
@@ -401,8 +405,9 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
         if uv is None and getattr(geometry.visual, "kind", None) == "vertex":
             vertices, faces, uv, image = _bake_vertex_colours(vertices, faces, geometry.visual.vertex_colors)
             rgba = np.ones(4)
-        parts.append(Part(_slug(f"{asset.instance}_{node}"), vertices, faces, uv, rgba, image, asset.label,
-                          asset.instance))
+        name = _slug(f"{asset.instance}_{node}")
+        parts.append(Part(name, vertices, faces, uv, rgba, image, asset.label,
+                          asset.instance if asset.kind == "object" else name, str(node)))
     if not parts:
         raise GridnavError(f"{asset.path}: holds no triangles (no mesh with faces)")
     return parts
@@ -411,8 +416,10 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
 def read_mtl(obj: Path) -> tuple[dict[str, float], list[str]]:
     """(material name -> opacity, missing textures) of the MTL files an OBJ names: ``d``, or
     ``Tr`` = 1 − d, for the materials that set one (trimesh keeps ``Kd`` but not these), and
-    the ``map_Kd`` files that are not there (trimesh drops them without a word)."""
-    opacity, missing, names = {}, [], []
+    the ``map_Kd`` files that are not there (trimesh drops them without a word). ``d`` wins
+    over ``Tr``; ``Tr 1`` alone, which would make the material invisible, is read as opaque:
+    MeshLab and other exporters write it for an opaque material (``Tr`` taken as ``d``)."""
+    opacity, missing, names, seen_d = {}, [], [], set()
     try:
         with open(obj, "rb") as stream:
             names = [line.split(None, 1)[1].decode("utf-8", "replace").strip() for line in stream
@@ -439,8 +446,11 @@ def read_mtl(obj: Path) -> tuple[dict[str, float], list[str]]:
                     value = float(fields[-1])
                 except ValueError:
                     continue
-                if math.isfinite(value):
-                    opacity[current] = min(1.0, max(0.0, value if fields[0] == "d" else 1.0 - value))
+                if not math.isfinite(value) or (fields[0] == "Tr" and (current in seen_d or value >= 1.0)):
+                    continue
+                opacity[current] = min(1.0, max(0.0, value if fields[0] == "d" else 1.0 - value))
+                if fields[0] == "d":
+                    seen_d.add(current)
     return opacity, missing
 
 
@@ -605,10 +615,44 @@ class ImportMeshConfig:
     up: str = "auto"                    # y | z | auto (see up_axis); a scene file's assets say their own
     scale: float = 1.0
     label: str | None = None            # the class of a single mesh
+    classes: str | None = None          # a class mapping file (read_classes)
     grid_step: float = DEFAULT_GRID_STEP_M
     resolution: float = 0.05            # metres per cell of the collision raster
     texture_size: int = TEXTURE_SIZE
     max_triangles: int = MAX_TRIANGLES
+
+
+def read_classes(path) -> dict[str, str]:
+    """A class mapping file (TOML): ``[classes]`` of ``"PATTERN" = "CLASS"``, shell-style
+    patterns (``*``, ``?``, ``[...]``, case-insensitive) matched against each part's node name
+    and instance name; the first matching pattern, in the file's order, wins."""
+    path = Path(path)
+    try:
+        values = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise GridnavError(f"{path}: not a readable TOML class mapping ({one_line(error)})") from None
+    unknown = set(values) - {"classes"}
+    if unknown or not isinstance(values.get("classes"), dict):
+        raise GridnavError(f"{path}: a class mapping holds one table, [classes], of \"PATTERN\" = \"CLASS\" lines"
+                           + (f" (unknown key {sorted(unknown)[0]!r})" if unknown else ""))
+    bad = [key for key, value in values["classes"].items() if not isinstance(value, str) or not value.strip()]
+    if bad:
+        raise GridnavError(f"{path}: [classes] {bad[0]!r} must name a class (a non-empty string)")
+    return {key: value.strip() for key, value in values["classes"].items()}
+
+
+def part_labels(parts, classes: dict[str, str]):
+    """Give every part a class: the mapping's first pattern that matches its node or instance
+    name, else its asset's class (a scene file's ``class``, Habitat's ``semantic_class`` or
+    template, ``--class``), else its node's name without a trailing number (``Cube.003`` ->
+    ``cube``, ``chair_02`` -> ``chair``)."""
+    import fnmatch
+
+    for part in parts:
+        names = [part.node.lower(), part.instance.lower()]
+        match = next((label for pattern, label in classes.items()
+                      if any(fnmatch.fnmatchcase(name, pattern.lower()) for name in names)), None)
+        part.label = match or part.label or (re.sub(r"(?:[_\-. ]*\d+)+$", "", part.node).strip() or part.node).lower()
 
 
 def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
@@ -625,6 +669,7 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
                              ("--resolution", config.resolution, 0)):
         if not (math.isfinite(value) and value > low):
             raise GridnavError(f"{name} must be a finite number > 0, got {value}")
+    classes = read_classes(config.classes) if config.classes else {}
     assets = assets_of(source, up=config.up, scale=config.scale, label=config.label)
     total = sum(estimate_triangles(a.path) for a in assets)
     if total > config.max_triangles:
@@ -637,6 +682,7 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
         echo(f"  warning: {line}")
 
     parts = [part for asset in assets for part in load_parts(asset, texture_size=config.texture_size, warn=warn)]
+    part_labels(parts, classes)
     floor_z = floor_height(parts)
     for part in parts:
         part.vertices = part.vertices - [0.0, 0.0, floor_z]

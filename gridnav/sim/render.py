@@ -18,6 +18,8 @@ GL_CHOICES = ("auto",) + GL_BACKENDS
 #: Shadow map size used when shadows are on; MuJoCo's default, 4096, is far slower on
 #: Mesa's software GL (``tools/bench_render.py --shadows`` measures the 256 map's cost).
 SHADOW_SIZE = 256
+#: A depth this close to the far clipping plane is no geometry (stored as inf).
+FAR_FRACTION = 0.999
 _PROBE = "import mujoco; c = mujoco.GLContext(8, 8); c.make_current(); c.free(); print('ok')"
 _INSTALL_HINT = ("install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or OSMesa (Debian: libosmesa6), "
                  "or pick a backend that works with --gl")
@@ -121,8 +123,11 @@ def import_mujoco():
 class ViewRenderer:
     """Render views of a MuJoCo model from a camera at x, y, yaw and a height.
 
-    Output contract: :meth:`render` returns a new ``(height, width, 3) uint8`` RGB array
-    (and :meth:`render_depth` a ``(height, width) float32`` depth in metres). The camera
+    Output contract: :meth:`render` returns a new ``(height, width, 3) uint8`` RGB array,
+    :meth:`render_depth` a ``(height, width) float32`` depth in metres (planar: along the
+    optical axis; ``inf`` where no geometry is within the far plane, as REP 117 writes "no
+    return"), :meth:`render_segmentation` MuJoCo's ``(height, width, 2) int32`` object id
+    and type per pixel (-1 for nothing). The camera
     looks horizontally along yaw (radians, counter-clockwise from +x) with vertical field
     of view ``fovy_deg``. gridnav overrides three of the scene's visual settings, and only
     these: the offscreen buffer grows to fit the image, the shadow map is 0 (off) or
@@ -152,7 +157,18 @@ class ViewRenderer:
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
         self._camera.distance = 1e-3  # the camera sits at lookat, looking along azimuth
         self._camera.elevation = 0.0
-        self._depth = False
+        self._mode = "rgb"
+
+    def _switch(self, mode: str):
+        """Put MuJoCo's renderer in ``mode`` (rgb, depth or segmentation)."""
+        if mode == self._mode:
+            return
+        renderer = self._renderer
+        {"depth": renderer.disable_depth_rendering, "segmentation": renderer.disable_segmentation_rendering,
+         "rgb": lambda: None}[self._mode]()
+        {"depth": renderer.enable_depth_rendering, "segmentation": renderer.enable_segmentation_rendering,
+         "rgb": lambda: None}[mode]()
+        self._mode = mode
 
     def _place(self, x, y, yaw, height_m):
         import math
@@ -164,17 +180,24 @@ class ViewRenderer:
 
     def render(self, x: float, y: float, yaw: float, height_m: float, out=None):
         """(H, W, 3) uint8 view from (x, y, height_m) looking along ``yaw`` (into ``out`` if given)."""
-        if self._depth:
-            self._renderer.disable_depth_rendering()
-            self._depth = False
+        self._switch("rgb")
         self._place(x, y, yaw, height_m)
         return self._renderer.render(out=out)
 
     def render_depth(self, x: float, y: float, yaw: float, height_m: float, out=None):
         """(H, W) float32 depth in metres from the same camera (into ``out`` if given)."""
-        if not self._depth:
-            self._renderer.enable_depth_rendering()
-            self._depth = True
+        self._switch("depth")
+        self._place(x, y, yaw, height_m)
+        import numpy as np  # here, not at the top: the CLI's --help imports this module
+
+        depth = self._renderer.render(out=out)
+        far = self.model.vis.map.zfar * self.model.stat.extent
+        depth[depth >= FAR_FRACTION * far] = np.inf  # the far plane: nothing there
+        return depth
+
+    def render_segmentation(self, x: float, y: float, yaw: float, height_m: float, out=None):
+        """(H, W, 2) int32 object id and type (``mjtObj``) per pixel, -1 where nothing is drawn."""
+        self._switch("segmentation")
         self._place(x, y, yaw, height_m)
         return self._renderer.render(out=out)
 

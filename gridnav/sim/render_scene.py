@@ -27,7 +27,7 @@ import numpy as np
 
 from gridnav.data.card import Card
 from gridnav.data.dataset import GridWriter
-from gridnav.data.layout import Camera, Header, Noise
+from gridnav.data.layout import Camera, Header, Labels, Noise
 from gridnav.data.parts import PART_SCHEMA, PartWriter, merge_parts  # noqa: F401  (public here too)
 from gridnav.robot import (
     DEFAULT_CAMERA_HEIGHT_M,
@@ -52,6 +52,8 @@ class Plan:
     view_pose: np.ndarray          # (N, K, 3)
     camera_height_m: float
     provenance: dict = field(default_factory=dict)
+    labels: Labels | None = None   # with --segmentation: the label table
+    geom_instance: np.ndarray | None = None  # and each geom's instance id (sim.labels.scene_labels)
 
     @property
     def num_states(self) -> int:
@@ -65,6 +67,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     from gridnav import __version__
     from gridnav.data.grid import build_grid, nominal_poses
     from gridnav.outputs import file_sha256, provenance_path
+    from gridnav.sim.labels import scene_labels
     from gridnav.sim.scene import MUJOCO_WARNINGS, first_number, load_model, scene_grid, scene_numeric
 
     scene = Path(config.scene)
@@ -95,9 +98,10 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
         "camera_height_m": height, "shadow_size": SHADOW_SIZE if config.shadows else 0,
         "mujoco_warnings": sorted(set(MUJOCO_WARNINGS)),
     }
+    labels, geom_instance = scene_labels(model) if config.segmentation else (None, None)
     return Plan(env_name=config.env_name or scene.stem, grid_step_m=step, cell=graph.cell,
                 rotation=graph.rotation, pose=pose, next_state=graph.next_state, view_pose=view_pose,
-                camera_height_m=float(height), provenance=provenance)
+                camera_height_m=float(height), provenance=provenance, labels=labels, geom_instance=geom_instance)
 
 
 def noisy_view_poses(pose: np.ndarray, samples: int, model: str, scale_m: float, yaw_deg: float,
@@ -119,9 +123,10 @@ def noisy_view_poses(pose: np.ndarray, samples: int, model: str, scale_m: float,
 
 
 class _StateRenderer:
-    """Renders all K views (and depth) of given states; one per process."""
+    """Renders all K views (and depth, and label maps) of given states; one per process.
+    ``labels``: None, or (the label table, each geom's instance id) for segmentation."""
 
-    def __init__(self, scene, width, height, fovy, shadows, depth, camera_height):
+    def __init__(self, scene, width, height, fovy, shadows, depth, camera_height, labels=None):
         from gridnav.sim.render import ViewRenderer
         from gridnav.sim.scene import load_model
 
@@ -129,9 +134,11 @@ class _StateRenderer:
         self.size = (height, width)
         self.depth = depth
         self.camera_height = camera_height
+        self.labels = labels
 
     def __call__(self, view_pose: np.ndarray):
-        """view_pose : (B, K, 3) -> rgb (B, K, H, W, 3) uint8, depth (B, K, H, W) float32 or None."""
+        """view_pose : (B, K, 3) -> rgb (B, K, H, W, 3) uint8, depth (B, K, H, W) float32 or None,
+        (instance, class) (B, K, H, W) uint16 each, or None."""
         h = self.camera_height
         rgb = np.empty(view_pose.shape[:2] + self.size + (3,), dtype=np.uint8)
         for b, k in np.ndindex(*view_pose.shape[:2]):
@@ -141,7 +148,18 @@ class _StateRenderer:
             depth = np.empty(view_pose.shape[:2] + self.size, dtype=np.float32)
             for b, k in np.ndindex(*view_pose.shape[:2]):
                 self.renderer.render_depth(*view_pose[b, k], h, out=depth[b, k])
-        return rgb, depth
+        segmentation = None
+        if self.labels is not None:
+            from gridnav.sim.labels import label_maps
+
+            table, lookup = self.labels
+            instance = np.empty(view_pose.shape[:2] + self.size, dtype=np.uint16)
+            classes = np.empty_like(instance)
+            for b, k in np.ndindex(*view_pose.shape[:2]):
+                ids = self.renderer.render_segmentation(*view_pose[b, k], h)
+                instance[b, k], classes[b, k] = label_maps(ids, lookup, table)
+            segmentation = (instance, classes)
+        return rgb, depth, segmentation
 
 
 _worker: _StateRenderer | None = None
@@ -178,15 +196,14 @@ def _render_task(start, view_pose):
 
 
 def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int, stop: int):
-    """Yield ``(first_state, rgb, depth)`` for states ``start .. stop - 1``, in order."""
+    """Yield ``(first_state, rgb, depth, segmentation)`` for states ``start .. stop - 1``, in order."""
     args = (config.scene, config.width, config.height, config.fovy, config.shadows, config.depth,
-            plan.camera_height_m)
+            plan.camera_height_m, (plan.labels, plan.geom_instance) if plan.labels is not None else None)
     if config.workers == 1:
         render = _StateRenderer(*args)
         try:
             for first in range(start, stop, TASK_STATES):
-                rgb, depth = render(plan.view_pose[first:min(first + TASK_STATES, stop)])
-                yield first, rgb, depth
+                yield first, *render(plan.view_pose[first:min(first + TASK_STATES, stop)])
         finally:
             render.renderer.close()
         return
@@ -204,11 +221,11 @@ def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int,
             last = min(first + TASK_STATES, stop)
             pending.append(pool.submit(_render_task, first, plan.view_pose[first:last]))
             if len(pending) >= 3 * config.workers:
-                first_done, (rgb, depth) = pending.popleft().result()
-                yield first_done, rgb, depth
+                first_done, views = pending.popleft().result()
+                yield first_done, *views
         while pending:
-            first_done, (rgb, depth) = pending.popleft().result()
-            yield first_done, rgb, depth
+            first_done, views = pending.popleft().result()
+            yield first_done, *views
     except BaseException:  # an error or a signal: drop the queued work, let the running tasks end (a second)
         pool.shutdown(wait=True, cancel_futures=True)
         raise
@@ -241,9 +258,10 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     blocks = _rendered_blocks(config, plan, backend, start, stop)
     with writer:
         try:
-            for first, rgb, depth in blocks:
+            for first, rgb, depth, segmentation in blocks:
                 offset = first - start if config.shard is not None else first  # a part file starts at 0
-                writer.write_views(offset, rgb, plan.view_pose[first:first + len(rgb)], None, depth)
+                writer.write_views(offset, rgb, plan.view_pose[first:first + len(rgb)], None, depth,
+                                   *(segmentation or (None, None)))
                 bar.update(rgb.shape[0] * k)
         finally:
             blocks.close()  # stops the workers at once on an error
@@ -263,7 +281,8 @@ def _header(config, plan, camera, noise, card) -> Header:
     """The grid file's header: the planned scene, rendered with ``config``."""
     return Header(env_name=plan.env_name, source="sim", grid_step_m=plan.grid_step_m, cell=plan.cell,
                   rotation=plan.rotation, pose=plan.pose, next_state=plan.next_state, camera=camera,
-                  num_views=config.samples, noise=noise, provenance=plan.provenance, depth=config.depth, card=card)
+                  num_views=config.samples, noise=noise, provenance=plan.provenance, depth=config.depth, card=card,
+                  labels=plan.labels)
 
 
 def _open_grid(config, plan, camera, noise, card):
