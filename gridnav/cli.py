@@ -587,6 +587,11 @@ def _shard(ctx, param, value):
 @click.option("--depth", is_flag=True, help="Also store depth images (metres; inf where nothing is hit).")
 @click.option("--segmentation", is_flag=True,
               help="Also store each view's instance and class ids, with their label table (schema 1.2).")
+@click.option("--randomize", metavar="KINDS",
+              help="Randomise each view's appearance: some of lights,materials,textures (comma-separated), "
+                   "seeded by --seed and recorded per view.")
+@click.option("--randomize-pool", type=click.Choice(["train", "test"]), default=_rendering("randomize_pool"),
+              show_default=True, help="The texture pool of --randomize textures: two disjoint sets.")
 @click.option("--workers", default=_rendering("workers"), show_default=True, type=click.IntRange(1, 256),
               help="Rendering processes.")
 @click.option("--shard", callback=_shard, help="Render only part I of N (1-based) into a part file for `merge`.")

@@ -28,7 +28,7 @@ from gridnav.data.hdf5 import (
     read_rows,  # noqa: F401  (public here too)
     unreadable,
 )
-from gridnav.data.layout import Camera, Header, Labels, Noise, Occupancy
+from gridnav.data.layout import Appearance, Camera, Header, Labels, Noise, Occupancy
 from gridnav.data.schema import (
     NOISE_MODELS,
     SCHEMA_VERSION,
@@ -77,6 +77,7 @@ class Grid:
     next_state : (N, 4) int32; shortest_path : (N, N) int16 or int32
     depth : (N, K, H, W) float32 metres, optional
     instance, classes : (N, K, H, W) uint16 label maps (schema 1.2), optional, with ``labels``
+    appearance_values : (N, K, P) float32 drawn appearance (schema 1.2), optional, with ``appearance``
     """
 
     env_name: str
@@ -101,6 +102,8 @@ class Grid:
     instance: np.ndarray | None = None
     classes: np.ndarray | None = None
     labels: Labels | None = None
+    appearance_values: np.ndarray | None = None
+    appearance: Appearance | None = None
 
     @property
     def num_states(self) -> int:
@@ -117,7 +120,8 @@ class Grid:
                       rotation=self.rotation, pose=self.pose, next_state=self.next_state, camera=self.camera,
                       num_views=self.num_views, noise=self.noise, provenance=self.provenance,
                       depth=self.depth is not None, occupancy=self.occupancy, card=self.card,
-                      labels=self.labels if self.instance is not None else None)
+                      labels=self.labels if self.instance is not None else None,
+                      appearance=self.appearance if self.appearance_values is not None else None)
 
 
 class StagedFile:
@@ -244,6 +248,15 @@ class GridWriter(StagedFile):
                                  for name in (layout.INSTANCE, layout.CLASS))
             header.labels.write(f)
             self._ids = (len(header.labels.instance_name), header.labels.instance_class)
+        self._appearance = None
+        if header.appearance is not None:
+            p = len(header.appearance.columns)
+            self._appearance = np.full((n, k, p), np.nan, dtype=np.float32)
+            if p < 1:
+                raise GridnavError(f"{self.path}: an appearance record needs at least one column")
+            f.create_dataset(layout.APPEARANCE, shape=(n, k, p), dtype=np.float32,
+                             chunks=(min(n, max(1, 65536 // (k * p))), k, p), compression="gzip", **CHECKSUM)
+            f[layout.APPEARANCE].attrs.update(header.appearance.attrs())
         # poses and validity are small: kept here and written once, at commit
         self._rgb = f[layout.RGB]  # opened here, not kept from its creation: the file's bytes stay as they were
         self._view_pose = np.zeros((n, k, 3), dtype=np.float32)
@@ -277,13 +290,15 @@ class GridWriter(StagedFile):
             else:
                 dset[np.asarray(states)] = block
 
-    def write_views(self, start: int, rgb, pose, valid=None, depth=None, instance=None, classes=None):
+    def write_views(self, start: int, rgb, pose, valid=None, depth=None, instance=None, classes=None,
+                    appearance=None):
         """Store the views of states ``start .. start + B - 1``.
 
         rgb : (B, K, H, W, 3) uint8; pose : (B, K, 3) actual pose of each view;
         valid : (B, K) bool, default all True; depth : (B, K, H, W) float32 when the file has depth;
         instance, classes : (B, K, H, W) ids of the label table when the file has segmentation
-        (each pixel's class must be its instance's).
+        (each pixel's class must be its instance's); appearance : (B, K, P) the drawn values
+        when the file records randomised appearance.
         """
         rgb = np.asarray(rgb)
         b = len(rgb)
@@ -306,6 +321,16 @@ class GridWriter(StagedFile):
                                f"{'' if self._labels else 'not '}with the views")
         if instance is not None:
             self._write_labels(start, np.asarray(instance), np.asarray(classes), expected[:4])
+        if (appearance is None) != (self._appearance is None):
+            made = "with" if self._appearance is not None else "without"
+            raise GridnavError(f"{self.path}: the file was created {made} an appearance record: give the drawn "
+                               f"appearance {'' if self._appearance is not None else 'not '}with the views")
+        if appearance is not None:
+            appearance = np.asarray(appearance, dtype=np.float32)
+            if appearance.shape != (b, self.num_views, self._appearance.shape[2]):
+                raise GridnavError(f"{self.path}: appearance must be {(b, self.num_views, self._appearance.shape[2])}, "
+                                   f"got {appearance.shape}")
+            self._appearance[start:start + b] = appearance
         self._written[start:start + b] = True
 
     def _write_labels(self, start, instance, classes, shape):
@@ -344,6 +369,8 @@ class GridWriter(StagedFile):
         (:mod:`gridnav.data.checksums`)."""
         f[layout.VIEW_POSE][...] = self._view_pose
         f[layout.VALID][...] = self._valid
+        if self._appearance is not None and self._appearance.size:
+            f[layout.APPEARANCE][...] = self._appearance
         f.flush()
         checksums.record(f, self._tmp)
         f.flush()
@@ -381,7 +408,8 @@ def write_grid(path, grid: Grid, *, block: int = 64, compression: str = "none"):
             writer.write_views(start, grid.rgb[start:stop], grid.view_pose[start:stop], grid.valid[start:stop],
                                None if grid.depth is None else grid.depth[start:stop],
                                *((None, None) if grid.instance is None else
-                                 (grid.instance[start:stop], grid.classes[start:stop])))
+                                 (grid.instance[start:stop], grid.classes[start:stop])),
+                               None if grid.appearance_values is None else grid.appearance_values[start:stop])
 
 
 class GridFile:
@@ -437,7 +465,7 @@ class GridFile:
         self.schema_version = str(f.attrs["schema_version"])
         self.created_with = str(f.attrs["created_with"])
         for name in ("env_name", "source", "grid_step_m", "provenance", "card", "camera", "noise", "cell", "rotation",
-                     "pose", "next_state", "occupancy", "labels"):
+                     "pose", "next_state", "occupancy", "labels", "appearance"):
             setattr(self, name, getattr(header, name))
         self.rgb = f[layout.RGB]
         self.depth = f.get(layout.DEPTH, None)
@@ -470,6 +498,14 @@ class GridFile:
             raise GridFileError(self.path, "has no segmentation", "render it with gridnav render-scene --segmentation")
         with self.reading():
             return self.instance[int(state)], self.classes[int(state)]
+
+    def appearance_values(self) -> np.ndarray | None:
+        """(N, K, P) float32: each view's drawn appearance (named by ``appearance.columns``),
+        or None for a file rendered without ``--randomize``."""
+        if self.appearance is None:
+            return None
+        with self.reading():
+            return self._file[layout.APPEARANCE][()]
 
     def view_poses(self) -> np.ndarray:
         with self.reading():
@@ -506,6 +542,7 @@ class GridFile:
                 created_with=self.created_with, schema_version=self.schema_version, card=self.card,
                 instance=self.instance[()] if segmentation else None,
                 classes=self.classes[()] if segmentation else None, labels=self.labels if segmentation else None,
+                appearance_values=self.appearance_values(), appearance=self.appearance,
             )
 
     @property

@@ -17,6 +17,7 @@ import numpy as np
 from gridnav.data.card import Card, read_card
 from gridnav.data.schema import (  # noqa: F401  (the paths: public here too, as layout.RGB ...)
     ACTION_NAMES,
+    APPEARANCE,
     BACKGROUND,
     CAMERA,
     CELL,
@@ -176,6 +177,35 @@ class Labels:
         return self.class_name[int(self.instance_class[self.instance_name.index(instance)])]
 
 
+@dataclass
+class Appearance:
+    """The record of a file rendered with randomised appearance (schema 1.2,
+    ``render-scene --randomize``): ``observations/appearance`` (N, K, P) float32 holds each
+    view's drawn values, named by ``columns`` (P names); its attributes say which ``kinds``
+    were randomised, the texture ``pool`` (train or test), the ``seed`` and the pool's texture
+    recipes (:func:`gridnav.sim.textures.pool_recipes`)."""
+
+    columns: list
+    kinds: list
+    pool: str
+    seed: int
+    recipes: list = field(default_factory=list)
+
+    def attrs(self) -> dict:
+        return {"columns": [str(c) for c in self.columns], "kinds": [str(k) for k in self.kinds],
+                "pool": self.pool, "seed": int(self.seed), "pool_textures": json.dumps(self.recipes)}
+
+    @classmethod
+    def from_attrs(cls, a) -> "Appearance":
+        text = [str(v.decode() if isinstance(v, bytes) else v) for v in np.atleast_1d(a["columns"])]
+        kinds = [str(v.decode() if isinstance(v, bytes) else v) for v in np.atleast_1d(a["kinds"])]
+        return cls(text, kinds, str(a["pool"]), int(a["seed"]), json.loads(a["pool_textures"]))
+
+    def json(self) -> dict:
+        return {"columns": list(self.columns), "kinds": list(self.kinds), "pool": self.pool, "seed": int(self.seed),
+                "recipes": self.recipes}
+
+
 # ---------------------------------------------------------------- the header
 
 @dataclass
@@ -188,7 +218,8 @@ class Header:
     next_state : (N, 4) int32; num_views : K, the views per state; depth : whether the file
     stores ``observations/depth``; occupancy : the optional ``map/occupancy`` raster;
     labels : the label table of a file with segmentation (``observations/instance`` and
-    ``observations/class``), None for a file without.
+    ``observations/class``), None for a file without; appearance : the record of randomised
+    appearance (``observations/appearance``), None for a file without.
     """
 
     env_name: str
@@ -206,6 +237,7 @@ class Header:
     occupancy: Occupancy | None = None
     card: Card = field(default_factory=Card)
     labels: Labels | None = None
+    appearance: Appearance | None = None
 
     @property
     def num_states(self) -> int:
@@ -240,7 +272,8 @@ class Header:
                    camera=Camera.from_attrs(f[CAMERA].attrs), num_views=int(f[RGB].shape[1]),
                    noise=Noise.from_attrs(f[NOISE].attrs), provenance=json.loads(a["provenance"]),
                    depth=DEPTH in f, occupancy=occupancy, card=read_card(a),
-                   labels=Labels.read(f) if INSTANCE in f and CLASS in f else None)
+                   labels=Labels.read(f) if INSTANCE in f and CLASS in f else None,
+                   appearance=Appearance.from_attrs(f[APPEARANCE].attrs) if APPEARANCE in f else None)
 
     # ------------------------------------------------------------ in part files
 
@@ -257,7 +290,8 @@ class Header:
                   "noise": {"model": self.noise.model, "ratio": self.noise.ratio, "yaw_deg": self.noise.yaw_deg,
                             "seed": self.noise.seed},
                   "samples": self.num_views, "depth": self.depth, "shard_count": shard_count,
-                  "card": self.card.attrs(), "labels": self.labels.json() if self.labels else None}
+                  "card": self.card.attrs(), "labels": self.labels.json() if self.labels else None,
+                  "appearance": self.appearance.json() if self.appearance else None}
         return header, {name: getattr(self, name) for name in self.PART_ARRAYS}
 
     @classmethod
@@ -272,4 +306,5 @@ class Header:
                    camera=Camera.pinhole(cam["width"], cam["height"], cam["fovy_deg"], cam["height_m"]),
                    num_views=header["samples"], noise=Noise(**header["noise"]), provenance=dict(header["provenance"]),
                    depth=header["depth"], card=read_card(stored),
-                   labels=Labels(**header["labels"]) if header.get("labels") else None)
+                   labels=Labels(**header["labels"]) if header.get("labels") else None,
+                   appearance=Appearance(**header["appearance"]) if header.get("appearance") else None)

@@ -35,6 +35,9 @@ class PartWriter(StagedFile):
         self._file = h5py.File(self._tmp, "w")
         try:
             self._write_header(*header.part(shard_count), start, stop, k, h, w, header.depth)
+            if header.appearance:
+                self._file.create_dataset("appearance", shape=(stop - start, k, len(header.appearance.columns)),
+                                          dtype=np.float32)
             if header.labels:
                 for name in ("instance", "class"):
                     self._file.create_dataset(name, shape=(stop - start, k, h, w), dtype=np.uint16,
@@ -56,7 +59,7 @@ class PartWriter(StagedFile):
         if depth:
             f.create_dataset("depth", shape=(m, k, h, w), dtype=np.float32, chunks=(1, k, h, w), fletcher32=True)
 
-    def write_views(self, offset, rgb, pose, valid, depth, instance=None, classes=None):
+    def write_views(self, offset, rgb, pose, valid, depth, instance=None, classes=None, appearance=None):
         """The views of states ``start + offset ..`` (and their label maps where the header has
         labels); ``valid`` is not stored (every view of a rendered scene is valid)."""
         self._file["rgb"][offset:offset + len(rgb)] = rgb
@@ -66,6 +69,8 @@ class PartWriter(StagedFile):
         if instance is not None:
             self._file["instance"][offset:offset + len(rgb)] = instance
             self._file["class"][offset:offset + len(rgb)] = classes
+        if appearance is not None:
+            self._file["appearance"][offset:offset + len(rgb)] = appearance
 
 
 def merge_parts(parts, output, echo=print, card=None) -> dict:
@@ -116,9 +121,10 @@ def merge_parts(parts, output, echo=print, card=None) -> dict:
                         views_depth = f["depth"][offset:end] if "depth" in f else None
                         labels = ((f["instance"][offset:end], f["class"][offset:end]) if final.labels
                                   else (None, None))
+                        appearance = f["appearance"][offset:end] if final.appearance else None
                     except READ_ERRORS as error:
                         raise GridnavError(f"{path}: {unreadable(error)}") from None
-                    writer.write_views(start + offset, rgb, pose, None, views_depth, *labels)
+                    writer.write_views(start + offset, rgb, pose, None, views_depth, *labels, appearance)
     finally:
         for _, f in opened:
             f.close()
@@ -149,7 +155,8 @@ def _part_contents(path, f):
             raise ValueError("the header is not a JSON object")
         arrays = {name: f[f"header/{name}"][()] for name in f["header"]}
         start, stop = int(f.attrs["start"]), int(f.attrs["stop"])
-        for name in ("rgb", "pose") + (("instance", "class") if header.get("labels") else ()):
+        for name in (("rgb", "pose") + (("instance", "class") if header.get("labels") else ())
+                     + (("appearance",) if header.get("appearance") else ())):
             if not isinstance(f.get(name), h5py.Dataset) or len(f[name]) != stop - start:
                 raise KeyError(f"dataset {name!r} of {stop - start} states")
             unwritten = storage_problems(name, f[name])

@@ -43,6 +43,11 @@ VALID = "observations/valid"
 DEPTH = "observations/depth"
 INSTANCE = "observations/instance"
 CLASS = "observations/class"
+APPEARANCE = "observations/appearance"
+#: The attributes of ``observations/appearance`` (schema 1.2, render-scene --randomize).
+APPEARANCE_ATTRS = ("columns", "kinds", "pool", "seed", "pool_textures")
+APPEARANCE_POOLS = ("train", "test")
+APPEARANCE_KINDS = ("lights", "materials", "textures")
 INSTANCE_NAME = "labels/instance_name"
 INSTANCE_CLASS = "labels/instance_class"
 CLASS_NAME = "labels/class_name"
@@ -58,7 +63,8 @@ CAMERA = "camera"
 NOISE = "noise"
 
 #: Every dataset of the layout: path, allowed dtypes, shape in the symbols N (states),
-#: K (views per state), H, W (image size), and whether a file must have it.
+#: K (views per state), H, W (image size), P (recorded appearance values), and whether a
+#: file must have it.
 DATASETS = (
     (CELL, ("int32",), ("N", 2), True),
     (ROTATION, ("uint8",), ("N",), True),
@@ -69,6 +75,7 @@ DATASETS = (
     (DEPTH, ("float32",), ("N", "K", "H", "W"), False),
     (INSTANCE, ("uint16",), ("N", "K", "H", "W"), False),
     (CLASS, ("uint16",), ("N", "K", "H", "W"), False),
+    (APPEARANCE, ("float32",), ("N", "K", "P"), False),
     (NEXT_STATE, ("int32",), ("N", 4), True),
     (SHORTEST_PATH, ("int16", "int32"), ("N", "N"), True),
 )

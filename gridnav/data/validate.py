@@ -23,6 +23,10 @@ from gridnav.data.hdf5 import READ_ERRORS, open_problems, read_rows, storage_pro
 from gridnav.data.layout import Labels
 from gridnav.data.schema import (
     ACTION_NAMES,
+    APPEARANCE,
+    APPEARANCE_ATTRS,
+    APPEARANCE_KINDS,
+    APPEARANCE_POOLS,
     BACKWARD,
     CAMERA_ATTRS,
     CLASS,
@@ -178,6 +182,35 @@ def layout_problems(f: h5py.File) -> list[str]:
         problems += _occupancy_problems(f)
     if INSTANCE in f or CLASS in f or "labels" in f:
         problems += _label_table_problems(f)
+    if isinstance(f.get(APPEARANCE), h5py.Dataset) and not problems:
+        problems += _appearance_problems(f)
+    return problems
+
+
+def _appearance_problems(f) -> list[str]:
+    """The attributes of ``observations/appearance`` (schema 1.2, render-scene --randomize)."""
+    item = f[APPEARANCE]
+    missing = [name for name in APPEARANCE_ATTRS if name not in item.attrs]
+    if missing:
+        return [f"{APPEARANCE} attribute '{missing[0]}' is missing"]
+    if parse_version(_text(f.attrs["schema_version"])) < SEGMENTATION_VERSION:
+        return [f"schema_version is {_text(f.attrs['schema_version'])} but the file has {APPEARANCE}, which schema "
+                f"{'.'.join(map(str, SEGMENTATION_VERSION))} introduced"]
+    problems = []
+    columns = np.atleast_1d(item.attrs["columns"])
+    if len(columns) != item.shape[2]:
+        problems.append(f"{APPEARANCE} has {item.shape[2]} values a view but its 'columns' attribute names "
+                        f"{len(columns)}")
+    kinds = [_text(k) for k in np.atleast_1d(item.attrs["kinds"])]
+    if not kinds or any(k not in APPEARANCE_KINDS for k in kinds):
+        problems.append(f"{APPEARANCE} kinds are {kinds}, expected some of {list(APPEARANCE_KINDS)}")
+    if _text(item.attrs["pool"]) not in APPEARANCE_POOLS:
+        problems.append(f"{APPEARANCE} pool is {_shown(item.attrs['pool'])}, expected one of {list(APPEARANCE_POOLS)}")
+    try:
+        if not isinstance(json.loads(_text(item.attrs["pool_textures"]) or ""), list):
+            raise ValueError
+    except ValueError:
+        problems.append(f"{APPEARANCE} attribute 'pool_textures' must be a JSON list (the pool's recipes)")
     return problems
 
 
@@ -334,6 +367,10 @@ def content_problems(f: h5py.File) -> list[str]:
     bad = np.flatnonzero(~np.isfinite(view_pose).all(axis=2)[valid])
     if len(bad):
         problems.append(f"observations/pose must be finite for every valid view; {len(bad)} are not")
+    if APPEARANCE in f:
+        bad = np.flatnonzero(~np.isfinite(f[APPEARANCE][()]).all(axis=2)[valid])
+        if len(bad):
+            problems.append(f"{APPEARANCE} must be finite for every valid view; {len(bad)} are not")
     if not problems:
         problems += _distance_problems(f, cell, rotation, nxt)
     return problems

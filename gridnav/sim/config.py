@@ -43,6 +43,8 @@ class RenderConfig:
     shadows: bool = False
     depth: bool = False
     segmentation: bool = False          # per-view instance and class ids (schema 1.2)
+    randomize: str | None = None        # appearance randomisation: lights,materials,textures (sim.appearance)
+    randomize_pool: str = "train"       # the texture pool: train or test (disjoint)
     workers: int = 1
     shard: tuple[int, int] | None = None  # (index, count), index from 0
     floor_geom: str | None = None
@@ -63,5 +65,10 @@ class RenderConfig:
             value = getattr(self, name)
             if value is not None and not (0 < value < math.inf):
                 raise GridnavError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
+        from gridnav.sim.appearance import POOLS, parse_kinds  # here: the CLI's --help imports this module
+
+        parse_kinds(self.randomize)
+        if self.randomize_pool not in POOLS:
+            raise GridnavError(f"--randomize-pool must be train or test, got {self.randomize_pool!r}")
         if self.shard is not None and not 0 <= self.shard[0] < self.shard[1]:
             raise GridnavError(f"--shard must be I/N with 1 <= I <= N, got {self.shard[0] + 1}/{self.shard[1]}")

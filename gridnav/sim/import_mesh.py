@@ -405,6 +405,8 @@ def load_parts(asset: Asset, *, texture_size: int = TEXTURE_SIZE, warn=print) ->
         if uv is None and getattr(geometry.visual, "kind", None) == "vertex":
             vertices, faces, uv, image = _bake_vertex_colours(vertices, faces, geometry.visual.vertex_colors)
             rgba = np.ones(4)
+        if uv is None:  # texture coordinates for a texture randomisation may put on it (unused otherwise)
+            uv = planar_uv(vertices, faces)
         name = _slug(f"{asset.instance}_{node}")
         parts.append(Part(name, vertices, faces, uv, rgba, image, asset.label,
                           asset.instance if asset.kind == "object" else name, str(node)))
@@ -501,6 +503,20 @@ def _appearance(geometry, asset, texture_size):
             factor = texture_size / max(width, height)
             image = image.resize((max(1, round(width * factor)), max(1, round(height * factor))))
     return (None if uv is None else np.asarray(uv, dtype=np.float64)), rgba, image
+
+
+def planar_uv(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(V, 2) texture coordinates in metres: each vertex projected along the dominant axis of its
+    normal (the area-weighted mean of its faces'), a box mapping that tiles a texture evenly on
+    walls and floors (``render-scene --randomize textures`` relies on it)."""
+    triangles = vertices[faces]
+    face_normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normal = np.zeros_like(vertices)
+    for corner in range(3):
+        np.add.at(normal, faces[:, corner], face_normal)
+    axis = np.abs(normal).argmax(axis=1)
+    plane = np.array([[1, 2], [0, 2], [0, 1]])[axis]  # x-facing: (y, z); y-facing: (x, z); z-facing: (x, y)
+    return np.take_along_axis(vertices, plane, axis=1)
 
 
 def _bake_vertex_colours(vertices, faces, colours):

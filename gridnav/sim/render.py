@@ -170,6 +170,13 @@ class ViewRenderer:
          "rgb": lambda: None}[mode]()
         self._mode = mode
 
+    def refresh(self):
+        """Recompute the scene's kinematics after its model changed (lights moved: appearance
+        randomisation), before the next render."""
+        import mujoco
+
+        mujoco.mj_kinematics(self.model, self.data)
+
     def _place(self, x, y, yaw, height_m):
         import math
 

@@ -27,8 +27,9 @@ import numpy as np
 
 from gridnav.data.card import Card
 from gridnav.data.dataset import GridWriter
-from gridnav.data.layout import Camera, Header, Labels, Noise
+from gridnav.data.layout import Appearance, Camera, Header, Labels, Noise
 from gridnav.data.parts import PART_SCHEMA, PartWriter, merge_parts  # noqa: F401  (public here too)
+from gridnav.errors import GridnavError
 from gridnav.robot import (
     DEFAULT_CAMERA_HEIGHT_M,
 )
@@ -54,6 +55,7 @@ class Plan:
     provenance: dict = field(default_factory=dict)
     labels: Labels | None = None   # with --segmentation: the label table
     geom_instance: np.ndarray | None = None  # and each geom's instance id (sim.labels.scene_labels)
+    appearance: Appearance | None = None  # with --randomize: what each view records
 
     @property
     def num_states(self) -> int:
@@ -67,6 +69,7 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
     from gridnav import __version__
     from gridnav.data.grid import build_grid, nominal_poses
     from gridnav.outputs import file_sha256, provenance_path
+    from gridnav.sim.appearance import Randomizer, pool_model
     from gridnav.sim.labels import scene_labels
     from gridnav.sim.scene import MUJOCO_WARNINGS, first_number, load_model, scene_grid, scene_numeric
 
@@ -99,9 +102,26 @@ def plan_scene(config: RenderConfig, backend: str) -> Plan:
         "mujoco_warnings": sorted(set(MUJOCO_WARNINGS)),
     }
     labels, geom_instance = scene_labels(model) if config.segmentation else (None, None)
+    appearance = None
+    randomization = _randomization(config)
+    if randomization is not None:
+        columns = Randomizer(pool_model(scene, randomization), randomization).columns()
+        if not columns:
+            raise GridnavError(f"{scene}: nothing to randomise: the scene has no "
+                               f"{' and no '.join(randomization.kinds)} (--randomize)")
+        appearance = Appearance(columns, list(randomization.kinds), randomization.pool, randomization.seed,
+                                randomization.recipes())
     return Plan(env_name=config.env_name or scene.stem, grid_step_m=step, cell=graph.cell,
                 rotation=graph.rotation, pose=pose, next_state=graph.next_state, view_pose=view_pose,
-                camera_height_m=float(height), provenance=provenance, labels=labels, geom_instance=geom_instance)
+                camera_height_m=float(height), provenance=provenance, labels=labels, geom_instance=geom_instance,
+                appearance=appearance)
+
+
+def _randomization(config: RenderConfig):
+    from gridnav.sim.appearance import Randomization, parse_kinds
+
+    kinds = parse_kinds(config.randomize)
+    return Randomization(kinds, config.randomize_pool, config.seed) if kinds else None
 
 
 def noisy_view_poses(pose: np.ndarray, samples: int, model: str, scale_m: float, yaw_deg: float,
@@ -123,25 +143,37 @@ def noisy_view_poses(pose: np.ndarray, samples: int, model: str, scale_m: float,
 
 
 class _StateRenderer:
-    """Renders all K views (and depth, and label maps) of given states; one per process.
-    ``labels``: None, or (the label table, each geom's instance id) for segmentation."""
+    """Renders all K views (and depth, label maps, the drawn appearance) of given states; one
+    per process. ``labels``: None, or (the label table, each geom's instance id) for
+    segmentation; ``randomization``: None, or the appearance randomisation (sim.appearance)."""
 
-    def __init__(self, scene, width, height, fovy, shadows, depth, camera_height, labels=None):
+    def __init__(self, scene, width, height, fovy, shadows, depth, camera_height, labels=None,
+                 randomization=None):
+        from gridnav.sim.appearance import Randomizer, pool_model
         from gridnav.sim.render import ViewRenderer
         from gridnav.sim.scene import load_model
 
-        self.renderer = ViewRenderer(load_model(scene), width, height, fovy, shadows=shadows)
+        model = pool_model(scene, randomization) if randomization is not None else load_model(scene)
+        self.renderer = ViewRenderer(model, width, height, fovy, shadows=shadows)
+        self.randomizer = Randomizer(model, randomization) if randomization is not None else None
         self.size = (height, width)
         self.depth = depth
         self.camera_height = camera_height
         self.labels = labels
 
-    def __call__(self, view_pose: np.ndarray):
-        """view_pose : (B, K, 3) -> rgb (B, K, H, W, 3) uint8, depth (B, K, H, W) float32 or None,
-        (instance, class) (B, K, H, W) uint16 each, or None."""
+    def __call__(self, view_pose: np.ndarray, first: int = 0):
+        """view_pose : (B, K, 3) of states ``first ..`` -> rgb (B, K, H, W, 3) uint8, depth
+        (B, K, H, W) float32 or None, (instance, class) (B, K, H, W) uint16 each or None, the
+        drawn appearance (B, K, P) float32 or None."""
         h = self.camera_height
         rgb = np.empty(view_pose.shape[:2] + self.size + (3,), dtype=np.uint8)
+        appearance = None
+        if self.randomizer is not None:
+            appearance = np.empty(view_pose.shape[:2] + (len(self.randomizer.columns()),), dtype=np.float32)
         for b, k in np.ndindex(*view_pose.shape[:2]):
+            if appearance is not None:
+                appearance[b, k] = self.randomizer.apply(first + b, k)
+                self.renderer.refresh()
             self.renderer.render(*view_pose[b, k], h, out=rgb[b, k])
         depth = None
         if self.depth:
@@ -159,7 +191,7 @@ class _StateRenderer:
                 ids = self.renderer.render_segmentation(*view_pose[b, k], h)
                 instance[b, k], classes[b, k] = label_maps(ids, lookup, table)
             segmentation = (instance, classes)
-        return rgb, depth, segmentation
+        return rgb, depth, segmentation, appearance
 
 
 _worker: _StateRenderer | None = None
@@ -192,18 +224,19 @@ def _exit_with_parent(parent: int, period: float = 0.5):
 
 
 def _render_task(start, view_pose):
-    return start, _worker(view_pose)
+    return start, _worker(view_pose, start)
 
 
 def _rendered_blocks(config: RenderConfig, plan: Plan, backend: str, start: int, stop: int):
-    """Yield ``(first_state, rgb, depth, segmentation)`` for states ``start .. stop - 1``, in order."""
+    """Yield ``(first_state, rgb, depth, segmentation, appearance)`` for states ``start .. stop - 1``, in order."""
     args = (config.scene, config.width, config.height, config.fovy, config.shadows, config.depth,
-            plan.camera_height_m, (plan.labels, plan.geom_instance) if plan.labels is not None else None)
+            plan.camera_height_m, (plan.labels, plan.geom_instance) if plan.labels is not None else None,
+            _randomization(config))
     if config.workers == 1:
         render = _StateRenderer(*args)
         try:
             for first in range(start, stop, TASK_STATES):
-                yield first, *render(plan.view_pose[first:min(first + TASK_STATES, stop)])
+                yield first, *render(plan.view_pose[first:min(first + TASK_STATES, stop)], first)
         finally:
             render.renderer.close()
         return
@@ -258,10 +291,10 @@ def render_scene(config: RenderConfig, *, progress: bool | None = None, echo=pri
     blocks = _rendered_blocks(config, plan, backend, start, stop)
     with writer:
         try:
-            for first, rgb, depth, segmentation in blocks:
+            for first, rgb, depth, segmentation, appearance in blocks:
                 offset = first - start if config.shard is not None else first  # a part file starts at 0
                 writer.write_views(offset, rgb, plan.view_pose[first:first + len(rgb)], None, depth,
-                                   *(segmentation or (None, None)))
+                                   *(segmentation or (None, None)), appearance)
                 bar.update(rgb.shape[0] * k)
         finally:
             blocks.close()  # stops the workers at once on an error
@@ -282,7 +315,7 @@ def _header(config, plan, camera, noise, card) -> Header:
     return Header(env_name=plan.env_name, source="sim", grid_step_m=plan.grid_step_m, cell=plan.cell,
                   rotation=plan.rotation, pose=plan.pose, next_state=plan.next_state, camera=camera,
                   num_views=config.samples, noise=noise, provenance=plan.provenance, depth=config.depth, card=card,
-                  labels=plan.labels)
+                  labels=plan.labels, appearance=plan.appearance)
 
 
 def _open_grid(config, plan, camera, noise, card):

@@ -85,6 +85,15 @@ def load_spec(path):
         raise GridnavError(f"{path}: MuJoCo cannot load the scene: {_first_line(error)}") from None
 
 
+def compile_spec(spec, path):
+    """Compile a spec of the scene at ``path`` (a GridnavError naming it when MuJoCo cannot)."""
+    try:
+        with _collect_mujoco_warnings():
+            return spec.compile()
+    except ValueError as error:
+        raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
+
+
 def _first_line(error) -> str:
     text = one_line(error)
     return text[:400]
@@ -171,11 +180,7 @@ class CollisionProbe:
         sweep = spec.worldbody.add_body(name=PROBE_BODY + "_sweep", mocap=True, pos=[0, 0, CLEARANCE_M + half_height])
         sweep.add_geom(name="gridnav_probe_sweep", type=mujoco.mjtGeom.mjGEOM_BOX,
                        size=[sweep_length / 2, robot_radius, half_height], contype=0, conaffinity=0)
-        try:
-            with _collect_mujoco_warnings():
-                self.model = spec.compile()
-        except ValueError as error:
-            raise GridnavError(f"{path}: MuJoCo cannot compile the scene: {_first_line(error)}") from None
+        self.model = compile_spec(spec, path)
         self.data = mujoco.MjData(self.model)
         mujoco.mj_kinematics(self.model, self.data)
         self.floor = find_floor(self.model, path, floor_geom)
