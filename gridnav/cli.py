@@ -684,7 +684,9 @@ def import_real(folder, output, size, poses, calibration, blocked, occupancy, ca
 @main.command()
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder for the rendered files.")
-@click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
+@click.option("--scenes", multiple=True,
+              help="Bundled scene names, or MJCF files (an imported scene's NAME.xml) [default: the paper's four "
+                   "rooms].")
 @click.option("--size", type=click.IntRange(8, 1024), default=64, show_default=True, help="View size in pixels.")
 @click.option("--samples", type=click.IntRange(1, 1000), default=5, show_default=True, help="Views per state.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Rendering processes.")

@@ -62,6 +62,11 @@ def test_a_room_shell_is_free_inside_and_its_walls_and_furniture_block(tmp_path)
     out, result = imported(tmp_path, room_shell(tmp_path / "room.glb", size=(4.0, 3.0, 2.5)), up="z")
     assert (out / "room.xml").is_file() and (out / "import.json").is_file() and not list(tmp_path.glob(".*partial*"))
     assert abs(result["floor_m2"] - 12.0) < 0.7  # the floor's own area (4 x 3 m), to the raster
+    # against the mesh's own: its floor triangles' 12 m², less the crate's 0.64 m² and the raster cell the walls
+    # take along the 14 m of them (the raster's cost: 0.7 m²); where the robot's centre can stand, 0.18 m from the
+    # walls and the crate: 3.64 x 2.64 m less the crate's 0.98 m square and a bit
+    assert abs(result["floor_mesh_m2"] - 12.0) < 1e-6 and abs(result["free_m2"] - (12.0 - 0.64 - 14 * 0.05)) < 0.15
+    assert 3.64 * 2.64 - 0.98 ** 2 - 0.3 < result["standable_m2"] < 3.64 * 2.64 - 0.98 ** 2 + 0.15
     grid = grid_of(out, result)
     # 8 x 6 cells of 0.5 m, centred 0.25 m from the walls: free but for the crate's four (a hull would block all)
     assert grid.free.shape == (8, 6) and grid.free.sum() == 48 - 4 and not grid.free[:2, :2].any()
@@ -69,6 +74,26 @@ def test_a_room_shell_is_free_inside_and_its_walls_and_furniture_block(tmp_path)
 
     wide = scene_grid(out / result["scene"], grid_step=0.5, robot_radius=0.3)  # 0.3 m from the centres: the walls
     assert not wide.free[0, :].any() and not wide.free[:, 0].any() and wide.free[3:6, 2:4].all()
+
+
+def test_a_room_shell_with_inverted_normals_is_turned_with_a_warning(tmp_path):
+    room_shell(tmp_path / "in.glb")
+    scene = trimesh.load(tmp_path / "in.glb", force="scene", process=False)
+    scene.geometry["shell"].invert()  # the shell's normals back outward, as a careless export leaves them
+    scene.export(tmp_path / "out.glb")
+    lines = []
+    out = tmp_path / "scene"
+    result = import_mesh(ImportMeshConfig(input=str(tmp_path / "out.glb"), output=str(out), up="z"), echo=lines.append)
+    assert result["warnings"] == ["out_shell: its normals point out of the room (the floor faces down): its faces "
+                                  "were turned"] and sum("warning" in line for line in lines) == 1
+    assert result["floor_z_in_input"] == 0.0  # not the ceiling, which faced up
+    for folder in ("inward", "slab"):
+        (tmp_path / folder).mkdir()
+    inward, expected = imported(tmp_path / "inward", tmp_path / "in.glb", up="z")
+    assert grid_of(out, result).free.sum() == grid_of(inward, expected).free.sum() == 44
+    trimesh.creation.box(extents=(3.0, 3.0, 0.1)).export(tmp_path / "slab.glb")  # its underside: no inverted floor
+    _, slab = imported(tmp_path / "slab", tmp_path / "slab.glb", up="z")
+    assert slab["warnings"] == [] and abs(slab["floor_z_in_input"] - 0.05) < 0.01
 
 
 def test_the_up_axis_the_floor_and_the_scale(tmp_path):
@@ -241,6 +266,8 @@ def test_a_habitat_scene_instance_takes_the_dataset_configs_overrides(tmp_path):
     ("unknown_key", "unknown key 'colour'"),
     ("missing_asset", "which is not a file beside it"),
     ("inside_input", "holds the input"),
+    ("huge_texture", "its texture big.png is 20,000 x 20,000 pixels, more than gridnav decodes"),
+    ("huge_glb_texture", "its texture image 0 is 20,000 x 20,000 pixels"),
 ])
 def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, case, message):
     source, out = tmp_path / "in" / "x.obj", tmp_path / "out"
@@ -263,6 +290,15 @@ def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, case, message
         (source.parent / "x.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     elif case == "inside_input":
         out = source.parent
+    elif case == "huge_texture":  # a PNG header declaring 20000 x 20000: refused before anything is decoded
+        (source.parent / "big.png").write_bytes(_png_header(20000, 20000))
+        (source.parent / "x.mtl").write_text("newmtl a\nmap_Kd big.png\n")
+        source.write_text("mtllib x.mtl\nusemtl a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n")
+    elif case == "huge_glb_texture":
+        source = _quad_glb(source.with_suffix(".glb"), Image.new("RGB", (4, 4)))
+        data = source.read_bytes()
+        header = data.index(b"\x89PNG") + 8  # the embedded PNG's IHDR chunk (25 bytes) after its signature
+        source.write_bytes(data[:header] + _png_header(20000, 20000)[8:33] + data[header + 25:])
     args = ["import-mesh", source, "-o", out] + (["--max-triangles", "10"] if case == "too_many" else [])
     result = run(*args)
     assert result.exit_code == 1, result.output
@@ -270,6 +306,19 @@ def test_bad_input_is_one_error_line_and_nothing_written(tmp_path, case, message
     assert len(lines) == 1 and message in lines[0], result.output
     assert "Traceback" not in result.output and not (tmp_path / "out").exists()
     assert not [p for p in tmp_path.rglob("*") if "partial" in p.name]
+
+
+def _png_header(width, height):
+    """The bytes of a PNG declaring ``width`` x ``height`` with one row of pixel data."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    rows = zlib.compress(b"\x00" + b"\x80" * (3 * width))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", rows) + chunk(b"IEND", b""))
 
 
 def test_import_mesh_help():
@@ -398,3 +447,18 @@ def test_the_label_rules_on_a_bundled_scene():
     assert labels.class_of("chair_2") == "chair" and labels.class_of("wall_0") == "wall"
     assert labels.class_of("dining_leg3") == "dining_leg" and labels.class_of("floor") == "floor"
     assert "ceiling" in labels.instance_name and lookup[0] == 0 and lookup.max() == len(labels.instance_name) - 1
+
+
+def test_data_and_preview_take_an_imported_scene_like_a_bundled_one(tmp_path):
+    out, result = _crate_scene(tmp_path)
+    rendered = run("data", "--scenes", out / result["scene"], "-o", tmp_path / "data", "--size", "16",
+                   "--samples", "1", "--workers", "1")
+    assert rendered.exit_code == 0, rendered.output
+    h5 = tmp_path / "data" / "room.h5"
+    assert run("validate", h5).exit_code == 0
+    again = run("data", "--scenes", out / result["scene"], "-o", tmp_path / "data", "--size", "16", "--samples", "1",
+                "--workers", "1")
+    assert "up to date" in again.output
+    assert run("preview", h5, "-o", tmp_path / "p.png").exit_code == 0 and (tmp_path / "p.png").stat().st_size
+    missing = run("data", "--scenes", tmp_path / "nowhere.xml", "-o", tmp_path / "data")
+    assert missing.exit_code == 1 and "no such scene file" in missing.output

@@ -32,14 +32,19 @@ PAPER_SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 
 def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5, workers: int = 2, seed: int = 0,
                    echo=print) -> list[Path]:
-    """Render the named bundled scenes into ``out/NAME.h5`` unless an up-to-date file is there."""
+    """Render the named bundled scenes into ``out/NAME.h5`` unless an up-to-date file is there.
+    A name that is an MJCF file's path (``*.xml``: an imported scene folder's, say) is rendered
+    the same way, into ``out/STEM.h5``."""
     from gridnav.sim.render_scene import RenderConfig  # numpy, h5py: not at `gridnav --help` (see the top)
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in names:
-        scene = SCENES / f"{name}.xml"
+        scene = Path(name) if str(name).endswith(".xml") else SCENES / f"{name}.xml"
+        if str(name).endswith(".xml") and not scene.is_file():
+            raise GridnavError(f"{scene}: no such scene file")
+        name = scene.stem
         if not scene.is_file():
             known = ", ".join(sorted(p.stem for p in SCENES.glob("*.xml"))) or "none (not a source checkout?)"
             raise GridnavError(f"{scene}: no bundled scene {name!r} (bundled: {known})")

@@ -51,7 +51,7 @@ from gridnav.outputs import (
     partial_path,
     provenance_path,
 )
-from gridnav.robot import DEFAULT_GRID_STEP_M
+from gridnav.robot import DEFAULT_GRID_STEP_M, DEFAULT_ROBOT_HEIGHT_M, DEFAULT_ROBOT_RADIUS_M
 
 #: Height bands above the floor (metres) whose occupancy becomes collision boxes: a robot of
 #: any height up to the last band's top collides with what lies below its top, to a band.
@@ -335,6 +335,78 @@ def estimate_triangles(path: Path) -> int:
     return total
 
 
+def texture_headers(path: Path):
+    """Yield (name, width, height) of every texture image a mesh file refers to, read from the
+    image's header alone (never decoded): an OBJ's ``map_Kd`` files, a glTF's images (files, data
+    URIs, or buffer views of a GLB's binary chunk). Images that cannot be read are left to the
+    loader (a missing file is warned about there)."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    suffix = path.suffix.lower()
+    sources = []
+    if suffix == ".obj":
+        sources = [(name, path.parent / name) for name in _mtl_textures(path)]
+    elif suffix in (".glb", ".gltf"):
+        gltf = _gltf_json(path)
+        views = gltf.get("bufferViews", [])
+        for index, image in enumerate(gltf.get("images", [])):
+            uri, view = image.get("uri"), image.get("bufferView")
+            if isinstance(uri, str) and uri.startswith("data:") and "," in uri:
+                sources.append((f"image {index}", io.BytesIO(base64.b64decode(uri.split(",", 1)[1] + "=="))))
+            elif isinstance(uri, str):
+                sources.append((uri, path.parent / uri))
+            elif suffix == ".glb" and isinstance(view, int) and 0 <= view < len(views):
+                start = int(views[view].get("byteOffset", 0))
+                sources.append((f"image {index}", io.BytesIO(_glb_binary(path, start, int(views[view]["byteLength"])))))
+    limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None  # the size is read here, not the pixels
+    try:
+        for name, source in sources:
+            try:
+                with Image.open(source) as image:
+                    yield name, *image.size
+            except (OSError, ValueError, SyntaxError):
+                continue
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
+
+
+def _glb_binary(path: Path, start: int, length: int) -> bytes:
+    """``length`` bytes from ``start`` of a GLB's binary chunk (the one after its JSON chunk)."""
+    with open(path, "rb") as stream:
+        stream.seek(12)
+        json_length, _ = struct.unpack("<II", stream.read(8))
+        stream.seek(12 + 8 + json_length + 8 + start)
+        return stream.read(min(length, 1 << 28))
+
+
+def _mtl_libraries(obj: Path) -> list[str]:
+    """The MTL files an OBJ names (``mtllib``), relative to its folder."""
+    try:
+        with open(obj, "rb") as stream:
+            return [line.split(None, 1)[1].decode("utf-8", "replace").strip() for line in stream
+                    if line.startswith(b"mtllib ") and len(line.split(None, 1)) == 2]
+    except OSError:
+        return []
+
+
+def _mtl_textures(obj: Path) -> list[str]:
+    """The ``map_Kd`` files the MTL files of an OBJ name, relative to the OBJ's folder."""
+    names = []
+    try:
+        for library in _mtl_libraries(obj):
+            for line in (obj.parent / library).read_text(encoding="utf-8", errors="replace").splitlines():
+                fields = line.split()
+                if len(fields) >= 2 and fields[0] == "map_Kd":
+                    texture = fields[-1] if fields[1].startswith("-") else line.split(None, 1)[1].strip()
+                    names.append(str(Path(library).parent / texture))
+    except OSError:
+        return names
+    return names
+
+
 def _gltf_json(path: Path) -> dict:
     data = path.read_bytes()[:1 << 26] if path.suffix.lower() == ".gltf" else None
     try:
@@ -421,14 +493,8 @@ def read_mtl(obj: Path) -> tuple[dict[str, float], list[str]]:
     the ``map_Kd`` files that are not there (trimesh drops them without a word). ``d`` wins
     over ``Tr``; ``Tr 1`` alone, which would make the material invisible, is read as opaque:
     MeshLab and other exporters write it for an opaque material (``Tr`` taken as ``d``)."""
-    opacity, missing, names, seen_d = {}, [], [], set()
-    try:
-        with open(obj, "rb") as stream:
-            names = [line.split(None, 1)[1].decode("utf-8", "replace").strip() for line in stream
-                     if line.startswith(b"mtllib ") and len(line.split(None, 1)) == 2]
-    except OSError:
-        return {}, []
-    for name in names:
+    opacity, missing, seen_d = {}, [], set()
+    for name in _mtl_libraries(obj):
         current = None
         try:
             text = (obj.parent / name).read_text(encoding="utf-8", errors="replace")
@@ -439,10 +505,6 @@ def read_mtl(obj: Path) -> tuple[dict[str, float], list[str]]:
             fields = line.split()
             if len(fields) >= 2 and fields[0] == "newmtl":
                 current = line.split(None, 1)[1].strip()
-            elif len(fields) >= 2 and fields[0] == "map_Kd":
-                texture = fields[-1] if fields[1].startswith("-") else line.split(None, 1)[1].strip()
-                if not (obj.parent / name).parent.joinpath(texture).is_file():
-                    missing.append(texture)
             elif len(fields) >= 2 and current and fields[0] in ("d", "Tr"):
                 try:
                     value = float(fields[-1])
@@ -453,7 +515,7 @@ def read_mtl(obj: Path) -> tuple[dict[str, float], list[str]]:
                 opacity[current] = min(1.0, max(0.0, value if fields[0] == "d" else 1.0 - value))
                 if fields[0] == "d":
                     seen_d.add(current)
-    return opacity, missing
+    return opacity, missing + [texture for texture in _mtl_textures(obj) if not (obj.parent / texture).is_file()]
 
 
 def missing_gltf_images(path: Path) -> list[str]:
@@ -559,6 +621,46 @@ def floor_height(parts, *, resolution: float = 0.02) -> float:
     return float(np.average(z[near], weights=weight[near]))
 
 
+def _levels(parts, sign: int, low: float, resolution: float):
+    """(bins, area per bin): the horizontal triangles facing up (``sign`` 1) or down (-1), per
+    part, binned by height from ``low``."""
+    out = []
+    for part in parts:
+        tri = part.vertices[part.faces]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = np.linalg.norm(normal, axis=1) / 2
+        facing = (sign * normal[:, 2] > 0.9 * 2 * area) & (area > 0)
+        out.append((np.floor((tri[facing][:, :, 2].mean(axis=1) - low) / resolution).astype(np.int64), area[facing]))
+    return out
+
+
+def turn_inverted(parts, *, resolution: float = 0.02, warn=print) -> list[str]:
+    """Turn the faces of a room shell whose normals point outward (MuJoCo draws front faces
+    only: from inside, its walls would be invisible and its ceiling the floor). Told by its
+    shape: the level with the most upward-facing area (:func:`floor_height`) is the scene's
+    top, and a level at least 1 m lower holds at least half as much area facing down, both in
+    the same part. Returns the names of the parts turned (each warned about in one line)."""
+    tri = np.concatenate([p.vertices[p.faces] for p in parts])
+    low, top = float(tri[..., 2].min()), float(tri[..., 2].max())
+    ceiling = floor_height(parts, resolution=resolution)
+    if top - ceiling > 0.3:
+        return []
+    up, down = _levels(parts, 1, low, resolution), _levels(parts, -1, low, resolution)
+    at = int(np.floor((ceiling - low) / resolution))
+    turned = []
+    for part, (up_bins, up_area), (down_bins, down_area) in zip(parts, up, down):
+        above = up_area[np.abs(up_bins - at) <= 1].sum()
+        below = down_bins[down_bins < at - 1.0 / resolution]
+        if above < 0.5 or not len(below):
+            continue
+        lowest = np.bincount(below, weights=down_area[down_bins < at - 1.0 / resolution])
+        if lowest.max() >= 0.5 * above:
+            part.faces = part.faces[:, ::-1].copy()
+            turned.append(part.name)
+            warn(f"{part.name}: its normals point out of the room (the floor faces down): its faces were turned")
+    return turned
+
+
 def surface_points(triangles: np.ndarray, spacing: float) -> np.ndarray:
     """(P, 3) points covering the triangles (T, 3, 3) at most ``spacing`` apart: a barycentric
     lattice per triangle, as fine as its longest edge needs."""
@@ -600,6 +702,45 @@ def occupancy(parts, lo, shape, resolution: float):
                 ok = (cells >= 0).all(axis=1) & (cells[:, 0] < shape[0]) & (cells[:, 1] < shape[1])
                 floor[cells[ok, 0], cells[ok, 1]] = True
     return bands, floor
+
+
+def areas(parts, bands, floor, resolution: float, *, robot_radius: float = DEFAULT_ROBOT_RADIUS_M,
+          robot_height: float = DEFAULT_ROBOT_HEIGHT_M) -> dict:
+    """The floor's area two ways and what of it a robot has (m²): ``floor_mesh_m2``, the
+    floor's own triangles (upward-facing, within 5 cm of z = 0, projected); ``floor_m2``, the
+    raster's floor cells; ``free_m2``, those with nothing in a band below ``robot_height``, in
+    the largest connected region (the inside of a closed crate is no floor a robot reaches);
+    ``standable_m2``, the cells of that region at least ``robot_radius`` from anything else
+    (where the robot's centre can be: what render-scene's free cells sample)."""
+    import cv2
+
+    floor_mesh = 0.0
+    for part in parts:
+        tri = part.vertices[part.faces]
+        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        flat = (normal[:, 2] > 0.9 * np.linalg.norm(normal, axis=1)) & (np.abs(tri[..., 2]).max(axis=1) < 0.05)
+        floor_mesh += float(normal[flat, 2].sum() / 2)
+    below = [b for b, (bottom, _top) in enumerate(BANDS) if bottom < robot_height]
+    free = _largest_region(floor & ~bands[below].any(axis=0))
+    padded = np.pad(free, 1).astype(np.uint8)  # the raster's edge is not free either
+    distance = cv2.distanceTransform(padded, cv2.DIST_L2, 5)[1:-1, 1:-1] * resolution
+    standable = _largest_region(distance > robot_radius)
+    return {"floor_mesh_m2": floor_mesh, "floor_m2": float(floor.sum() * resolution ** 2),
+            "free_m2": float(free.sum() * resolution ** 2),
+            "standable_m2": float(standable.sum() * resolution ** 2),
+            "robot_radius_m": robot_radius, "robot_height_m": robot_height}
+
+
+def _largest_region(mask: np.ndarray) -> np.ndarray:
+    """The largest 4-connected region of a boolean raster (empty where it has none)."""
+    import cv2
+
+    count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=4)
+    if count <= 1:
+        return np.zeros_like(mask)
+    sizes = np.bincount(labels.ravel(), minlength=count)
+    sizes[0] = 0
+    return labels == int(np.argmax(sizes))
 
 
 def rectangles(mask: np.ndarray) -> list[tuple[int, int, int, int]]:
@@ -691,6 +832,11 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
     if total > config.max_triangles:
         raise GridnavError(f"{source}: about {total:,} triangles, more than the limit of {config.max_triangles:,} "
                            f"(simplify the mesh, or raise the limit with --max-triangles)")
+    for asset in assets:
+        for name, width, height in texture_headers(asset.path):
+            if width * height > MAX_TEXTURE_PIXELS:
+                raise GridnavError(f"{asset.path}: its texture {name} is {width:,} x {height:,} pixels, more than "
+                                   f"gridnav decodes ({MAX_TEXTURE_PIXELS:,}); resize it in an image editor")
     warnings = []
 
     def warn(line):
@@ -699,6 +845,7 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
 
     parts = [part for asset in assets for part in load_parts(asset, texture_size=config.texture_size, warn=warn)]
     part_labels(parts, classes)
+    turn_inverted(parts, warn=warn)
     floor_z = floor_height(parts)
     for part in parts:
         part.vertices = part.vertices - [0.0, 0.0, floor_z]
@@ -710,7 +857,9 @@ def import_mesh(config: ImportMeshConfig, echo=print) -> dict:
         result = _publish_folder(out, scene_name, parts, config, floor_z, assets, source, warnings)
     echo(f"{out / (scene_name + '.xml')}: {len(parts)} parts, {result['triangles']:,} triangles, "
          f"{result['collision_boxes']} collision boxes; floor {result['floor_m2']:.1f} m² at z = {floor_z:.3f} of "
-         f"the input; render it with gridnav render-scene {out / (scene_name + '.xml')}")
+         f"the input (its triangles: {result['floor_mesh_m2']:.1f} m²), {result['free_m2']:.1f} m² free below "
+         f"{result['robot_height_m']:g} m, {result['standable_m2']:.1f} m² where a robot of radius "
+         f"{result['robot_radius_m']:g} m stands; render it with gridnav render-scene {out / (scene_name + '.xml')}")
     return result
 
 
@@ -807,7 +956,7 @@ def _write_folder(folder: Path, scene_name: str, parts, config, floor_z) -> dict
 """
     (folder / f"{scene_name}.xml").write_text(xml)
     return {"scene": f"{scene_name}.xml", "parts": len(parts), "collision_boxes": boxes,
-            "floor_m2": float(floor.sum() * r * r), "floor_z_in_input": float(floor_z),
+            **areas(parts, bands, floor, r), "floor_z_in_input": float(floor_z),
             "labels": sorted({p.label for p in parts if p.label}),
             "geoms": [{"geom": p.name, "instance": p.instance, "class": p.label, "triangles": len(p.faces),
                        "texture": p.image is not None} for p in parts],
