@@ -2,6 +2,8 @@
 table, written, read (by gridnav and by plain h5py), merged from part files, validated and
 previewed. No MuJoCo here: tests/test_sim_import_mesh.py renders them from scenes."""
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -47,6 +49,15 @@ def test_label_maps_and_their_table_round_trip_and_read_with_plain_h5py(tmp_path
         assert names[ids[-1, 0]] == "chair" and names[ids[0, 0]] == "background"
         instance_class = f["labels/instance_class"][()]
         assert np.array_equal(instance_class[f["observations/instance"][3]], f["observations/class"][3])
+
+
+def test_info_names_the_classes(tmp_path):
+    path = tmp_path / "seg.h5"
+    write_grid(path, segmented())
+    shown = CliRunner().invoke(main, ["info", str(path)])
+    assert "segmentation  instance and class ids: 3 instances of 2 classes (wall, chair)" in shown.output
+    facts = json.loads(CliRunner().invoke(main, ["info", str(path), "--json"]).output)
+    assert facts["segmentation"] == {"instances": 3, "classes": ["wall", "chair"]}
 
 
 def test_a_file_without_segmentation_says_so_and_old_versions_stay_valid(tmp_path):

@@ -140,6 +140,12 @@ def cases():
         "import-mesh", text(d, "s.toml", '[stage]\nmesh = "x.glb"\nsize = 3\n'), "-o", d / "scene"], {1}
     yield "import-mesh --max-triangles 0", lambda d: ["import-mesh", text(d, "x.obj", "v 0 0 0\nf 1 1 1\n"),
                                                       "-o", d / "scene", "--max-triangles", "0"], {2}
+    yield "import-mesh --classes of a file that is not TOML", lambda d: [
+        "import-mesh", text(d, "x.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"), "-o", d / "scene", "--classes",
+        text(d, "c.toml", "[classes\n")], {1}
+    yield "render-scene --randomize fog", lambda d: ["render-scene", SCENE, "-o", d / "o.h5", "--randomize", "fog"], {1}
+    yield "preview --overlay class of a file without segmentation", lambda d: [
+        "preview", grid(d), "-o", d / "p.png", "--overlay", "class"], {1}
     # the commands added since (issue 23): drive, experiment noise and ablation, card, and the last side files
     drive = ["drive", lambda: RUN.run, "--scene", lambda: RUN.scene, "--episodes", "2", "--drift", "0"]
     yield "drive --start 99999", lambda d: [*drive, "--start", "99999", "--out", d / "out"], {1}

@@ -8,7 +8,8 @@ Resumable: the scene folder and the grid files (``runs/interiors/``) are made on
 and its output appended to ``results/interiors/commands.txt``), a run that
 finished is reused and a stopped one resumed from its checkpoint (``merlin.runs``), and
 evaluations are kept beside their runs. Writes ``results/interiors/example.json`` (every
-figure) and ``example.md`` (its tables), and the previews.
+figure) and ``example.md`` (its tables), the previews, and ``drive/``: the first seed's policy
+driven in the live MuJoCo scene (continuous motion with actuation error, the plain appearance).
 
 Fixed before the runs: the measure is the frozen weights' sampled success (and SPL) over 1000
 episodes (a random start and target each, evaluation seed 0) on each appearance:
@@ -147,7 +148,12 @@ def main():
     WORK.mkdir(parents=True, exist_ok=True)
     log = []
     make_data(log)
-    report(train_and_evaluate(args.seeds, args.steps), log)
+    results = train_and_evaluate(args.seeds, args.steps)
+    drive = OUT / "drive"
+    if not (drive / "drive.json").is_file():  # the first seed's policy driven in the live scene, as the paper's robot
+        gridnav("drive", OUT / "runs" / f"seed{args.seeds[0]}", "--scene", SCENE, "--out", drive, "--episodes", "20",
+                "--drift", "0,1", log=log)
+    report(results, log)
 
 
 if __name__ == "__main__":
