@@ -8,7 +8,11 @@ fully transparent) belongs to one *instance* and each instance to one *class*:
   is not the world body (the geoms of one body are one object), else the geom itself (its
   name, or ``geom_ID`` when it has none);
 - the class is ``<text name="gridnav_class:GEOM" data="..."/>``, else the instance's name
-  without its trailing number (``chair_2`` -> ``chair``, ``wall_0`` -> ``wall``).
+  without its trailing number (``chair_2`` -> ``chair``, ``wall_0`` -> ``wall``); an instance
+  has one class, its first geom's.
+
+The name ``background`` is id 0's: an instance or class that would take it is renamed
+``background_``.
 
 Ids are given in the order of the geoms (id 0 is the background, no geometry: the sky);
 :func:`scene_labels` returns the table (:class:`gridnav.data.layout.Labels`) and each geom's
