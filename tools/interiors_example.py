@@ -14,13 +14,17 @@ driven in the live MuJoCo scene (continuous motion with actuation error, the pla
 Fixed before the runs: the measure is the frozen weights' sampled success (and SPL) over 1000
 episodes (a random start and target each, evaluation seed 0) on each appearance:
 
+- ``train``: the training file itself (its views, as the agent saw them), added after seed 0's
+  first evaluation, to tell a gap to new draws from the gap between the training episodes'
+  rolling success and a frozen evaluation;
 - ``train_pool``: the train pool's textures and the same distributions, other draws (render
   seed 1): the training distribution, views never seen;
 - ``test_pool``: the test pool's textures (disjoint), render seed 1;
 - ``plain``: no randomisation (the scene's own appearance), render seed 1.
 
 The test: Welch's two-sided t-test over the seeds' success, train_pool against test_pool and
-train_pool against plain; a difference is called one only where p < 0.05.
+train_pool against plain (and, added with ``train``, train against train_pool); a difference is
+called one only where p < 0.05.
 """
 
 import argparse
@@ -44,7 +48,7 @@ FILES = {
     "test_pool": (RANDOM + ["--randomize-pool", "test", "--seed", "1"], "test pool: unseen textures (seed 1)"),
     "plain": (["--seed", "1"], "no randomisation (seed 1)"),
 }
-EVALUATIONS = ("train_pool", "test_pool", "plain")
+EVALUATIONS = ("train", "train_pool", "test_pool", "plain")
 
 
 def gridnav(*args, log):
@@ -98,7 +102,7 @@ def train_and_evaluate(seeds, steps):
                        for name in EVALUATIONS}
         results[seed] = {"steps": summary["steps"], "updates": summary["updates"],
                          "converged_step": (summary.get("converged") or {}).get("step"),
-                         "seconds": summary.get("seconds"), "evaluations": evaluations}
+                         "rolling_success": summary["rolling_success"][0], "evaluations": evaluations}
         print(f"seed {seed}: {json.dumps(results[seed])}", flush=True)
     return results
 
@@ -117,19 +121,20 @@ def report(results, log):
         rows.append([f"`{name}`", FILES[name][1], mean_ci_text(summary[name]["success_pct"]),
                      mean_ci_text(summary[name]["spl"], 3), ", ".join(f"{v:.1f}" for v in success)])
     tests = {}
-    for other in ("test_pool", "plain"):
-        a, b = summary["train_pool"]["per_seed_success_pct"], summary[other]["per_seed_success_pct"]
+    for first, other in (("train_pool", "test_pool"), ("train_pool", "plain"), ("train", "train_pool")):
+        a, b = summary[first]["per_seed_success_pct"], summary[other]["per_seed_success_pct"]
         t = stats.ttest_ind(a, b, equal_var=False)
-        tests[f"train_pool vs {other}"] = {"welch_t": float(t.statistic), "p": float(t.pvalue),
+        tests[f"{first} vs {other}"] = {"welch_t": float(t.statistic), "p": float(t.pvalue),
                                            "difference_pct": sum(a) / len(a) - sum(b) / len(b)}
     training = [[str(s), f"{results[s]['steps']:,}", f"{results[s]['updates']:,}",
                  f"{results[s]['converged_step']:,}" if results[s]["converged_step"] else "not converged",
-                 f"{results[s]['seconds'] / 60:.1f}" if results[s].get("seconds") else "?"] for s in seeds]
+                 f"{100 * results[s]['rolling_success']:.0f}"] for s in seeds]
     payload = {"seeds": seeds, "runs": {str(s): results[s] for s in seeds}, "summary": summary, "tests": tests,
                "files": {name: FILES[name][1] for name in FILES}, "commands": log}
     (OUT / "example.json").write_text(json.dumps(payload, indent=1))
     text = ("Written by `python tools/interiors_example.py` from `example.json`.\n\n"
-            + markdown(["seed", "env steps", "updates", "converged at (training criterion)", "minutes"], training)
+            + markdown(["seed", "env steps", "updates", "converged at (training criterion)",
+                        "training episodes' rolling success at the end %"], training)
             + "\n\nFrozen weights, 1000 sampled episodes each (mean ± 95% CI over the seeds):\n\n"
             + markdown(["evaluated on", "appearance", "success %", "SPL", "success % per seed"], rows)
             + "\n\nWelch's two-sided t-test over the seeds' success:\n\n"
