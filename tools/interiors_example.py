@@ -107,10 +107,17 @@ def train_and_evaluate(seeds, steps):
     return results
 
 
+def _table(header, rows):
+    """merlin.report.markdown of rows given as lists in the header's order."""
+    from merlin.report import markdown
+
+    return markdown(header, [dict(zip(header, row)) for row in rows])
+
+
 def report(results, log):
     from scipy import stats
 
-    from merlin.report import markdown, mean_ci, mean_ci_text
+    from merlin.report import mean_ci, mean_ci_text
 
     seeds = sorted(results)
     rows, summary = [], {}
@@ -133,12 +140,12 @@ def report(results, log):
                "files": {name: FILES[name][1] for name in FILES}, "commands": log}
     (OUT / "example.json").write_text(json.dumps(payload, indent=1))
     text = ("Written by `python tools/interiors_example.py` from `example.json`.\n\n"
-            + markdown(["seed", "env steps", "updates", "converged at (training criterion)",
+            + _table(["seed", "env steps", "updates", "converged at (training criterion)",
                         "training episodes' rolling success at the end %"], training)
             + "\n\nFrozen weights, 1000 sampled episodes each (mean ± 95% CI over the seeds):\n\n"
-            + markdown(["evaluated on", "appearance", "success %", "SPL", "success % per seed"], rows)
+            + _table(["evaluated on", "appearance", "success %", "SPL", "success % per seed"], rows)
             + "\n\nWelch's two-sided t-test over the seeds' success:\n\n"
-            + markdown(["comparison", "difference (points)", "t", "p"],
+            + _table(["comparison", "difference (points)", "t", "p"],
                        [[k, f"{v['difference_pct']:+.1f}", f"{v['welch_t']:.2f}", f"{v['p']:.3f}"]
                         for k, v in tests.items()]) + "\n")
     (OUT / "example.md").write_text(text)
