@@ -64,9 +64,11 @@ def test_a_room_shell_is_free_inside_and_its_walls_and_furniture_block(tmp_path)
     assert abs(result["floor_m2"] - 12.0) < 0.7  # the floor's own area (4 x 3 m), to the raster
     # against the mesh's own: its floor triangles' 12 m², less the crate's 0.64 m² and the raster cell the walls
     # take along the 14 m of them (the raster's cost: 0.7 m²); where the robot's centre can stand, 0.18 m from the
-    # walls and the crate: 3.64 x 2.64 m less the crate's 0.98 m square and a bit
+    # walls and the crate (0.1 m from two walls: its 0.18 m margin merges with theirs), exactly 3.64 x 2.64 m less
+    # a 0.9 m square with one rounded corner, 8.81 m²; the raster's lost cell along the walls makes it a little less
     assert abs(result["floor_mesh_m2"] - 12.0) < 1e-6 and abs(result["free_m2"] - (12.0 - 0.64 - 14 * 0.05)) < 0.15
-    assert 3.64 * 2.64 - 0.98 ** 2 - 0.3 < result["standable_m2"] < 3.64 * 2.64 - 0.98 ** 2 + 0.15
+    exact = 3.64 * 2.64 - 0.9 ** 2 + 0.18 ** 2 * (1 - np.pi / 4)
+    assert exact - 0.25 < result["standable_m2"] < exact + 0.05
     grid = grid_of(out, result)
     # 8 x 6 cells of 0.5 m, centred 0.25 m from the walls: free but for the crate's four (a hull would block all)
     assert grid.free.shape == (8, 6) and grid.free.sum() == 48 - 4 and not grid.free[:2, :2].any()

@@ -874,8 +874,9 @@ def _publish_folder(out, scene_name, parts, config, floor_z, assets, source, war
 
         load_model(tmp / f"{scene_name}.xml")
         result.update(inputs={provenance_path(a.path): file_sha256(a.path) for a in assets},
-                      input=provenance_path(source), options={k: v for k, v in vars(config).items()
-                                                              if k not in ("input", "output")},
+                      input=provenance_path(source),
+                      options={k: provenance_path(v) if k == "classes" and v else v for k, v in vars(config).items()
+                               if k not in ("input", "output")},
                       triangles=int(sum(len(p.faces) for p in parts)), warnings=warnings)
         (tmp / "import.json").write_text(json.dumps(result, indent=2))
         if out.exists():
