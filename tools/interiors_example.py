@@ -52,11 +52,12 @@ EVALUATIONS = ("train", "train_pool", "test_pool", "plain")
 
 
 def gridnav(*args, log):
-    """Run a gridnav command from the repository root, its output echoed and kept for the log."""
-    command = ["gridnav", *map(str, args)]
+    """Run a gridnav command from the repository root (paths given relative to it, so that its
+    outputs and reports name no folder of this machine), its output echoed and kept for the log."""
+    command = ["gridnav", *(_shown(str(a)) for a in args)]  # paths relative to the root: no home folders recorded
     result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
     printed = (result.stdout + result.stderr).strip()
-    log.append({"command": " ".join(_shown(a) for a in command), "output": printed})
+    log.append({"command": " ".join(command), "output": printed})
     print(f"$ {log[-1]['command']}\n{printed}", flush=True)
     with open(OUT / "commands.txt", "a") as record:  # every command any invocation ran, with its output
         record.write(f"$ {log[-1]['command']}\n{printed}\n")
