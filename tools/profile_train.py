@@ -1,0 +1,157 @@
+"""Where an A3C worker's time goes, phase by phase, against the FLOP bound of its one core.
+
+    python tools/profile_train.py [--updates 400] [--config configs/random-targets.toml]
+
+One worker of ``--config`` (by default the random-target recipe: MERLIN at 48x48, t_max 5,
+16 episodes in lockstep) runs in this process on one torch thread, as each worker process does,
+on the paper's four rooms (rendered as ``tools/bench_train.py`` renders them, and kept), with
+the trainer's own functions: :func:`merlin.a3c.collect`, ``Rollout.batch``,
+:func:`merlin.learner.actor_critic_loss` and :func:`merlin.learner.apply_update`. Each phase
+is timed by wrapping what it calls, after ``--warmup`` updates:
+
+- acting: the forward passes that choose actions, the targets' encoding (once a rollout and
+  for each new episode), the environments' steps and resets, the next-best actions of the
+  auxiliary loss, and the rest of the rollout (copies of the views into the buffers);
+- learning: the batch (uint8 views to float tensors, returns), the loss's forward pass over
+  both views, the backward pass, the gradient clip, the optimiser step;
+- bookkeeping: the per-environment loss sums.
+
+What one process cannot show is left out: the second worker's competition for the memory and
+the caches, hogwild's shared weights, the queue to the main process. ``tools/bench_train.py``
+measures the whole trainer; this says what a worker does with its time.
+"""
+
+import argparse
+import itertools
+import time
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
+
+
+class Timers:
+    """Seconds per named phase; :meth:`wrap` times a callable's every call under a name."""
+
+    def __init__(self):
+        self.seconds = defaultdict(float)
+        self.on = False
+
+    def wrap(self, name, function):
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                if self.on:
+                    self.seconds[name] += time.perf_counter() - start
+        return timed
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--updates", type=int, default=400)
+    parser.add_argument("--warmup", type=int, default=40)
+    parser.add_argument("--config", type=Path, default=ROOT / "configs" / "random-targets.toml")
+    parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
+    args = parser.parse_args()
+
+    import numpy as np
+    import torch
+    from bench_train import flops_per_step, matmul_rate
+
+    import merlin.a3c as a3c
+    import merlin.learner as learner
+    from gridnav.env import GridNavEnv, load_environments
+    from gridnav.sim.bundled import rendered
+    from gridnav.sim.render_scene import RenderConfig
+    from merlin.config import config_with_options
+    from merlin.models import build_model
+
+    args.data.mkdir(parents=True, exist_ok=True)
+    files = []
+    for name in SCENES:
+        path = args.data / f"{name}.h5"
+        rendered(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64, height=64,
+                              samples=5, workers=2), progress=False, echo=lambda *_: None)
+        files.append(str(path))
+    config = config_with_options(args.config, {"data": files})
+    torch.set_num_threads(1)  # as a worker process
+    torch.manual_seed(0)
+    environments = load_environments(config.data, config.image_size, config.targets)
+    model = build_model(config, len(environments))
+    optimizer = learner.build_optimizer(config, model)
+    timers = Timers()
+    # what the phases call, wrapped (the model's two entry points are told apart by the phase)
+    phase = {"name": "act"}
+    forward = model.forward
+    model.forward = lambda *a, **k: timers.wrap(
+        "act: forward passes" if phase["name"] == "act" else "learn: loss forward", forward)(*a, **k)
+    encode = timers.wrap("act: target encoding", model.encode_target)
+    plain_encode = model.encode_target  # within the loss's forward pass (timed as a whole there)
+    model.encode_target = lambda *a, **k: (encode if phase["name"] == "act" else plain_encode)(*a, **k)
+    GridNavEnv.step = timers.wrap("act: environment steps", GridNavEnv.step)
+    a3c.Episodes.start = timers.wrap("act: episode resets", a3c.Episodes.start)
+    a3c.optimal_actions = timers.wrap("act: next-best actions (aux loss)", a3c.optimal_actions)
+    torch.nn.utils.clip_grad_norm_ = timers.wrap("learn: gradient clip", torch.nn.utils.clip_grad_norm_)
+    optimizer.step = timers.wrap("learn: optimiser step", optimizer.step)
+
+    slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=config.rewards())
+             for _ in range(config.envs_per_worker)]
+    episodes = a3c.Episodes(slots, a3c.worker_environments(0, 1, len(environments)), np.random.default_rng(0))
+    rollout = a3c.Rollout(config.t_max, len(slots), episodes.observations[0]["current"].shape)
+    sums = learner.LossSums(len(environments))
+    whole = defaultdict(float)
+    step = 0
+    for update in range(args.warmup + args.updates):
+        timers.on = update >= args.warmup
+        marks = [time.perf_counter()]
+        phase["name"] = "act"
+        a3c.collect(model, episodes, rollout, environments, config.aux_actions > 0)
+        marks.append(time.perf_counter())
+        phase["name"] = "learn"
+        batch = rollout.batch(config.gamma)
+        marks.append(time.perf_counter())
+        loss, terms = learner.actor_critic_loss(model, config, *batch)
+        marks.append(time.perf_counter())
+        step += rollout.actions.size
+        learner.apply_update(model, optimizer, config, loss, step)
+        marks.append(time.perf_counter())
+        sums.add(torch.from_numpy(rollout.rooms), terms)
+        if sums.due:
+            sums.reports(config.lr)
+        marks.append(time.perf_counter())
+        if timers.on:
+            phases = ("collect", "batch", "loss", "update", "bookkeeping")
+            for name, (a, b) in zip(phases, itertools.pairwise(marks), strict=True):
+                whole[name] += b - a
+    seconds = timers.seconds
+    act_named = sum(v for k, v in seconds.items() if k.startswith("act:"))
+    rows = {name: seconds[name] for name in sorted(seconds) if name.startswith("act:")}
+    rows["act: the rest (view copies into the rollout, bookkeeping)"] = whole["collect"] - act_named
+    rows["learn: the batch (views to float tensors, returns)"] = whole["batch"]
+    rows["learn: loss forward"] = whole["loss"]
+    clip, optimiser = seconds["learn: gradient clip"], seconds["learn: optimiser step"]
+    rows["learn: backward (and zeroing the gradients)"] = whole["update"] - clip - optimiser
+    rows["learn: gradient clip"], rows["learn: optimiser step"] = clip, optimiser
+    rows["bookkeeping: loss sums"] = whole["bookkeeping"]
+    total = sum(whole.values())
+    env_steps = args.updates * rollout.actions.size
+    flops = flops_per_step(config, len(environments))
+    peak = matmul_rate(seconds=2.0)  # on this process's one thread
+    print(f"one A3C worker of {args.config.name}: {config.model} at {config.image_size}x{config.image_size}, "
+          f"t_max {config.t_max} x {config.envs_per_worker} episodes in lockstep, aux {config.aux_actions:g}; "
+          f"{args.updates} updates ({env_steps} env steps) after {args.warmup} of warm-up, one torch thread")
+    print(f"  {'phase':<60}{'ms/update':>10}{'share':>8}")
+    for name, value in rows.items():
+        print(f"  {name:<60}{1000 * value / args.updates:>10.2f}{value / total:>8.1%}")
+    print(f"  {'all':<60}{1000 * total / args.updates:>10.2f}{1:>8.0%}")
+    rate = env_steps / total
+    bound = peak / flops
+    print(f"  {rate:.0f} env steps/s on this core; {flops / 1e6:.1f} MFLOP an env step and a large matmul at "
+          f"{peak / 1e9:.0f} GFLOP/s on one thread bound it at {bound:.0f}: {rate / bound:.0%} of the bound")
+
+
+if __name__ == "__main__":
+    main()
