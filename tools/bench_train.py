@@ -104,6 +104,22 @@ def configurations(which: str, files, device: str = "cpu"):
             yield f"MERLIN, A2C, B = {b}, 48x48, {device}", replace(base, algo="a2c", envs_per_worker=b // 2)
 
 
+def four_rooms(folder: Path, echo=print) -> list[str]:
+    """The paper's four rooms rendered at 64x64 with 5 views per state into ``folder`` (reused
+    while up to date): the benchmarks' training data."""
+    from gridnav.sim.bundled import rendered
+    from gridnav.sim.render_scene import RenderConfig
+
+    folder.mkdir(parents=True, exist_ok=True)
+    files = []
+    for name in SCENES:
+        path = folder / f"{name}.h5"
+        rendered(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64, height=64,
+                              samples=5, workers=2), progress=False, echo=echo)
+        files.append(str(path))
+    return files
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=8000)
@@ -111,17 +127,9 @@ def main():
     parser.add_argument("--device", default="cpu", help="for the A2C rows: cpu, cuda or auto")
     parser.add_argument("--data", type=Path, default=ROOT / "runs/bench_train_data")
     args = parser.parse_args()
-    from gridnav.sim.bundled import rendered
-    from gridnav.sim.render_scene import RenderConfig
     from merlin.trainer import train
 
-    args.data.mkdir(parents=True, exist_ok=True)
-    files = []
-    for name in SCENES:
-        path = args.data / f"{name}.h5"
-        rendered(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64, height=64,
-                              samples=5, workers=2), progress=False)
-        files.append(str(path))
+    files = four_rooms(args.data)
     import torch
 
     from gridnav.env import resolve_device

@@ -28,7 +28,6 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENES = ("kitchen", "living_room", "bathroom", "tiny_bathroom")
 
 
 class Timers:
@@ -59,24 +58,15 @@ def main():
 
     import numpy as np
     import torch
-    from bench_train import flops_per_step, matmul_rate
+    from bench_train import flops_per_step, four_rooms, matmul_rate
 
     import merlin.a3c as a3c
     import merlin.learner as learner
     from gridnav.env import GridNavEnv, load_environments
-    from gridnav.sim.bundled import rendered
-    from gridnav.sim.render_scene import RenderConfig
     from merlin.config import config_with_options
     from merlin.models import build_model
 
-    args.data.mkdir(parents=True, exist_ok=True)
-    files = []
-    for name in SCENES:
-        path = args.data / f"{name}.h5"
-        rendered(RenderConfig(scene=str(ROOT / "scenes" / f"{name}.xml"), output=str(path), width=64, height=64,
-                              samples=5, workers=2), progress=False, echo=lambda *_: None)
-        files.append(str(path))
-    config = config_with_options(args.config, {"data": files})
+    config = config_with_options(args.config, {"data": four_rooms(args.data, echo=lambda *_: None)})
     torch.set_num_threads(1)  # as a worker process
     torch.manual_seed(0)
     environments = load_environments(config.data, config.image_size, config.targets)

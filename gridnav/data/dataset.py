@@ -198,8 +198,11 @@ class GridWriter(StagedFile):
         camera, num_views = header.camera, header.num_views
         _check_metadata(self.path, header.source, header.grid_step_m, camera, noise, n, num_views)
         _check_graph(self.path, cell, header.rotation, header.next_state, header.pose)
-        if header.labels is not None and header.labels.problems():
-            raise GridnavError(f"{self.path}: {header.labels.problems()[0]}; nothing was written")
+        problems = header.labels.problems() if header.labels is not None else []
+        if header.appearance is not None and not header.appearance.columns:
+            problems.append("an appearance record needs at least one column")
+        if problems:
+            raise GridnavError(f"{self.path}: {problems[0]}; nothing was written")
         if compression not in IMAGE_COMPRESSION:
             raise GridnavError(f"{self.path}: compression must be one of {list(IMAGE_COMPRESSION)}, "
                                f"got {compression!r}")
@@ -252,8 +255,6 @@ class GridWriter(StagedFile):
         if header.appearance is not None:
             p = len(header.appearance.columns)
             self._appearance = np.full((n, k, p), np.nan, dtype=np.float32)
-            if p < 1:
-                raise GridnavError(f"{self.path}: an appearance record needs at least one column")
             f.create_dataset(layout.APPEARANCE, shape=(n, k, p), dtype=np.float32,
                              chunks=(min(n, max(1, 65536 // (k * p))), k, p), compression="gzip", **CHECKSUM)
             f[layout.APPEARANCE].attrs.update(header.appearance.attrs())
@@ -315,16 +316,12 @@ class GridWriter(StagedFile):
             if self._depth is None:
                 raise GridnavError(f"{self.path}: depth given but the writer was created with depth=False")
             self._depth[start:start + b] = np.asarray(depth, dtype=np.float32)
-        if (instance is None) != (self._labels is None) or (classes is None) != (self._labels is None):
-            made = "with" if self._labels else "without"
-            raise GridnavError(f"{self.path}: the file was created {made} segmentation: give instance and classes "
-                               f"{'' if self._labels else 'not '}with the views")
+        self._given(instance is not None and classes is not None, self._labels is not None, "segmentation",
+                    "instance and classes")
         if instance is not None:
             self._write_labels(start, np.asarray(instance), np.asarray(classes), expected[:4])
-        if (appearance is None) != (self._appearance is None):
-            made = "with" if self._appearance is not None else "without"
-            raise GridnavError(f"{self.path}: the file was created {made} an appearance record: give the drawn "
-                               f"appearance {'' if self._appearance is not None else 'not '}with the views")
+        self._given(appearance is not None, self._appearance is not None, "an appearance record",
+                    "the drawn appearance")
         if appearance is not None:
             appearance = np.asarray(appearance, dtype=np.float32)
             if appearance.shape != (b, self.num_views, self._appearance.shape[2]):
@@ -332,6 +329,12 @@ class GridWriter(StagedFile):
                                    f"got {appearance.shape}")
             self._appearance[start:start + b] = appearance
         self._written[start:start + b] = True
+
+    def _given(self, given: bool, made: bool, part: str, what: str):
+        """Refuse views that bring ``what`` to a file made without ``part``, or lack it for one made with it."""
+        if given != made:
+            raise GridnavError(f"{self.path}: the file was created {'with' if made else 'without'} {part}: give "
+                               f"{what} {'' if made else 'not '}with the views")
 
     def _write_labels(self, start, instance, classes, shape):
         count, instance_class = self._ids
@@ -369,7 +372,7 @@ class GridWriter(StagedFile):
         (:mod:`gridnav.data.checksums`)."""
         f[layout.VIEW_POSE][...] = self._view_pose
         f[layout.VALID][...] = self._valid
-        if self._appearance is not None and self._appearance.size:
+        if self._appearance is not None:
             f[layout.APPEARANCE][...] = self._appearance
         f.flush()
         checksums.record(f, self._tmp)

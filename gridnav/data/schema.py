@@ -51,8 +51,8 @@ APPEARANCE_KINDS = ("lights", "materials", "textures")
 INSTANCE_NAME = "labels/instance_name"
 INSTANCE_CLASS = "labels/instance_class"
 CLASS_NAME = "labels/class_name"
-#: The schema minor version that introduced segmentation (``observations/instance``,
-#: ``observations/class`` and the ``labels/`` table).
+#: The schema version that introduced segmentation (``observations/instance``,
+#: ``observations/class`` and the ``labels/`` table) and ``observations/appearance``.
 SEGMENTATION_VERSION = (1, 2)
 #: Id 0 of both label maps: no geometry (the sky, beyond the far plane).
 BACKGROUND = "background"

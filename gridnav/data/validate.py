@@ -193,9 +193,9 @@ def _appearance_problems(f) -> list[str]:
     missing = [name for name in APPEARANCE_ATTRS if name not in item.attrs]
     if missing:
         return [f"{APPEARANCE} attribute '{missing[0]}' is missing"]
-    if parse_version(_text(f.attrs["schema_version"])) < SEGMENTATION_VERSION:
-        return [f"schema_version is {_text(f.attrs['schema_version'])} but the file has {APPEARANCE}, which schema "
-                f"{'.'.join(map(str, SEGMENTATION_VERSION))} introduced"]
+    too_old = _older_than_1_2(f, APPEARANCE)
+    if too_old:
+        return [too_old]
     problems = []
     columns = np.atleast_1d(item.attrs["columns"])
     if len(columns) != item.shape[2]:
@@ -214,18 +214,26 @@ def _appearance_problems(f) -> list[str]:
     return problems
 
 
+def _older_than_1_2(f, what: str) -> str | None:
+    """The problem of a file holding ``what``, which schema 1.2 introduced, with an older version."""
+    version = _text(f.attrs["schema_version"])
+    if parse_version(version) < SEGMENTATION_VERSION:
+        return f"schema_version is {version} but the file has {what}, which schema " \
+               f"{'.'.join(map(str, SEGMENTATION_VERSION))} introduced"
+    return None
+
+
 def _label_table_problems(f) -> list[str]:
     """A file with segmentation (schema 1.2) has both label maps and the ``labels/`` table."""
-    present = [name for name in (INSTANCE, CLASS, INSTANCE_NAME, INSTANCE_CLASS, CLASS_NAME)
-               if isinstance(f.get(name), h5py.Dataset)]
-    missing = [name for name in (INSTANCE, CLASS, INSTANCE_NAME, INSTANCE_CLASS, CLASS_NAME) if name not in present]
+    parts = (INSTANCE, CLASS, INSTANCE_NAME, INSTANCE_CLASS, CLASS_NAME)
+    present = [name for name in parts if isinstance(f.get(name), h5py.Dataset)]
+    missing = [name for name in parts if name not in present]
     if missing:
         return [f"a file with segmentation has {', '.join(present) or 'a labels group'} but lacks "
                 f"{', '.join(missing)} (segmentation is the two label maps and the label table together)"]
-    version = parse_version(_text(f.attrs["schema_version"]))
-    if version < SEGMENTATION_VERSION:
-        return [f"schema_version is {_text(f.attrs['schema_version'])} but the file has segmentation, which schema "
-                f"{'.'.join(map(str, SEGMENTATION_VERSION))} introduced"]
+    too_old = _older_than_1_2(f, "segmentation")
+    if too_old:
+        return [too_old]
     problems = []
     for name in (INSTANCE_NAME, CLASS_NAME):
         if f[name].ndim != 1 or not h5py.check_string_dtype(f[name].dtype):

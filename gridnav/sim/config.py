@@ -65,10 +65,8 @@ class RenderConfig:
             value = getattr(self, name)
             if value is not None and not (0 < value < math.inf):
                 raise GridnavError(f"--{name.replace('_', '-')} must be a finite number > 0, got {value}")
-        from gridnav.sim.appearance import POOLS, parse_kinds  # here: the CLI's --help imports this module
+        from gridnav.sim.appearance import Randomization, parse_kinds  # here: the CLI's --help imports this
 
-        parse_kinds(self.randomize)
-        if self.randomize_pool not in POOLS:
-            raise GridnavError(f"--randomize-pool must be train or test, got {self.randomize_pool!r}")
+        Randomization(parse_kinds(self.randomize), self.randomize_pool)  # refuses an unknown kind or pool
         if self.shard is not None and not 0 <= self.shard[0] < self.shard[1]:
             raise GridnavError(f"--shard must be I/N with 1 <= I <= N, got {self.shard[0] + 1}/{self.shard[1]}")

@@ -694,14 +694,20 @@ def occupancy(parts, lo, shape, resolution: float):
             for b, (bottom, top) in enumerate(BANDS):
                 inside = ok & (points[:, 2] >= bottom) & (points[:, 2] < top)
                 bands[b][cells[inside, 0], cells[inside, 1]] = True
-            normal = np.cross(chunk[:, 1] - chunk[:, 0], chunk[:, 2] - chunk[:, 0])
-            flat = (normal[:, 2] > 0.9 * np.linalg.norm(normal, axis=1)) & (np.abs(chunk[..., 2]).max(axis=1) < 0.05)
+            flat, _ = floor_triangles(chunk)
             if flat.any():
                 points = surface_points(chunk[flat], resolution / 2)
                 cells = np.floor((points[:, :2] - lo) / resolution).astype(np.int64)
                 ok = (cells >= 0).all(axis=1) & (cells[:, 0] < shape[0]) & (cells[:, 1] < shape[1])
                 floor[cells[ok, 0], cells[ok, 1]] = True
     return bands, floor
+
+
+def floor_triangles(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(mask, normals) of triangles (T, 3, 3) that are floor: facing up and within 5 cm of z = 0
+    (normals unnormalised: twice the triangle's area long)."""
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    return (normal[:, 2] > 0.9 * np.linalg.norm(normal, axis=1)) & (np.abs(tri[..., 2]).max(axis=1) < 0.05), normal
 
 
 def areas(parts, bands, floor, resolution: float, *, robot_radius: float = DEFAULT_ROBOT_RADIUS_M,
@@ -716,9 +722,7 @@ def areas(parts, bands, floor, resolution: float, *, robot_radius: float = DEFAU
 
     floor_mesh = 0.0
     for part in parts:
-        tri = part.vertices[part.faces]
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        flat = (normal[:, 2] > 0.9 * np.linalg.norm(normal, axis=1)) & (np.abs(tri[..., 2]).max(axis=1) < 0.05)
+        flat, normal = floor_triangles(part.vertices[part.faces])
         floor_mesh += float(normal[flat, 2].sum() / 2)
     below = [b for b, (bottom, _top) in enumerate(BANDS) if bottom < robot_height]
     free = _largest_region(floor & ~bands[below].any(axis=0))
@@ -805,11 +809,13 @@ def part_labels(parts, classes: dict[str, str]):
     ``cube``, ``chair_02`` -> ``chair``)."""
     import fnmatch
 
+    from gridnav.sim.labels import class_from_name  # the rule render-scene uses for an MJCF without classes
+
     for part in parts:
         names = [part.node.lower(), part.instance.lower()]
         match = next((label for pattern, label in classes.items()
                       if any(fnmatch.fnmatchcase(name, pattern.lower()) for name in names)), None)
-        part.label = match or part.label or (re.sub(r"(?:[_\-. ]*\d+)+$", "", part.node).strip() or part.node).lower()
+        part.label = match or part.label or class_from_name(part.node).strip().lower()
 
 
 def import_mesh(config: ImportMeshConfig, echo=print) -> dict:

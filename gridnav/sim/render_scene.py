@@ -156,6 +156,7 @@ class _StateRenderer:
         model = pool_model(scene, randomization) if randomization is not None else load_model(scene)
         self.renderer = ViewRenderer(model, width, height, fovy, shadows=shadows)
         self.randomizer = Randomizer(model, randomization) if randomization is not None else None
+        self.appearance_width = len(self.randomizer.columns()) if self.randomizer is not None else 0
         self.size = (height, width)
         self.depth = depth
         self.camera_height = camera_height
@@ -169,7 +170,7 @@ class _StateRenderer:
         rgb = np.empty(view_pose.shape[:2] + self.size + (3,), dtype=np.uint8)
         appearance = None
         if self.randomizer is not None:
-            appearance = np.empty(view_pose.shape[:2] + (len(self.randomizer.columns()),), dtype=np.float32)
+            appearance = np.empty(view_pose.shape[:2] + (self.appearance_width,), dtype=np.float32)
         for b, k in np.ndindex(*view_pose.shape[:2]):
             if appearance is not None:
                 appearance[b, k] = self.randomizer.apply(first + b, k)
