@@ -40,7 +40,11 @@ class Rollout:
 
     def __init__(self, t_max: int, m: int, image_shape: tuple):
         self.currents = np.empty((t_max, m) + tuple(image_shape), dtype=np.uint8)
-        self.targets = np.empty_like(self.currents)
+        # each episode's target view once (at most m at the start and one per step and slot after
+        # an episode ends), and per sample the index of its target among them
+        self.targets = np.empty(((t_max + 1) * m,) + tuple(image_shape), dtype=np.uint8)
+        self.target_index = np.zeros((t_max, m), dtype=np.int64)
+        self.n_targets = 0
         self.actions = np.empty((t_max, m), dtype=np.int64)
         self.rooms = np.empty((t_max, m), dtype=np.int64)
         self.optimal = np.zeros((t_max, m, 4), dtype=bool)   # next-best actions (aux_actions)
@@ -55,12 +59,20 @@ class Rollout:
         return torch.from_numpy(n_step_returns(self.rewards, self.terminated, self.truncated, self.bootstrap,
                                                self.truncated_value, gamma).reshape(-1)).float()
 
+    def add_target(self, view) -> int:
+        """Keep an episode's target view; returns its index for :attr:`target_index`."""
+        self.targets[self.n_targets] = view
+        self.n_targets += 1
+        return self.n_targets - 1
+
     def batch(self, gamma: float) -> tuple:
-        """(current, target, actions, rooms, returns, optimal): the arguments of :func:`actor_critic_loss`."""
+        """(current, target, actions, rooms, returns, optimal, target_index): the arguments of
+        :func:`actor_critic_loss`, ``target`` holding each episode's target once."""
         shape = (-1,) + self.currents.shape[2:]
-        return (images(self.currents.reshape(shape)), images(self.targets.reshape(shape)),
+        return (images(self.currents.reshape(shape)), images(self.targets[:self.n_targets]),
                 torch.from_numpy(self.actions.reshape(-1)), torch.from_numpy(self.rooms.reshape(-1)),
-                self.returns(gamma), torch.from_numpy(self.optimal.reshape(-1, 4)))
+                self.returns(gamma), torch.from_numpy(self.optimal.reshape(-1, 4)),
+                torch.from_numpy(self.target_index.reshape(-1)))
 
 
 class Episodes:
@@ -88,18 +100,21 @@ def collect(model, episodes: Episodes, rollout: Rollout, environments, with_opti
     r.terminated.fill(False)
     r.truncated.fill(False)
     r.truncated_value.fill(0)
+    r.n_targets = 0
+    slot_target = [r.add_target(o["target"]) for o in obs]
     finished = []
     with torch.no_grad():
-        codes = model.encode_target(images(np.stack([o["target"] for o in obs])))
+        codes = model.encode_target(images(r.targets[:len(obs)]))
         for t in range(len(r.actions)):
+            r.target_index[t] = slot_target
             for j, o in enumerate(obs):
-                r.currents[t, j], r.targets[t, j] = o["current"], o["target"]
+                r.currents[t, j] = o["current"]
                 r.rooms[t, j] = infos[j]["env_index"]
                 if with_optimal:
                     r.optimal[t, j] = optimal_actions(environments[r.rooms[t, j]], infos[j]["state"],
                                                       infos[j]["target"])
             room = torch.from_numpy(r.rooms[t])
-            out = model(images(r.currents[t]), env_index=room, target_code=codes)
+            out = model(images(r.currents[t]), env_index=room, target_code=codes, act_only=True)
             r.actions[t] = torch.multinomial(out["policy"], 1).squeeze(1).numpy()
             for j, env in enumerate(episodes.slots):
                 o, reward, term, trunc, info = env.step(int(r.actions[t, j]))
@@ -107,15 +122,17 @@ def collect(model, episodes: Episodes, rollout: Rollout, environments, with_opti
                 obs[j], infos[j] = o, info
                 if trunc:  # the episode did not end at a target: bootstrap from its last state
                     r.truncated_value[t, j] = float(model(images(o["current"][None]), env_index=room[j:j + 1],
-                                                          target_code=codes[j:j + 1])["value"][0])
+                                                          target_code=codes[j:j + 1], act_only=True)["value"][0])
                 if term or trunc:
                     finished.append(episode_record(r.rooms[t, j], term, info["steps"], info["collisions"],
                                                    info["shortest_path"]))
                     episodes.counts[j] += 1
                     obs[j], infos[j] = episodes.start(j)
+                    slot_target[j] = r.add_target(obs[j]["target"])
                     codes[j] = model.encode_target(images(obs[j]["target"][None]))[0]
         r.bootstrap[:] = model(images(np.stack([o["current"] for o in obs])),
-                               env_index=torch.tensor([i["env_index"] for i in infos]), target_code=codes)["value"]
+                               env_index=torch.tensor([i["env_index"] for i in infos]), target_code=codes,
+                               act_only=True)["value"]
     return finished
 
 

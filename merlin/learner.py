@@ -37,12 +37,17 @@ def n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, g
     return n_step_returns(*as_tensor, gamma).numpy()
 
 
-def actor_critic_loss(model, config: TrainConfig, current, target, actions, rooms, returns, optimal=None):
+def actor_critic_loss(model, config: TrainConfig, current, target, actions, rooms, returns, optimal=None,
+                      target_index=None):
     """(loss, per-sample terms) of one rollout batch of B samples, as both engines learn from it
     (A3C's workers and the synchronous A2C learner; ``a3c_loss`` is its former name).
 
     current, target : (B, 3, S, S) images; actions, rooms : (B,) int64; returns : (B,) the
     n-step returns; optimal : (B, 4) bool, the next-best actions (needed with ``aux_actions``).
+    With ``target_index`` (B,) int64, ``target`` holds each distinct target image once (an
+    episode's target is the same at every step) and sample i's is ``target[target_index[i]]``:
+    the target branch is then computed once per episode, not once per sample, with the same
+    loss and gradients (a gather's backward sums the repeated uses).
     Per sample: −log π(a)·A + value_weight·½A² − entropy·H(π), with the advantage A = R − V
     detached in the policy term, + room_weight·L_rc for MERLIN, + aux_actions·L_act when
     that option is on; summed over the samples, or their mean with ``loss_reduction =
@@ -50,7 +55,10 @@ def actor_critic_loss(model, config: TrainConfig, current, target, actions, room
     classifier or the action predictor; L_rc uses only the room logits, L_act only the
     predicted action logits.
     """
-    out = model(current, target, env_index=rooms)
+    if target_index is None:
+        out = model(current, target, env_index=rooms)
+    else:
+        out = model(current, env_index=rooms, target_code=model.encode_target(target)[target_index])
     policy = out["policy"].clamp_min(1e-8)
     log_prob = policy.log().gather(1, actions.reshape(-1, 1)).squeeze(1)
     advantage = returns - out["value"]

@@ -77,23 +77,24 @@ class Merlin(nn.Module):
         return torch.cat([self.norm_current(self.extractor(current)), code], 1)
 
     def forward(self, current: torch.Tensor, target: torch.Tensor | None = None, env_index=None,
-                target_code: torch.Tensor | None = None) -> dict:
+                target_code: torch.Tensor | None = None, act_only: bool = False) -> dict:
         """policy (B, A) probabilities, value (B,), weights (B, n), room_logits (B, rooms).
 
         ``target_code`` (from :meth:`encode_target`) may stand in for ``target``; ``env_index``
-        is accepted for a uniform interface with :class:`Zhu2017` and not used.
+        is accepted for a uniform interface with :class:`Zhu2017` and not used. ``act_only``:
+        policy, value and weights only (acting reads nothing else; the room classifier and
+        the action predictor are two of the seven 1024-input layers).
         """
         f = self.features(current, target, target_code)
         hidden = [expert(f) for expert in self.experts]
         policies = torch.stack([F.softmax(head(h), -1) for head, h in zip(self.expert_policy, hidden)], 1)
         values = torch.stack([head(h).squeeze(-1) for head, h in zip(self.expert_value, hidden)], 1)
         weights = F.softmax(self.attention(f), -1)
-        out = {
-            "policy": (weights.unsqueeze(-1) * policies).sum(1),
-            "value": (weights * values).sum(1),
-            "weights": weights,
-            "room_logits": self.room_classifier(f),
-        }
+        out = {"policy": (weights.unsqueeze(-1) * policies).sum(1), "value": (weights * values).sum(1),
+               "weights": weights}
+        if act_only:
+            return out
+        out["room_logits"] = self.room_classifier(f)
         if hasattr(self, "action_predictor"):
             out["action_logits"] = self.action_predictor(f)
         return out
@@ -156,12 +157,17 @@ class Zhu2017(nn.Module):
         return self._branch(target, "norm_target")
 
     def forward(self, current: torch.Tensor, target: torch.Tensor | None = None,
-                env_index: torch.Tensor | None = None, target_code: torch.Tensor | None = None) -> dict:
+                env_index: torch.Tensor | None = None, target_code: torch.Tensor | None = None,
+                act_only: bool = False) -> dict:
+        """policy (B, A), value (B,), and the auxiliary outputs the model has (room_logits,
+        action_logits) unless ``act_only``."""
         code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
         both = torch.cat([self._branch(current, "norm_current"), code], 1)
         fused = self.fusion(both)
-        extra = {"action_logits": self.action_predictor(fused)} if hasattr(self, "action_predictor") else {}
-        if hasattr(self, "room_classifier"):
+        extra = {}
+        if hasattr(self, "action_predictor") and not act_only:
+            extra["action_logits"] = self.action_predictor(fused)
+        if hasattr(self, "room_classifier") and not act_only:
             extra["room_logits"] = self.room_classifier(both)
         if len(self.hidden) == 1:
             h = self.hidden[0](fused)

@@ -104,8 +104,12 @@ class Synchronous:
         def zeros(*shape, dtype=torch.float32):
             return torch.zeros(shape, dtype=dtype, device=dev)
 
-        self.currents, self.targets = zeros(t, b, side, side, 3, dtype=torch.uint8), zeros(t, b, side, side, 3,
-                                                                                           dtype=torch.uint8)
+        self.currents = zeros(t, b, side, side, 3, dtype=torch.uint8)
+        # each episode's target view once (B at the start, one more per episode that ends), and
+        # per sample the index of its own among them
+        self.targets = zeros((t + 1) * b, side, side, 3, dtype=torch.uint8)
+        self.target_index = zeros(t, b, dtype=torch.int64)
+        self.n_targets = 0
         self.actions, self.rooms = zeros(t, b, dtype=torch.int64), zeros(t, b, dtype=torch.int64)
         self.optimal = zeros(t, b, 4, dtype=torch.bool)
         self.rewards, self.truncated_value = zeros(t, b), zeros(t, b)
@@ -129,13 +133,18 @@ class Synchronous:
         model, vec, with_optimal = self.model, self.vec, self.config.aux_actions > 0
         obs, info, finished = self.obs, self.info, []
         self.truncated_value.zero_()
+        b = vec.num_envs
+        self.targets[:b] = obs["target"]
+        self.n_targets = b
+        slot_target = torch.arange(b, device=self.targets.device)
         with torch.no_grad():
             codes = model.encode_target(images(obs["target"]))
             for t in range(self.config.t_max):
-                self.currents[t], self.targets[t], self.rooms[t] = obs["current"], obs["target"], info["env_index"]
+                self.currents[t], self.rooms[t] = obs["current"], info["env_index"]
+                self.target_index[t] = slot_target
                 if with_optimal:
                     self.optimal[t] = vec.optimal_actions()
-                out = model(images(obs["current"]), env_index=self.rooms[t], target_code=codes)
+                out = model(images(obs["current"]), env_index=self.rooms[t], target_code=codes, act_only=True)
                 self.actions[t] = torch.multinomial(out["policy"], 1).squeeze(1)
                 obs, reward, terminated, truncated, infos = vec.step(self.actions[t])
                 self.rewards[t], self.terminated[t], self.truncated[t] = reward, terminated, truncated
@@ -146,7 +155,7 @@ class Synchronous:
                     if len(cut):  # the episode did not end at a target: bootstrap from its last state
                         self.truncated_value[t, cut] = model(images(infos["final_obs"]["current"][cut]),
                                                              env_index=self.rooms[t, cut],
-                                                             target_code=codes[cut])["value"]
+                                                             target_code=codes[cut], act_only=True)["value"]
                     final = {k: infos["final_info"][k][rows].cpu().numpy()
                              for k in ("env_index", "steps", "collisions", "shortest_path")}
                     success = terminated[rows].cpu().numpy()
@@ -154,8 +163,13 @@ class Synchronous:
                                                    final["collisions"][j], final["shortest_path"][j])
                                     for j in range(len(rows)))
                     codes[rows] = model.encode_target(images(obs["target"][rows]))
+                    new = torch.arange(self.n_targets, self.n_targets + len(rows), device=slot_target.device)
+                    self.targets[new] = obs["target"][rows]
+                    slot_target[rows] = new
+                    self.n_targets += len(rows)
                 info = infos
-            bootstrap = model(images(obs["current"]), env_index=info["env_index"], target_code=codes)["value"]
+            bootstrap = model(images(obs["current"]), env_index=info["env_index"], target_code=codes,
+                              act_only=True)["value"]
         self.obs, self.info = obs, info
         return finished, bootstrap
 
@@ -175,8 +189,9 @@ class Synchronous:
             returns = n_step_returns(self.rewards, self.terminated, self.truncated, bootstrap, self.truncated_value,
                                      config.gamma)
             loss, terms = actor_critic_loss(model, config, images(self.currents.reshape(shape)),
-                                            images(self.targets.reshape(shape)), self.actions.reshape(-1),
-                                            self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4))
+                                            images(self.targets[:self.n_targets]), self.actions.reshape(-1),
+                                            self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4),
+                                            self.target_index.reshape(-1))
             # 3. step (with several ranks, on the gradients of all of them)
             lr = apply_update(model, self.optimizer, config, loss, self.step, self.lr_scale,
                               reduce_gradients if self.size > 1 else None)

@@ -420,6 +420,84 @@ def test_the_loss_mean_is_the_sum_over_the_batch_size():
     torch.testing.assert_close(mean, total / 5)
 
 
+@pytest.mark.parametrize("model_name", ["merlin", "zhu2017"])
+def test_encoding_each_target_once_gives_the_same_loss_and_gradients(model_name):
+    """The engines pass each episode's target once with an index per sample: the loss and every
+    gradient are those of the per-sample targets (up to float summation order); acting's
+    forward (act_only) gives the full forward's policy and value."""
+    from merlin.learner import actor_critic_loss
+
+    torch.manual_seed(0)
+    config = TrainConfig(model=model_name, image_size=40, feature_dim=32, hidden=16, zhu_width=16, aux_actions=0.5,
+                         zhu_room_classifier=True)
+    model = build_model(config, 3)
+    g = torch.Generator().manual_seed(3)
+    current, distinct = torch.rand(8, 3, 40, 40, generator=g), torch.rand(3, 3, 40, 40, generator=g)
+    index = torch.tensor([0, 0, 1, 2, 1, 1, 2, 0])
+    rest = (torch.tensor([0, 1, 2, 3, 0, 1, 2, 3]), torch.tensor([0, 1, 2, 0, 1, 2, 0, 1]), torch.randn(8, generator=g),
+            torch.tensor([[1, 0, 0, 0], [0, 1, 1, 0]] * 4, dtype=torch.bool))
+    loss, terms = actor_critic_loss(model, config, current, distinct[index], *rest)
+    once, terms_once = actor_critic_loss(model, config, current, distinct, *rest, target_index=index)
+    torch.testing.assert_close(once, loss)
+    assert terms.keys() == terms_once.keys() and {"rc_loss", "action_loss"} <= terms.keys()
+    for name in terms:
+        torch.testing.assert_close(terms_once[name], terms[name])
+    per_sample, grouped = _gradients(model, loss), _gradients(model, once)
+    for name in per_sample:
+        torch.testing.assert_close(grouped[name], per_sample[name], rtol=1e-4, atol=1e-6)
+    assert any(per_sample[n].abs().sum() > 0 for n in per_sample if n.startswith("extractor"))
+    with torch.no_grad():
+        full, acting = model(current, distinct[index], env_index=rest[1]), model(current, distinct[index],
+                                                                                 env_index=rest[1], act_only=True)
+    assert "room_logits" in full and "action_logits" in full and not {"room_logits", "action_logits"} & acting.keys()
+    for name in ("policy", "value"):
+        torch.testing.assert_close(acting[name], full[name])
+
+
+def test_the_rollouts_target_index_names_every_steps_own_target(corridor):
+    """A3C's rollout and the synchronous learner's keep each episode's target once; indexed back
+    per sample it is the target the episode had at that step, across episodes that end."""
+    from gridnav.env import GridNavEnv, load_environments
+    from merlin.a3c import Episodes, Rollout, collect
+    from merlin.sync import Synchronous
+
+    torch.manual_seed(0)
+    config = small([corridor], max_steps=2, t_max=5, workers=1, envs_per_worker=3)
+    environments = load_environments(config.data, config.image_size)
+    slots = [GridNavEnv(environments=environments, max_steps=2) for _ in range(3)]
+    episodes = Episodes(slots, [0], np.random.default_rng(0))
+    rollout = Rollout(config.t_max, len(slots), (40, 40, 3))
+    model = build_model(config, 1)
+    seen = []
+    step = GridNavEnv.step
+
+    def recording(env, action):  # the target of each slot at each step, from the environment itself
+        seen.append(env._target)
+        return step(env, action)
+
+    GridNavEnv.step = recording
+    try:
+        collect(model, episodes, rollout, environments, with_optimal=False)
+    finally:
+        GridNavEnv.step = step
+    grid = environments[0]
+    expected = np.stack([grid.views[s, 0] for s in seen]).reshape(rollout.currents.shape)
+    np.testing.assert_array_equal(rollout.targets[rollout.target_index], expected)
+    assert rollout.n_targets > len(slots)  # t_lm 2 < t_max 5: episodes ended and new targets came
+    learner = Synchronous(config, environments, model, build_optimizer(config, model), 0, 0, torch.device("cpu"))
+    goals, vec_step = [], learner.vec.step
+
+    def vec_recording(actions):  # one environment: the goal is the state number in it
+        goals.append(learner.vec._goal.clone())
+        return vec_step(actions)
+
+    learner.vec.step = vec_recording
+    learner._collect()
+    assert learner.n_targets > 3
+    expected = grid.views[torch.stack(goals).numpy(), 0]
+    np.testing.assert_array_equal(learner.targets[learner.target_index].numpy(), expected)
+
+
 @pytest.mark.slow
 def test_optimiser_updates_are_counted_beside_env_steps(tmp_path, corridor, monkeypatch):
     import merlin.trainer
@@ -485,12 +563,12 @@ def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
     episodes = Episodes(slots, [0], np.random.default_rng(0))
     rollout = Rollout(config.t_max, len(slots), (40, 40, 3))
     model = build_model(config, 1)
-    buffers = [id(a) for a in vars(rollout).values()]
+    buffers = [id(a) for a in vars(rollout).values() if isinstance(a, np.ndarray)]
     for _ in range(3):
         states = [i["state"] for i in episodes.infos]
         targets = [i["target"] for i in episodes.infos]
         finished = collect(model, episodes, rollout, environments, with_optimal=True)
-        assert [id(a) for a in vars(rollout).values()] == buffers
+        assert [id(a) for a in vars(rollout).values() if isinstance(a, np.ndarray)] == buffers
         np.testing.assert_array_equal(rollout.optimal[0], optimal_actions(environments[0], states, targets))
         ended = rollout.terminated | rollout.truncated
         assert len(finished) == ended.sum() and not (rollout.terminated & rollout.truncated).any()
@@ -501,6 +579,7 @@ def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
         assert all(any(abs(r - p) < 1e-9 for p in possible) for r in rollout.rewards.flat)
         batch = rollout.batch(config.gamma)
         assert batch[0].shape == (12, 3, 40, 40) and batch[4].shape == (12,) and batch[5].shape == (12, 4)
+        assert batch[1].shape == (rollout.n_targets, 3, 40, 40) and batch[6].shape == (12,)
     assert sum(episodes.counts) >= 3
 
 

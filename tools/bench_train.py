@@ -1,6 +1,7 @@
 """Env steps/s and optimiser updates/s of training, per configuration, beside the compute bound.
 
-    python tools/bench_train.py [--steps 8000] [--set lockstep|ablation|algo|all] [--device cpu|cuda|auto]
+    python tools/bench_train.py [--steps 8000] [--set lockstep|ablation|algo|recipe|all] [--device cpu|cuda|auto]
+                                [--against REV]
 
 The kitchen, living room, bathroom and tiny bathroom (the paper's four simulated rooms) are
 rendered once at 64x64 with 5 views per state into ``--data`` (kept for the next run).
@@ -17,6 +18,14 @@ counted by ``torch.utils.flop_counter``), the bound that puts on env steps/s giv
 large-matmul rate measured on this machine at the start (on all its cores), and the share
 of that bound reached.
 
+``recipe``: the random-target recipe with A3C (its own 2 workers x 16 episodes) and with the
+synchronous learner at B = 32 and 128: the rows a throughput change is measured on.
+
+``--against REV`` runs every configuration a second time with the trainer of git revision
+REV (checked out into a temporary worktree and imported from there, in a subprocess) and
+prints its row first, so that a change is measured beside the figure before it, in one run,
+on the same data and machine.
+
 ``algo``: MERLIN at 48x48 with A3C (2 workers x 16 episodes) beside the synchronous learner
 (``--algo a2c``) at B = 32, 128 and 512 episodes a rollout (B/2 per worker slot, i.e.
 ``workers 2 x envs_per_worker B/2``) on ``--device``; on a GPU (``--device cuda``) the A3C row
@@ -24,6 +33,7 @@ is left out (its workers run on the CPU) and B goes up to 2048.
 """
 
 import argparse
+import contextlib
 import tempfile
 import time
 from dataclasses import replace
@@ -95,6 +105,12 @@ def configurations(which: str, files, device: str = "cpu"):
         recipe = config_from_dict(read_config_file(ROOT / "configs/random-targets.toml") | {"data": files},
                                   "configs/random-targets.toml")
         yield f"random-target recipe (MERLIN), {recipe.image_size}x{recipe.image_size}", recipe
+    if which == "recipe":
+        recipe = config_from_dict(read_config_file(ROOT / "configs/random-targets.toml") | {"data": files},
+                                  "configs/random-targets.toml")
+        yield "random-target recipe, A3C 2 x 16", replace(recipe, algo="a3c", workers=2, envs_per_worker=16)
+        for b in (32, 128):
+            yield f"random-target recipe, A2C B = {b}", replace(recipe, algo="a2c", workers=2, envs_per_worker=b // 2)
     if which in ("algo", "all"):
         base = TrainConfig(data=files, image_size=48)
         if device == "cpu":
@@ -120,15 +136,54 @@ def four_rooms(folder: Path, echo=print) -> list[str]:
     return files
 
 
+#: what the subprocess of ``--against`` runs: one configuration's training, its rates as JSON
+_AT_REVISION = """
+import json, sys, tempfile
+from pathlib import Path
+from merlin.config import TrainConfig
+from merlin.trainer import train
+config = TrainConfig(**json.loads(sys.argv[1]))
+with tempfile.TemporaryDirectory() as run:
+    summary = train(config, Path(run) / "run", progress=False, echo=lambda *_: None, device=sys.argv[2])
+print(json.dumps({k: summary[k] for k in ("steps_per_s_after_startup", "updates", "steps")}))
+"""
+
+
+def at_revision(worktree: Path, config, device: str) -> dict:
+    """The summary rates of ``config`` trained by the code in ``worktree`` (a subprocess whose
+    imports, and its spawned workers', come from there: PYTHONPATH precedes the editable install)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from dataclasses import asdict, fields
+
+    from merlin.config import TrainConfig
+
+    old = subprocess.run([sys.executable, "-c", "import json, dataclasses; from merlin.config import TrainConfig; "
+                          "print(json.dumps([f.name for f in dataclasses.fields(TrainConfig)]))"],
+                         cwd=worktree, env=os.environ | {"PYTHONPATH": str(worktree)}, capture_output=True,
+                         text=True, check=True)
+    known = set(json.loads(old.stdout))
+    values = {k: v for k, v in asdict(config).items() if k in known}
+    dropped = {f.name for f in fields(TrainConfig)} - known
+    if any(getattr(config, name) != getattr(TrainConfig, name, None) for name in dropped):
+        raise SystemExit(f"--against: that revision has no option(s) {', '.join(sorted(dropped))} this row sets")
+    done = subprocess.run([sys.executable, "-c", _AT_REVISION, json.dumps(values), device], cwd=worktree,
+                          env=os.environ | {"PYTHONPATH": str(worktree)}, capture_output=True, text=True)
+    if done.returncode:
+        raise SystemExit(f"--against: training at that revision failed:\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=8000)
-    parser.add_argument("--set", choices=["lockstep", "ablation", "algo", "all"], default="all")
+    parser.add_argument("--set", choices=["lockstep", "ablation", "algo", "recipe", "all"], default="all")
+    parser.add_argument("--against", metavar="REV", help="also run every row with the trainer of git revision REV")
     parser.add_argument("--device", default="cpu", help="for the A2C rows: cpu, cuda or auto")
     parser.add_argument("--data", type=Path, default=ROOT / "runs/bench_train_data")
     args = parser.parse_args()
-    from merlin.trainer import train
-
     files = four_rooms(args.data)
     import torch
 
@@ -141,16 +196,42 @@ def main():
     if device.startswith("cuda"):
         print(f"device: {torch.cuda.get_device_name(device)}; a 1,000,000-step run takes 1e6 / (env steps/s) s")
     print(f"  {'configuration':<58} {'env steps/s':>11} {'updates/s':>9} {'MFLOP/step':>10} {'bound':>7} {'share':>6}")
-    for label, config in configurations(args.set, files, "cpu" if device == "cpu" else "cuda"):
-        config = replace(config, steps=args.steps, log_every=10**9)
-        flops = flops_per_step(config, len(files))
-        with tempfile.TemporaryDirectory() as run:
-            summary = train(config, Path(run) / "run", progress=False, echo=lambda *_: None,
-                            device=device if config.algo == "a2c" else "cpu")
-        rate = summary["steps_per_s_after_startup"]
-        updates = rate * summary["updates"] / max(1, summary["steps"])
-        bound = peak / flops
-        print(f"  {label:<58} {rate:11.0f} {updates:9.1f} {flops / 1e6:10.1f} {bound:7.0f} {rate / bound:6.0%}")
+    with contextlib.ExitStack() as stack:
+        worktree = stack.enter_context(revision_worktree(args.against)) if args.against else None
+        for label, config in configurations(args.set, files, "cpu" if device == "cpu" else "cuda"):
+            config = replace(config, steps=args.steps, log_every=10**9)
+            flops = flops_per_step(config, len(files))
+            bound = peak / flops
+            on = device if config.algo == "a2c" else "cpu"
+            rows = [(f"{label} @ {args.against}", at_revision, worktree)] if worktree else []
+            rows.append((label, _train_here, None))
+            for name, run, where in rows:
+                summary = run(config, on) if where is None else run(where, config, on)
+                rate = summary["steps_per_s_after_startup"]
+                updates = rate * summary["updates"] / max(1, summary["steps"])
+                print(f"  {name:<58} {rate:11.0f} {updates:9.1f} {flops / 1e6:10.1f} {bound:7.0f} {rate / bound:6.0%}",
+                      flush=True)
+
+
+def _train_here(config, device: str) -> dict:
+    from merlin.trainer import train
+
+    with tempfile.TemporaryDirectory() as run:
+        return train(config, Path(run) / "run", progress=False, echo=lambda *_: None, device=device)
+
+
+@contextlib.contextmanager
+def revision_worktree(revision: str):
+    """A detached git worktree of ``revision`` in a temporary folder, removed afterwards."""
+    import subprocess
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(path), revision], check=True)
+        try:
+            yield path
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(path)], check=False)
 
 
 if __name__ == "__main__":
