@@ -22,7 +22,7 @@ def test_experiment_table(tmp_path):
     out = tmp_path / "report"
     args = ["experiment", "table", "--data", *files, "--out", str(out), "--steps", "300", "--seeds", "2",
             "--workers", "1", "--envs-per-worker", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "8",
-            "--targets", "1;2,3"]
+            "--targets", "1;2,3", "--algo", "a2c"]  # in-process (the experiment does not depend on the engine)
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "table.json").read_text())
@@ -102,7 +102,7 @@ def test_experiment_noise(tmp_path):
     for name, model, seed in (("merlin", "merlin", 0), ("zhu2017", "zhu2017", 0), ("merlin_seed1", "merlin", 1)):
         runs[name] = tmp_path / name
         train(TrainConfig(data=files, model=model, steps=300, workers=1, envs_per_worker=2, image_size=40,
-                          feature_dim=32, hidden=32, max_steps=20, seed=seed), runs[name], progress=False,
+                          feature_dim=32, hidden=32, max_steps=20, seed=seed, algo="a2c"), runs[name], progress=False,
               echo=lambda *_: None)
     out = tmp_path / "noise"
     result = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
@@ -287,7 +287,8 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     args = ["experiment", "ablation", "--data", *files, "--out", str(out), "--rows", "zhu-rc,joint", "--steps", "200",
             "--seeds", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config",
             str(tmp_path / "c.json"), "--stop-at-convergence"]
-    (tmp_path / "c.json").write_text(json.dumps({"workers": 1, "envs_per_worker": 2, "lr_schedule": "constant"}))
+    (tmp_path / "c.json").write_text(json.dumps({"workers": 1, "envs_per_worker": 2, "lr_schedule": "constant",
+                                                     "algo": "a2c"}))  # in-process: the suite's time
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "ablation.json").read_text())
