@@ -91,7 +91,7 @@ def _targets(value):
 
 
 
-DEVICE_HELP = "cpu, cuda (cuda:N) or auto (CUDA when there is one); A3C runs on the CPU, --algo a2c anywhere."
+DEVICE_HELP = "cpu, cuda (cuda:N) or auto (CUDA when there is one); A3C runs on the CPU, --algo a2c and ppo anywhere."
 CACHE_HELP = ("Folder for whole copies of --data URLs, each downloaded once and verified against its checksums "
               "[default: $GRIDNAV_CACHE; unset: read over HTTP with range requests].")
 
@@ -135,7 +135,7 @@ def _cache(ctx, param, value):
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
                   "experts", "room_loss", "zhu_heads", "targets", "stop_at_convergence", "log_every",
                   "checkpoint_every", "eval_every", "eval_episodes", "converge_on", "finish_steps",
-                  "finish_lr_factor")
+                  "finish_lr_factor", "ppo_epochs", "ppo_minibatches", "ppo_clip", "gae_lambda")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
 @click.option("--cache", type=click.Path(file_okay=False, path_type=Path), callback=_cache,
               help=CACHE_HELP)

@@ -19,7 +19,8 @@ MODELS = ("merlin", "zhu2017")
 MIN_IMAGE_SIZE = 36
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
-           "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation"), "algo": ("a3c", "a2c")}
+           "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation"),
+           "algo": ("a3c", "a2c", "ppo")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -39,6 +40,8 @@ LIMITS = {
     "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
     "zhu_width": (int, 1, 8192, False), "eval_every": (int, 0, 10**12, False),
     "eval_episodes": (int, 1, 10**6, False),
+    "ppo_epochs": (int, 1, 1000, False), "ppo_minibatches": (int, 1, 10**6, False),
+    "ppo_clip": (float, 0.0, 10.0, True), "gae_lambda": (float, 0.0, 1.0, False),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
@@ -48,7 +51,12 @@ SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
 HELP = {
     "model": "merlin or the Zhu et al. 2017 baseline.",
     "algo": "a3c: hogwild worker processes (the paper's); a2c: one synchronous learner on a GridVectorEnv of "
-            "workers x envs-per-worker episodes, on any --device.",
+            "workers x envs-per-worker episodes, on any --device; ppo: that learner with PPO's clipped objective, "
+            "GAE and several epochs of minibatches over each rollout.",
+    "ppo_epochs": "ppo: passes over each rollout.",
+    "ppo_minibatches": "ppo: minibatches each pass splits the rollout into (one update each).",
+    "ppo_clip": "ppo: the clip range epsilon of the probability ratio.",
+    "gae_lambda": "ppo: lambda of the generalised advantage estimate (1: the n-step returns of a2c).",
     "steps": "Environment steps, all workers together.",
     "workers": "A3C worker processes.",
     "envs_per_worker": "Episodes a worker steps in lockstep; 1 is classic A3C.",
@@ -134,6 +142,10 @@ class TrainConfig:
     checkpoint_every: int = 50000
     finish_steps: int = 0
     finish_lr_factor: float = 0.1
+    ppo_epochs: int = 4                # algo ppo (Schulman et al. 2017's defaults)
+    ppo_minibatches: int = 4
+    ppo_clip: float = 0.2
+    gae_lambda: float = 0.95
 
     def __post_init__(self):
         for name, (kind, low, high, open_low) in LIMITS.items():
@@ -176,6 +188,10 @@ class TrainConfig:
         missing = [str(p) for p in self.data if not is_url(p) and not Path(p).is_file()]
         if missing:
             raise GridnavError(f"{missing[0]}: no such grid file (--data)")
+        if self.algo == "ppo" and (self.t_max * self.workers * self.envs_per_worker) % self.ppo_minibatches:
+            raise GridnavError(f"ppo_minibatches {self.ppo_minibatches} does not divide a rollout's "
+                               f"{self.t_max * self.workers * self.envs_per_worker} samples (t_max x workers x "
+                               f"envs_per_worker) into equal minibatches")
         if self.targets is not None and len(self.targets) != len(self.data):
             raise GridnavError(f"targets lists {len(self.targets)} environments but --data has {len(self.data)}")
 

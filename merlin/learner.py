@@ -55,15 +55,24 @@ def actor_critic_loss(model, config: TrainConfig, current, target, actions, room
     classifier or the action predictor; L_rc uses only the room logits, L_act only the
     predicted action logits.
     """
-    if target_index is None:
-        out = model(current, target, env_index=rooms)
-    else:
-        out = model(current, env_index=rooms, target_code=model.encode_target(target)[target_index])
+    out = _forward(model, current, target, rooms, target_index)
     policy = out["policy"].clamp_min(1e-8)
     log_prob = policy.log().gather(1, actions.reshape(-1, 1)).squeeze(1)
     advantage = returns - out["value"]
     terms = {"policy_loss": -(log_prob * advantage.detach()), "value_loss": 0.5 * advantage.pow(2),
              "entropy": -(policy * policy.log()).sum(1)}
+    return _total(out, config, terms, rooms, optimal)
+
+
+def _forward(model, current, target, rooms, target_index):
+    if target_index is None:
+        return model(current, target, env_index=rooms)
+    return model(current, env_index=rooms, target_code=model.encode_target(target)[target_index])
+
+
+def _total(out, config: TrainConfig, terms: dict, rooms, optimal):
+    """(loss, terms): the RL terms weighted, the room classifier's and the action predictor's
+    losses added where the model has them, reduced over the batch."""
     per_sample = terms["policy_loss"] + config.value_weight * terms["value_loss"] - config.entropy * terms["entropy"]
     if "room_logits" in out:
         rc = room_loss(out["room_logits"], rooms, config.room_loss, reduce=False)
@@ -78,6 +87,43 @@ def actor_critic_loss(model, config: TrainConfig, current, target, actions, room
         terms["action_loss"] = act
     loss = per_sample.mean() if config.loss_reduction == "mean" else per_sample.sum()
     return loss, terms
+
+
+def ppo_loss(model, config: TrainConfig, current, target, actions, rooms, returns, advantages, old_log_prob,
+             optimal=None, target_index=None):
+    """(loss, per-sample terms) of one PPO minibatch (Schulman et al. 2017): the clipped
+    surrogate −min(ρ·A, clip(ρ, 1 − ε, 1 + ε)·A) with ρ = π(a)/π_old(a) (``old_log_prob``: log
+    π_old(a), from acting) and ε = ``ppo_clip``, + value_weight·½(R − V)², − entropy·H(π), and
+    the room-classifier and next-best-action terms exactly as :func:`actor_critic_loss`.
+    ``advantages``: A (from :func:`gae`, normalised by the caller); ``returns``: R = A + V_old
+    before normalising. The other arguments as :func:`actor_critic_loss`'s."""
+    out = _forward(model, current, target, rooms, target_index)
+    policy = out["policy"].clamp_min(1e-8)
+    ratio = (policy.log().gather(1, actions.reshape(-1, 1)).squeeze(1) - old_log_prob).exp()
+    clipped = ratio.clamp(1 - config.ppo_clip, 1 + config.ppo_clip)
+    terms = {"policy_loss": -torch.minimum(ratio * advantages, clipped * advantages),
+             "value_loss": 0.5 * (returns - out["value"]).pow(2), "entropy": -(policy * policy.log()).sum(1)}
+    return _total(out, config, terms, rooms, optimal)
+
+
+def gae(rewards, values, terminated, truncated, truncated_value, bootstrap, gamma: float, lam: float):
+    """Generalised advantage estimates (Schulman et al. 2016) of a (T, M) rollout of M
+    environments that reset when an episode ends, as tensors: δ_t = r_t + γ·V' − V(s_t) with
+    V' = 0 where the episode terminated at step t, V(s_end) (``truncated_value``) where it was
+    truncated, V(s_{t+1}) otherwise (``bootstrap`` after the last step); A_t = δ_t +
+    γλ·A_{t+1} within an episode. With λ = 1, A + V are :func:`n_step_returns`."""
+    advantages = torch.empty_like(rewards)
+    running = torch.zeros_like(bootstrap)
+    next_value = bootstrap
+    for t in range(len(rewards) - 1, -1, -1):
+        ended = terminated[t] | truncated[t]
+        after = torch.where(terminated[t], torch.zeros_like(next_value),
+                            torch.where(truncated[t], truncated_value[t], next_value))
+        delta = rewards[t] + gamma * after - values[t]
+        running = delta + gamma * lam * torch.where(ended, torch.zeros_like(running), running)
+        advantages[t] = running
+        next_value = values[t]
+    return advantages
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:

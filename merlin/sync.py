@@ -26,7 +26,7 @@ import torch
 from gridnav.env.vector_env import GridVectorEnv
 from gridnav.errors import GridnavError
 
-from .learner import LossSums, actor_critic_loss, apply_update, episode_record, n_step_returns
+from .learner import LossSums, actor_critic_loss, apply_update, episode_record, gae, n_step_returns, ppo_loss
 from .models import images
 
 
@@ -62,6 +62,22 @@ def all_reduce_gradients(model, reduction: str, size: int):
             dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
             if reduction == "mean":
                 p.grad.div_(size)
+
+
+def normalise_advantages(advantages: torch.Tensor, size: int = 1) -> torch.Tensor:
+    """(A − mean) / std over the rollout; with ``size`` > 1 ranks, the mean and std of every
+    rank's samples together (so that the ranks' minibatches are those of one process)."""
+    moments = torch.stack([advantages.sum(), advantages.pow(2).sum(),
+                           torch.tensor(float(len(advantages)), device=advantages.device)]).double()
+    if size > 1:
+        import torch.distributed as dist
+
+        on = moments if dist.get_backend() == "nccl" else moments.cpu()
+        dist.all_reduce(on, op=dist.ReduceOp.SUM)
+        moments = on.to(advantages.device)
+    mean = moments[0] / moments[2]
+    std = (moments[1] / moments[2] - mean.pow(2)).clamp_min(0).sqrt()
+    return ((advantages - mean) / (std + 1e-8)).float()
 
 
 def _gather(value, size: int) -> list:
@@ -113,6 +129,7 @@ class Synchronous:
         self.actions, self.rooms = zeros(t, b, dtype=torch.int64), zeros(t, b, dtype=torch.int64)
         self.optimal = zeros(t, b, 4, dtype=torch.bool)
         self.rewards, self.truncated_value = zeros(t, b), zeros(t, b)
+        self.log_probs, self.values = zeros(t, b), zeros(t, b)  # log π(a) and V(s) when acting (for PPO)
         self.terminated, self.truncated = zeros(t, b, dtype=torch.bool), zeros(t, b, dtype=torch.bool)
 
     def start(self):
@@ -146,6 +163,8 @@ class Synchronous:
                     self.optimal[t] = vec.optimal_actions()
                 out = model(images(obs["current"]), env_index=self.rooms[t], target_code=codes, act_only=True)
                 self.actions[t] = torch.multinomial(out["policy"], 1).squeeze(1)
+                self.log_probs[t] = out["policy"].gather(1, self.actions[t, :, None]).squeeze(1).clamp_min(1e-8).log()
+                self.values[t] = out["value"]
                 obs, reward, terminated, truncated, infos = vec.step(self.actions[t])
                 self.rewards[t], self.terminated[t], self.truncated[t] = reward, terminated, truncated
                 done = terminated | truncated
@@ -220,3 +239,56 @@ class Synchronous:
         dist.all_reduce(flag, op=dist.ReduceOp.MAX)
         self.lr_scale = -float(flag[1])
         return bool(flag[0] > 0)
+
+
+class Proximal(Synchronous):
+    """PPO (``--algo ppo``; Schulman et al. 2017) on the synchronous learner's rollouts: the
+    same vector environment, acting and bookkeeping as :class:`Synchronous`, but each rollout
+    of ``t_max`` steps of every episode gives generalised advantage estimates (``gae_lambda``)
+    and is learnt from in ``ppo_epochs`` passes, each split at random into ``ppo_minibatches``
+    minibatches of one update each, with the clipped objective (``ppo_clip``;
+    :func:`merlin.learner.ppo_loss`). The advantages are normalised over the rollout (of every
+    rank together); the returns the value learns are A + V_old. Under torchrun each rank's
+    minibatches are its share of the union's, and their gradients are reduced before the clip
+    as :class:`Synchronous` does."""
+
+    def reports(self):
+        config, model = self.config, self.model
+        sums = LossSums(self.n_envs)
+        flat = {"current": self.currents.reshape((-1,) + tuple(self.currents.shape[2:])),
+                "actions": self.actions.reshape(-1), "rooms": self.rooms.reshape(-1),
+                "optimal": self.optimal.reshape(-1, 4), "old": self.log_probs.reshape(-1),
+                "target": self.target_index.reshape(-1)}
+        samples = self.actions.numel()  # this rank's; a minibatch is its share of the union's
+        size = samples // config.ppo_minibatches
+
+        def reduce_gradients():
+            all_reduce_gradients(model, config.loss_reduction, self.size)
+
+        while self.step < config.steps and not self._stop_now():
+            finished, bootstrap = self._collect()
+            self.step += samples * self.size
+            advantages = gae(self.rewards, self.values, self.terminated, self.truncated, self.truncated_value,
+                             bootstrap, config.gamma, config.gae_lambda)
+            returns = (advantages + self.values).reshape(-1)
+            normalised = normalise_advantages(advantages.reshape(-1), self.size)
+            for _ in range(config.ppo_epochs):
+                for rows in torch.randperm(samples, device=self.actions.device).split(size):
+                    distinct, index = torch.unique(flat["target"][rows], return_inverse=True)
+                    loss, terms = ppo_loss(model, config, images(flat["current"][rows]),
+                                           images(self.targets[distinct]), flat["actions"][rows],
+                                           flat["rooms"][rows], returns[rows], normalised[rows], flat["old"][rows],
+                                           flat["optimal"][rows], index)
+                    lr = apply_update(model, self.optimizer, config, loss, self.step, self.lr_scale,
+                                      reduce_gradients if self.size > 1 else None)
+                    self.updates += 1
+                    sums.add(flat["rooms"][rows], terms)
+                    if sums.due:
+                        if self.size > 1:
+                            sums.total(_gather(sums.sums, self.size))
+                        yield from sums.reports(lr)
+            if self.size > 1:
+                finished = [item for part in _gather(finished, self.size) for item in part]
+            for room, result in finished:
+                yield "episode", room, dict(result, step=self.step)
+        yield "done", 0, None

@@ -5,7 +5,8 @@ main process.
 model and optimiser (:class:`_Start`, the same on every rank), and runs one of two engines,
 which learn with the same core (:mod:`merlin.learner`): A3C's hogwild worker processes
 (:mod:`merlin.a3c`, the paper's method, the default) or the synchronous learner
-(:mod:`merlin.sync`, ``--algo a2c``, on any device and over torchrun ranks). Both report
+(:mod:`merlin.sync`, ``--algo a2c``, or PPO on it, ``--algo ppo``, on any device and over torchrun
+ranks). Both report
 finished episodes and loss sums; the main process gathers them into per-environment rolling
 statistics (:class:`_Tracker`), writes metrics (:class:`_Metrics`: ``RUN/metrics.csv``,
 TensorBoard) and checkpoints, shows progress, and detects convergence
@@ -50,7 +51,7 @@ from .learner import (  # noqa: F401  (the learner core's names are public here 
 )
 from .models import build_model
 from .report import EVALUATION_COLUMNS, EVALUATIONS
-from .sync import Synchronous, start_distributed, world
+from .sync import Proximal, Synchronous, start_distributed, world
 
 METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
                    "policy_loss", "value_loss", "entropy", "rc_loss", "action_loss", "lr", "steps_per_s")
@@ -138,7 +139,7 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
           device="cpu") -> dict:
     """Train into the run folder ``run``; returns the run summary (also in ``RUN/summary.json``).
     ``device``: cpu, cuda or auto; A3C's hogwild workers run on the CPU, ``algo = "a2c"``
-    (:mod:`merlin.sync`) on any device."""
+    and ``"ppo"`` (:mod:`merlin.sync`) on any device."""
     config.check()
     if config.algo == "a3c":
         if str(device) not in ("cpu", "auto"):
@@ -150,9 +151,9 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
 
     rank, size, _ = world()
     if size > 1:
-        if config.algo != "a2c":
+        if config.algo == "a3c":
             raise GridnavError(f"torchrun started {size} processes: data-parallel training is the synchronous "
-                               f"learner's; pass --algo a2c")
+                               f"learner's; pass --algo a2c (or ppo)")
         device = start_distributed(device)
         if rank != 0:  # rank 0 owns the run folder: its lock, metrics, checkpoints and summary
             return _follow(config, Path(run), resume, device)
@@ -275,7 +276,8 @@ class _Start:
                                  (e.views, e.valid, e.next_state, e.shortest_path, e.targets)])
                        for e in self.environments]
             return Workers(config, payload, self.model, self.optimizer, self.step, self.updates)
-        return Synchronous(config, self.environments, self.model, self.optimizer, self.step, self.updates, device)
+        engine = Proximal if config.algo == "ppo" else Synchronous
+        return engine(config, self.environments, self.model, self.optimizer, self.step, self.updates, device)
 
 
 def _follow(config: TrainConfig, run: Path, resume: bool, device) -> None:

@@ -13,7 +13,7 @@ from conftest import make_grid
 
 from gridnav.data.dataset import write_grid
 from merlin.config import TrainConfig
-from merlin.learner import actor_critic_loss
+from merlin.learner import actor_critic_loss, ppo_loss
 from merlin.models import build_model
 
 
@@ -24,8 +24,10 @@ def free_port() -> int:
 
 
 def _config(reduction: str) -> TrainConfig:
-    return TrainConfig(data=["x.h5", "y.h5"], image_size=40, feature_dim=32, hidden=16, loss_reduction=reduction,
-                       aux_actions=0.5)
+    """"sum", "mean": A2C's loss so reduced; "ppo": PPO's minibatch loss (a mean)."""
+    ppo = reduction == "ppo"
+    return TrainConfig(data=["x.h5", "y.h5"], image_size=40, feature_dim=32, hidden=16, aux_actions=0.5,
+                       loss_reduction="mean" if ppo else reduction, algo="ppo" if ppo else "a2c")
 
 
 def _batch(n: int = 12):
@@ -33,6 +35,16 @@ def _batch(n: int = 12):
     return (torch.rand(n, 3, 40, 40, generator=g), torch.rand(n, 3, 40, 40, generator=g),
             torch.randint(0, 4, (n,), generator=g), torch.randint(0, 2, (n,), generator=g),
             torch.randn(n, generator=g), torch.rand(n, 4, generator=g) > 0.5)
+
+
+def _ppo_loss(model, config, batch, size=1):
+    """PPO's minibatch loss on ``batch``, its advantages normalised over every rank's samples."""
+    from merlin.sync import normalise_advantages
+
+    current, target, actions, rooms, returns, optimal = batch
+    advantages = normalise_advantages(returns.sin(), size)  # any advantages; the same on both sides
+    old = torch.full((len(actions),), -1.3)
+    return ppo_loss(model, config, current, target, actions, rooms, returns, advantages, old, optimal)
 
 
 def _rank(rank, size, port, reduction, out):
@@ -46,7 +58,10 @@ def _rank(rank, size, port, reduction, out):
     model = build_model(config, 2)
     half = len(_batch()[0]) // size
     mine = [part[rank * half:(rank + 1) * half] for part in _batch()]
-    loss, _ = actor_critic_loss(model, config, *mine)
+    if config.algo == "ppo":
+        loss, _ = _ppo_loss(model, config, mine, size)
+    else:
+        loss, _ = actor_critic_loss(model, config, *mine)
     loss.backward()
     all_reduce_gradients(model, config.loss_reduction, size)
     if rank == 0:
@@ -55,7 +70,7 @@ def _rank(rank, size, port, reduction, out):
 
 
 @pytest.mark.slow  # spawns two torch.distributed ranks
-@pytest.mark.parametrize("reduction", ["sum", "mean"])
+@pytest.mark.parametrize("reduction", ["sum", "mean", "ppo"])
 def test_the_applied_gradient_is_the_single_process_gradient_on_the_union_of_the_batches(tmp_path, reduction):
     out = tmp_path / "grads.pt"
     torch.multiprocessing.start_processes(_rank, args=(2, free_port(), reduction, str(out)), nprocs=2,
@@ -63,7 +78,10 @@ def test_the_applied_gradient_is_the_single_process_gradient_on_the_union_of_the
     torch.manual_seed(0)
     config = _config(reduction)
     model = build_model(config, 2)
-    loss, _ = actor_critic_loss(model, config, *_batch())
+    if reduction == "ppo":
+        loss, _ = _ppo_loss(model, config, _batch())
+    else:
+        loss, _ = actor_critic_loss(model, config, *_batch())
     loss.backward()
     reduced = torch.load(out)
     assert len(reduced) > 10

@@ -708,6 +708,103 @@ def test_the_synchronous_learner_learns_the_tiny_grid_and_resumes(tmp_path, corr
     assert steps == sorted(steps)
 
 
+def test_gae_with_lambda_one_is_the_n_step_return_and_with_zero_the_td_error():
+    """gae(): λ = 1 gives the n-step returns' advantages (R − V), λ = 0 the one-step TD error,
+    each cut where an episode terminated (no bootstrap) or was truncated (V(s_end))."""
+    from merlin.learner import gae
+
+    g = torch.Generator().manual_seed(4)
+    rewards, values = torch.randn(6, 3, generator=g, dtype=torch.float64), torch.randn(6, 3, generator=g,
+                                                                                      dtype=torch.float64)
+    terminated = torch.zeros(6, 3, dtype=torch.bool)
+    truncated = torch.zeros(6, 3, dtype=torch.bool)
+    terminated[1, 0], terminated[4, 2], truncated[3, 1], truncated[2, 2] = True, True, True, True
+    truncated_value = torch.where(truncated, torch.randn(6, 3, generator=g, dtype=torch.float64), 0.0)
+    bootstrap = torch.randn(3, generator=g, dtype=torch.float64)
+    one = gae(rewards, values, terminated, truncated, truncated_value, bootstrap, 0.9, 1.0)
+    returns = n_step_returns(rewards, terminated, truncated, bootstrap, truncated_value, 0.9)
+    torch.testing.assert_close(one + values, returns)
+    zero = gae(rewards, values, terminated, truncated, truncated_value, bootstrap, 0.9, 0.0)
+    nxt = torch.cat([values[1:], bootstrap[None]])
+    after = torch.where(terminated, 0.0, torch.where(truncated, truncated_value, nxt))
+    torch.testing.assert_close(zero, rewards + 0.9 * after - values)
+    # by hand, one column: λ = 0.5, γ = 0.9, terminated at step 1
+    half = gae(rewards, values, terminated, truncated, truncated_value, bootstrap, 0.9, 0.5)
+    d = rewards[:, 0] + 0.9 * after[:, 0] - values[:, 0]
+    assert half[1, 0] == pytest.approx(float(d[1])) and half[0, 0] == pytest.approx(float(d[0] + 0.45 * d[1]))
+
+
+def test_the_ppo_loss_against_a_hand_computation():
+    """ppo_loss on a tiny batch: the clipped surrogate, the value and entropy terms by hand,
+    the room classifier's and action predictor's terms as actor_critic_loss's."""
+    from dataclasses import replace
+
+    from merlin.learner import actor_critic_loss, ppo_loss
+    from merlin.models import action_loss, room_loss
+
+    torch.manual_seed(0)
+    config = TrainConfig(algo="ppo", image_size=40, feature_dim=32, hidden=16, aux_actions=0.5, ppo_clip=0.2,
+                         loss_reduction="mean", entropy=0.01, value_weight=0.5, room_weight=0.7)
+    model = build_model(config, 2)
+    g = torch.Generator().manual_seed(5)
+    current, target = torch.rand(4, 3, 40, 40, generator=g), torch.rand(4, 3, 40, 40, generator=g)
+    actions, rooms = torch.tensor([0, 1, 2, 3]), torch.tensor([0, 1, 1, 0])
+    optimal = torch.tensor([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1], [1, 1, 0, 0]], dtype=torch.bool)
+    returns, advantages = torch.tensor([1.0, -0.5, 2.0, 0.3]), torch.tensor([1.0, -1.0, 0.5, -2.0])
+    with torch.no_grad():
+        out = model(current, target)
+    p = out["policy"].gather(1, actions[:, None]).squeeze(1)
+    # old probabilities chosen so that the ratios are 1.5 (clipped for A > 0), 0.5 (clipped for A < 0), 1.1, 0.9
+    ratios = torch.tensor([1.5, 0.5, 1.1, 0.9])
+    old = (p / ratios).log()
+    loss, terms = ppo_loss(model, config, current, target, actions, rooms, returns, advantages, old, optimal)
+    surrogate = torch.tensor([-min(1.5 * 1.0, 1.2 * 1.0), -min(0.5 * -1.0, 0.8 * -1.0), -1.1 * 0.5, -0.9 * -2.0])
+    torch.testing.assert_close(terms["policy_loss"], surrogate, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(terms["value_loss"], 0.5 * (returns - out["value"]) ** 2)
+    entropy = -(out["policy"] * out["policy"].log()).sum(1)
+    rc = room_loss(out["room_logits"], rooms, "paper", reduce=False)
+    act = action_loss(out["action_logits"], optimal)
+    expected = (surrogate + 0.5 * terms["value_loss"] - 0.01 * entropy + 0.7 * rc + 0.5 * act).mean()
+    torch.testing.assert_close(loss, expected, rtol=1e-4, atol=1e-5)
+    # the auxiliary terms are actor_critic_loss's own
+    _, a2c_terms = actor_critic_loss(model, replace(config, algo="a2c"), current, target, actions, rooms, returns,
+                                     optimal)
+    for name in ("rc_loss", "rc_correct", "action_loss"):
+        torch.testing.assert_close(terms[name], a2c_terms[name])
+    # the first two samples are clipped (ratio 1.5 with A > 0, 0.5 with A < 0): no policy gradient from them
+    model.zero_grad()
+    only_clipped = ppo_loss(model, replace(config, value_weight=0.0, entropy=0.0, room_weight=0.0, aux_actions=0.0),
+                            current[:2], target[:2], actions[:2], rooms[:2], returns[:2], advantages[:2], old[:2],
+                            optimal[:2])[0]
+    only_clipped.backward()
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in model.parameters())
+
+
+def test_ppo_needs_equal_minibatches(corridor):
+    with pytest.raises(GridnavError, match="ppo_minibatches 3 does not divide"):
+        small([corridor], algo="ppo", t_max=5, workers=1, envs_per_worker=4, ppo_minibatches=3).check()
+
+
+@pytest.mark.slow
+def test_ppo_learns_the_tiny_grid_and_resumes(tmp_path, corridor):
+    """--algo ppo: epochs x minibatches updates a rollout; learns the corridor's fixed target
+    (judged on frozen evaluations) and resumes with the step column growing."""
+    run = tmp_path / "run"
+    config = small([corridor], algo="ppo", steps=40000, targets=[[13]], stop_at_convergence=True, eval_every=2000,
+                   eval_episodes=50, converge_on="evaluation", log_every=1000, workers=1, envs_per_worker=8, t_max=8,
+                   ppo_epochs=2, ppo_minibatches=2, optimizer="adam", lr=1e-3, loss_reduction="mean", grad_clip=0.5)
+    summary = train(config, run, progress=False, echo=lambda *_: None)
+    assert summary["algo"] == "ppo" and summary["converged"] is not None, summary
+    assert summary["updates"] == summary["steps"] // (8 * 8) * 2 * 2  # epochs x minibatches per rollout
+    report = evaluate(run, episodes=200, seed=1)
+    assert report["overall"]["success_pct"] >= 80.0, report
+    longer = dataclasses.replace(config, steps=summary["steps"] + 2000, stop_at_convergence=False)
+    more = train(longer, run, resume=True, progress=False, echo=lambda *_: None)
+    assert more["steps"] >= summary["steps"] + 2000 and more["updates"] > summary["updates"]
+    steps = [int(line.split(",")[0]) for line in (run / "metrics.csv").read_text().splitlines()[1:]]
+    assert steps == sorted(steps)
+
+
 def test_a3c_refuses_a_gpu_and_a2c_names_a_missing_one(tmp_path, corridor):
     with pytest.raises(GridnavError, match="A3C's hogwild worker processes"):
         train(small([corridor], steps=100), tmp_path / "a", progress=False, echo=lambda *_: None, device="cuda")
