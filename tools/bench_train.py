@@ -18,8 +18,9 @@ counted by ``torch.utils.flop_counter``), the bound that puts on env steps/s giv
 large-matmul rate measured on this machine at the start (on all its cores), and the share
 of that bound reached.
 
-``recipe``: the random-target recipe with A3C (its own 2 workers x 16 episodes) and with the
-synchronous learner at B = 32 and 128: the rows a throughput change is measured on.
+``recipe``: the random-target recipe with A3C (its own 2 workers x 16 episodes; CPU only), with
+the synchronous learner at B = 32 and 128, and with PPO (128 episodes x t_max 16, 4 epochs of
+4 minibatches): the rows a throughput change is measured on.
 
 ``--against REV`` runs every configuration a second time with the trainer of git revision
 REV (checked out into a temporary worktree and imported from there, in a subprocess) and
@@ -65,7 +66,8 @@ def matmul_rate(size: int = 2048, seconds: float = 3.0, device: str = "cpu") -> 
 
 
 def flops_per_step(config, n_envs: int) -> float:
-    """FLOPs of one env step: acting (one forward) plus learning (forward and backward of one sample)."""
+    """FLOPs of one env step: acting (one forward) plus learning (forward and backward of one
+    sample; ``ppo_epochs`` of them with PPO)."""
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
@@ -85,7 +87,8 @@ def flops_per_step(config, n_envs: int) -> float:
         loss, _ = actor_critic_loss(model, config, current, target, torch.zeros(b, dtype=torch.long), rooms,
                                     torch.zeros(b), optimal)
         loss.backward()
-    return (act.get_total_flops() + learn.get_total_flops()) / b
+    passes = config.ppo_epochs if config.algo == "ppo" else 1  # PPO learns from each sample ppo_epochs times
+    return (act.get_total_flops() + passes * learn.get_total_flops()) / b
 
 
 def configurations(which: str, files, device: str = "cpu"):
@@ -108,9 +111,13 @@ def configurations(which: str, files, device: str = "cpu"):
     if which == "recipe":
         recipe = config_from_dict(read_config_file(ROOT / "configs/random-targets.toml") | {"data": files},
                                   "configs/random-targets.toml")
-        yield "random-target recipe, A3C 2 x 16", replace(recipe, algo="a3c", workers=2, envs_per_worker=16)
+        if device == "cpu":
+            yield "random-target recipe, A3C 2 x 16", replace(recipe, algo="a3c", workers=2, envs_per_worker=16)
         for b in (32, 128):
             yield f"random-target recipe, A2C B = {b}", replace(recipe, algo="a2c", workers=2, envs_per_worker=b // 2)
+        yield ("random-target recipe, PPO B = 128 x 16, 4 x 4", replace(
+            recipe, algo="ppo", workers=2, envs_per_worker=64, t_max=16, ppo_epochs=4, ppo_minibatches=4,
+            optimizer="adam", lr=3e-4, loss_reduction="mean", grad_clip=0.5))
     if which in ("algo", "all"):
         base = TrainConfig(data=files, image_size=48)
         if device == "cpu":

@@ -83,29 +83,24 @@ def profile_a3c(config, environments, model, optimizer, timers, phase, args):
     episodes = a3c.Episodes(slots, a3c.worker_environments(0, 1, len(environments)), np.random.default_rng(0))
     rollout = a3c.Rollout(config.t_max, len(slots), episodes.observations[0]["current"].shape)
     sums = learner.LossSums(len(environments))
-    whole = defaultdict(float)
     step = 0
-    for update in range(args.warmup + args.updates):
-        timers.on = update >= args.warmup
-        marks = [time.perf_counter()]
-        phase["name"] = "act"
+
+    def update(mark):
+        nonlocal step
         a3c.collect(model, episodes, rollout, environments, config.aux_actions > 0)
-        marks.append(time.perf_counter())
-        phase["name"] = "learn"
+        mark("learn")
         batch = rollout.batch(config.gamma)
-        marks.append(time.perf_counter())
+        mark()
         loss, terms = learner.actor_critic_loss(model, config, *batch)
-        marks.append(time.perf_counter())
+        mark()
         step += rollout.actions.size
         learner.apply_update(model, optimizer, config, loss, step)
-        marks.append(time.perf_counter())
+        mark()
         sums.add(torch.from_numpy(rollout.rooms), terms)
         if sums.due:
             sums.reports(config.lr)
-        marks.append(time.perf_counter())
-        if timers.on:
-            for name, (a, b) in zip(PHASES, itertools.pairwise(marks), strict=True):
-                whole[name] += b - a
+
+    whole = _timed(update, timers, phase, args)
     return whole, rollout.actions.size
 
 
@@ -122,37 +117,56 @@ def profile_a2c(config, environments, model, optimizer, timers, phase, args):
     engine.vec.optimal_actions = timers.wrap("act: next-best actions (aux loss)", engine.vec.optimal_actions)
     sums = learner.LossSums(len(environments))
     shape = (-1,) + tuple(engine.currents.shape[2:])
-    whole = defaultdict(float)
     step = 0
-    for update in range(args.warmup + args.updates):
-        timers.on = update >= args.warmup
-        marks = [time.perf_counter()]
-        phase["name"] = "act"
+
+    def update(mark):
+        nonlocal step
         _, bootstrap = engine._collect()
-        marks.append(time.perf_counter())
-        phase["name"] = "learn"
+        mark("learn")
         returns = learner.n_step_returns(engine.rewards, engine.terminated, engine.truncated, bootstrap,
                                          engine.truncated_value, config.gamma)
         batch = (images(engine.currents.reshape(shape)), images(engine.targets[:engine.n_targets]),
                  engine.actions.reshape(-1), engine.rooms.reshape(-1), returns.reshape(-1),
                  engine.optimal.reshape(-1, 4), engine.target_index.reshape(-1))
-        marks.append(time.perf_counter())
+        mark()
         loss, terms = learner.actor_critic_loss(model, config, *batch)
-        marks.append(time.perf_counter())
+        mark()
         step += engine.actions.numel()
         learner.apply_update(model, optimizer, config, loss, step)
-        marks.append(time.perf_counter())
+        mark()
         sums.add(engine.rooms, terms)
         if sums.due:
             sums.reports(config.lr)
-        marks.append(time.perf_counter())
-        if timers.on:
-            for name, (a, b) in zip(PHASES, itertools.pairwise(marks), strict=True):
-                whole[name] += b - a
+
+    whole = _timed(update, timers, phase, args)
     return whole, engine.actions.numel()
 
 
 PHASES = ("collect", "batch", "loss", "update", "bookkeeping")
+
+
+def _timed(update, timers, phase, args) -> dict:
+    """Run ``update(mark)`` ``warmup + updates`` times; ``mark([phase])`` ends one of
+    :data:`PHASES` (and names the model's phase from there). Returns the seconds per phase
+    after the warm-up."""
+    whole = defaultdict(float)
+    marks = []
+
+    def mark(name=None):
+        marks.append(time.perf_counter())
+        if name:
+            phase["name"] = name
+
+    for number in range(args.warmup + args.updates):
+        timers.on = number >= args.warmup
+        marks.clear()
+        mark("act")
+        update(mark)
+        marks.append(time.perf_counter())
+        if timers.on:
+            for name, (a, b) in zip(PHASES, itertools.pairwise(marks), strict=True):
+                whole[name] += b - a
+    return whole
 
 
 def main():
