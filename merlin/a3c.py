@@ -157,7 +157,7 @@ def worker(rank, config_dict, payload, model, optimizer, counter, updates, stop,
     try:
         while not stop.is_set() and counter.value < config.steps and os.getppid() == parent:
             # 1. rollout
-            finished = collect(model, episodes, rollout, environments, config.aux_actions > 0)
+            finished = collect(model, episodes, rollout, environments, config.aux_actions > 0 or config.imitation > 0)
             with counter.get_lock():
                 counter.value += rollout.actions.size
                 step = counter.value

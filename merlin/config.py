@@ -37,7 +37,7 @@ LIMITS = {
     "converged_at": (float, 0.0, 1.0, True), "log_every": (int, 1, 10**12, False),
     "checkpoint_every": (int, 1, 10**12, False), "finish_steps": (int, 0, 10**12, False),
     "finish_lr_factor": (float, 0.0, 1.0, True),
-    "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False),
+    "shaping": (float, 0.0, 1e3, False), "aux_actions": (float, 0.0, 1e3, False), "imitation": (float, 0.0, 1e3, False),
     "zhu_width": (int, 1, 8192, False), "eval_every": (int, 0, 10**12, False),
     "eval_episodes": (int, 1, 10**6, False),
     "ppo_epochs": (int, 1, 1000, False), "ppo_minibatches": (int, 1, 10**6, False),
@@ -72,6 +72,8 @@ HELP = {
     "optimizer": "The optimiser, shared by the workers.",
     "shaping": "Potential-based reward shaping from the shortest path, w·(d(s) − γ·d(s')); 0: the paper's reward.",
     "aux_actions": "Weight of an auxiliary next-best-action loss; 0: none, as in the paper.",
+    "imitation": "Weight of a next-best-action loss on the policy itself (-log of the probability it gives the "
+                 "shortest paths' actions, on the states it visits); 0: none, as in the paper.",
     "experts": "MERLIN experts, 0 for one per environment.",
     "room_loss": "The room classifier's loss.",
     "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
@@ -131,6 +133,7 @@ class TrainConfig:
     p_ter: float = Rewards.p_ter
     shaping: float = Rewards.shaping
     aux_actions: float = 0.0
+    imitation: float = 0.0             # not in the paper: the policy imitates the shortest paths (an oracle)
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this
@@ -235,7 +238,7 @@ def config_from_dict(values: dict, source: str) -> TrainConfig:
 #: What a saved configuration (a run's ``config.json``, a checkpoint's) that lacks an option
 #: meant: the behaviour before the option existed, which is not always today's default.
 BEFORE_OPTION = {"algo": "a3c", "lr_schedule": "linear", "loss_reduction": "sum", "grad_clip": 40.0, "rmsprop_eps": 0.1,
-                 "shaping": 0.0, "aux_actions": 0.0, "zhu_width": 512, "zhu_norm": False,
+                 "shaping": 0.0, "aux_actions": 0.0, "imitation": 0.0, "zhu_width": 512, "zhu_norm": False,
                  "zhu_room_classifier": False}
 
 

@@ -50,7 +50,8 @@ def actor_critic_loss(model, config: TrainConfig, current, target, actions, room
     loss and gradients (a gather's backward sums the repeated uses).
     Per sample: −log π(a)·A + value_weight·½A² − entropy·H(π), with the advantage A = R − V
     detached in the policy term, + room_weight·L_rc for MERLIN, + aux_actions·L_act when
-    that option is on; summed over the samples, or their mean with ``loss_reduction =
+    that option is on, + imitation·(−log of the policy's probability of the next-best actions)
+    when that one is; summed over the samples, or their mean with ``loss_reduction =
     "mean"``. The RL terms use only the policy and the value, so they never reach the room
     classifier or the action predictor; L_rc uses only the room logits, L_act only the
     predicted action logits.
@@ -85,6 +86,12 @@ def _total(out, config: TrainConfig, terms: dict, rooms, optimal):
         act = action_loss(out["action_logits"], optimal)
         per_sample = per_sample + config.aux_actions * act
         terms["action_loss"] = act
+    if config.imitation > 0:
+        if optimal is None:
+            raise ValueError("imitation needs the next-best actions (optimal)")
+        imitation = action_loss(out["policy"].clamp_min(1e-8).log(), optimal)
+        per_sample = per_sample + config.imitation * imitation
+        terms["imitation_loss"] = imitation
     loss = per_sample.mean() if config.loss_reduction == "mean" else per_sample.sum()
     return loss, terms
 
@@ -219,7 +226,8 @@ class LossSums:
     the metrics' ``losses`` rows every :attr:`EVERY` updates (then started afresh)."""
 
     EVERY = 20
-    NAMES = ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct", "action_loss", "samples")
+    NAMES = ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct", "action_loss", "imitation_loss",
+             "samples")
 
     def __init__(self, n_envs: int):
         self.n_envs = n_envs

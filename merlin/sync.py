@@ -147,7 +147,7 @@ class Synchronous:
     def _collect(self) -> tuple[list, torch.Tensor]:
         """One rollout of t_max steps of every episode, without gradients; returns the
         finished episodes and V(s_T) of the last states."""
-        model, vec, with_optimal = self.model, self.vec, self.config.aux_actions > 0
+        model, vec, with_optimal = self.model, self.vec, self.config.aux_actions > 0 or self.config.imitation > 0
         obs, info, finished = self.obs, self.info, []
         self.truncated_value.zero_()
         b = vec.num_envs

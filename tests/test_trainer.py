@@ -780,6 +780,34 @@ def test_the_ppo_loss_against_a_hand_computation():
     assert all(p.grad is None or p.grad.abs().sum() == 0 for p in model.parameters())
 
 
+def test_the_imitation_term_is_minus_the_log_of_the_policys_next_best_probability():
+    """imitation: + w·(−log Σ_{a optimal} π(a)) per sample, on either learner's loss; it moves the
+    policy (experts, attention) and never the room classifier."""
+    from dataclasses import replace
+
+    from merlin.learner import actor_critic_loss
+
+    torch.manual_seed(0)
+    config = TrainConfig(image_size=40, feature_dim=32, hidden=16)
+    model = build_model(config, 2)
+    g = torch.Generator().manual_seed(6)
+    current, target = torch.rand(3, 3, 40, 40, generator=g), torch.rand(3, 3, 40, 40, generator=g)
+    rest = (torch.tensor([0, 1, 2]), torch.tensor([0, 1, 1]), torch.randn(3, generator=g),
+            torch.tensor([[1, 0, 0, 0], [0, 1, 1, 0], [0, 0, 0, 1]], dtype=torch.bool))
+    base, _ = actor_critic_loss(model, config, current, target, *rest)
+    loss, terms = actor_critic_loss(model, replace(config, imitation=0.5), current, target, *rest)
+    with torch.no_grad():
+        policy = model(current, target)["policy"]
+    by_hand = -(policy * rest[3]).sum(1).log()
+    torch.testing.assert_close(terms["imitation_loss"], by_hand, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(loss - base, 0.5 * by_hand.sum(), rtol=1e-4, atol=1e-5)
+    _gradients(model, loss)  # every parameter gets a gradient buffer
+    terms = actor_critic_loss(model, replace(config, imitation=0.5), current, target, *rest)[1]
+    grads = _gradients(model, 0.5 * terms["imitation_loss"].sum())
+    assert all(grads[n].abs().sum() == 0 for n in grads if n.startswith("room_classifier"))
+    assert any(grads[n].abs().sum() > 0 for n in grads if n.startswith("expert_policy"))
+
+
 def test_ppo_needs_equal_minibatches(corridor):
     with pytest.raises(GridnavError, match="ppo_minibatches 3 does not divide"):
         small([corridor], algo="ppo", t_max=5, workers=1, envs_per_worker=4, ppo_minibatches=3).check()

@@ -1,7 +1,7 @@
 """A screen of learners on the paper's task (random targets, four rooms): frozen success
 against wall time, env steps and optimiser updates, one seed each.
 
-    python tools/learner_screen.py [--out results/learners] [--rows a3c,a2c,ppo] [--seed 0]
+    python tools/learner_screen.py [--out results/learners] [--rows a3c,a2c,ppo,a3c-imitation] [--seed 0]
 
 Every row is ``configs/random-targets.toml`` (MERLIN at 48x48, shaping 0.1, the next-best
 action loss, constant learning rate) on the kitchen, living room, bathroom and tiny
@@ -12,7 +12,7 @@ trainer's ``evaluations.csv``, which records the wall seconds and updates beside
 The metric, fixed before the runs: frozen success over the four rooms, and the smallest room's,
 at each evaluation. A row's run is reused when finished and resumed from its checkpoint
 when not. Writes ``OUT/runs/ROW_seedS/`` and ``OUT/screen.md`` / ``screen.json`` (every
-evaluation of every row).
+evaluation of every row that has a run of the seed, whichever invocation trained it).
 
 One seed is a screen, not a result: it says which learner to spend seeds on.
 """
@@ -32,6 +32,8 @@ ROWS = {
     "ppo": ("PPO, 128 episodes x t_max 16, 4 epochs x 4 minibatches, Adam 3e-4, mean loss, clip 0.5",
             {"algo": "ppo", "workers": 2, "envs_per_worker": 64, "t_max": 16, "ppo_epochs": 4, "ppo_minibatches": 4,
              "optimizer": "adam", "lr": 3e-4, "loss_reduction": "mean", "grad_clip": 0.5}, 300_000),
+    "a3c-imitation": ("A3C as the recipe, + imitation 1 (the policy's own next-best-action loss)",
+                      {"imitation": 1.0}, 450_000),
 }
 
 
@@ -68,7 +70,6 @@ def main():
 
     files = four_rooms(args.data, echo=lambda *_: None)
     base = config_with_options(ROOT / "configs" / "random-targets.toml", {"data": files})
-    table = {}
     for key in args.rows.split(","):
         description, options, steps = ROWS[key]
         run = args.out / "runs" / f"{key}_seed{args.seed}"
@@ -81,7 +82,10 @@ def main():
             print(f"{key}: training {run} ({description}, {steps} env steps)", flush=True)
             train(config, run, resume=(run / "checkpoint.pt").exists(), progress=False,
                   echo=lambda *a: print(*a, flush=True))
-        table[key] = {"description": description, "steps": steps, "evaluations": evaluations(run)}
+    # every row with a run of this seed, asked for now or before
+    runs = {key: args.out / "runs" / f"{key}_seed{args.seed}" for key in ROWS}
+    table = {key: {"description": description, "steps": steps, "evaluations": evaluations(runs[key])}
+             for key, (description, _, steps) in ROWS.items() if runs[key].is_dir()}
     (args.out / "screen.json").write_text(json.dumps(table, indent=1) + "\n")
     lines = ["# Learners on the paper's task, four rooms: a one-seed screen", "",
              "Written by `python tools/learner_screen.py`; frozen evaluations of 200 episodes (sampled actions) "
