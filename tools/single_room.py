@@ -1,0 +1,86 @@
+"""The single-room setting of issue 26's "defaults that learn": the tiny bathroom's fixed
+central target, 400,000 env steps, with the trainer's defaults and one change at a time.
+
+    python tools/single_room.py [--out results/single-room] [--rows ROW,...] [--steps 400000]
+
+The data is the tiny bathroom as ``tools/bench_train.py`` renders it (64x64, 5 views per
+state); the target its most central state (:func:`gridnav.data.grid.central_state`, as
+``gridnav demo``'s). Rows (:data:`ROWS`): the trainer's defaults (the paper's method at a
+constant learning rate), the same with the learning rate decayed linearly to 0 over the budget
+(the default before the constant one), and ``configs/random-targets.toml``'s options. Every
+row evaluates its frozen weights every 50,000 steps (200 episodes) and stops when they
+succeed in 99% (``--converge-on evaluation --stop-at-convergence``). A finished run is reused,
+one cut short resumed. Writes ``OUT/runs/ROW/`` and ``OUT/single_room.md`` / ``.json``.
+"""
+
+import argparse
+import json
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: label -> (description, options over the trainer's defaults)
+ROWS = {
+    "defaults": ("the trainer's defaults (the paper's method, constant lr 7e-4)", {}),
+    "linear-lr": ("the defaults, the learning rate decayed linearly to 0 over the budget", {"lr_schedule": "linear"}),
+    "recipe": ("configs/random-targets.toml's options (48x48, shaping 0.1, next-best-action loss 1)",
+               {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0}),
+}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "single-room")
+    parser.add_argument("--rows", default=",".join(ROWS))
+    parser.add_argument("--steps", type=int, default=400_000)
+    parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
+    args = parser.parse_args()
+    from bench_train import four_rooms
+    from learner_screen import evaluations
+
+    from gridnav.data.dataset import GridFile
+    from gridnav.data.grid import central_state
+    from merlin.config import TrainConfig
+    from merlin.trainer import train
+
+    path = next(f for f in four_rooms(args.data, echo=lambda *_: None) if f.endswith("tiny_bathroom.h5"))
+    with GridFile(path) as grid:
+        target = central_state(grid.distances())
+    for key in args.rows.split(","):
+        description, options = ROWS[key]
+        run = args.out / "runs" / key
+        config = replace(TrainConfig(data=[path]), **options, steps=args.steps, targets=[[target]], eval_every=50_000,
+                         eval_episodes=200, converge_on="evaluation", stop_at_convergence=True, log_every=10_000)
+        summary = run / "summary.json"
+        done = summary.exists() and (json.loads(summary.read_text())["steps"] >= args.steps
+                                     or json.loads(summary.read_text())["converged"] is not None)
+        if not done:
+            print(f"{key}: training {run} ({description})", flush=True)
+            train(config, run, resume=(run / "checkpoint.pt").exists(), progress=False,
+                  echo=lambda *a: print(*a, flush=True))
+    table = {}
+    for key, (description, _) in ROWS.items():
+        run = args.out / "runs" / key
+        if run.is_dir():
+            summary = json.loads((run / "summary.json").read_text())
+            table[key] = {"description": description, "converged": summary["converged"],
+                          "evaluations": evaluations(run)}
+    (args.out / "single_room.json").write_text(json.dumps({"target": target, "rows": table}, indent=1) + "\n")
+    lines = ["# The tiny bathroom's central target: the trainer's defaults and one change at a time", "",
+             f"Written by `python tools/single_room.py`; target state {target}; frozen evaluations of 200 "
+             "episodes (sampled actions) every 50,000 env steps; a run stops when one succeeds in 99%.", ""]
+    for key, row in table.items():
+        converged = row["converged"]
+        when = f"at {converged['step']:,} env steps" if converged else "no"
+        lines += [f"## {key}: {row['description']}", "", f"Converged (frozen ≥ 99%): {when}",
+                  "", "| env steps | updates | seconds | success % | SPL |", "|---|---|---|---|---|"]
+        lines += [f"| {e['step']:,} | {e['updates']:,} | {e['seconds']:.0f} | {e['success_pct']:.1f} | {e['spl']:.3f} |"
+                  for e in row["evaluations"]]
+        lines.append("")
+    (args.out / "single_room.md").write_text("\n".join(lines))
+    print((args.out / "single_room.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
