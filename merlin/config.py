@@ -95,8 +95,11 @@ HELP = {
 
 @dataclass
 class TrainConfig:
-    """Training options. Defaults follow Zhu et al. 2017 and the paper where they say; what
-    each option means is in :data:`HELP`."""
+    """Training options; what each means is in :data:`HELP`. The defaults are the paper's
+    method (Zhu et al. 2017's and the paper's values where they say) with the options that
+    made the paper's task learn here: 48x48 inputs, potential-based shaping 0.1 and the
+    next-best-action loss (``configs/random-targets.toml`` states them);
+    ``configs/paper.toml`` is the paper's method itself."""
 
     data: list = field(default_factory=list)  # grid files, one environment each
     model: str = "merlin"
@@ -105,7 +108,7 @@ class TrainConfig:
     workers: int = 2                   # split equally across environments
     envs_per_worker: int = 16
     seed: int = 0
-    image_size: int = 64               # views are resized once to image_size x image_size
+    image_size: int = 48               # views are resized once to image_size x image_size (paper.toml: 64)
     max_steps: int = 200
     t_max: int = 5                     # Zhu et al.'s
     gamma: float = 0.99
@@ -131,8 +134,8 @@ class TrainConfig:
     p_cr: float = Rewards.p_cr
     r_ter: float = Rewards.r_ter
     p_ter: float = Rewards.p_ter
-    shaping: float = Rewards.shaping
-    aux_actions: float = 0.0
+    shaping: float = 0.1               # the paper's reward has none (paper.toml: 0)
+    aux_actions: float = 1.0           # the paper has no auxiliary loss (paper.toml: 0)
     imitation: float = 0.0             # not in the paper: the policy imitates the shortest paths (an oracle)
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate

@@ -3,8 +3,9 @@
 1. The paper's four simulated rooms (kitchen, living room, bathroom, tiny bathroom) are
    rendered at their defaults into ``data/`` (64x64, 5 views per state; skipped when the
    files are up to date, see :mod:`gridnav.sim.bundled`).
-2. MERLIN is trained on the four with multi-process A3C into ``OUT/merlin`` (replaced
-   when the demo runs again), on 48x48 inputs, toward one fixed target per room as in the
+2. MERLIN is trained on the four with the paper's method (multi-process A3C, the paper's
+   reward, no auxiliary loss) into ``OUT/merlin`` (replaced when the demo runs again), on
+   48x48 inputs, toward one fixed target per room as in the
    paper's experiments: the room's most central state (:func:`gridnav.data.grid.central_state`).
    ``targets="random"`` draws a target among all states for every episode instead, a much
    harder task that these budgets do not learn.
@@ -82,8 +83,9 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
             with GridFile(f) as grid:
                 targets.append([central_state(grid.distances())])
         echo("targets: " + ", ".join(f"{f.stem} {t[0]}" for f, t in zip(files, targets)))
+    # the paper's method (no shaping, no auxiliary loss), with which the README's demo figures were measured
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
-                      image_size=config.image_size, seed=config.seed, targets=targets,
+                      image_size=config.image_size, seed=config.seed, targets=targets, shaping=0.0, aux_actions=0.0,
                       log_every=max(2000, config.steps // 20)), run, echo=echo)
     trained = time.perf_counter()
     report = evaluate(run, episodes=config.episodes, seed=config.seed)

@@ -56,8 +56,10 @@ def corridor(tmp_path):
 
 
 def small(data, **kw):
+    """A small run of the paper's method (no shaping, no auxiliary loss: what these tests were
+    written for) unless ``kw`` says otherwise."""
     values = dict(data=[str(p) for p in data], workers=2, envs_per_worker=4, image_size=40, feature_dim=64, hidden=64,
-                  max_steps=30,
+                  max_steps=30, shaping=0.0, aux_actions=0.0,
                   log_every=2000, seed=0)
     values.update(kw)
     return TrainConfig(**values)
@@ -410,11 +412,11 @@ def test_the_loss_mean_is_the_sum_over_the_batch_size():
     from merlin.learner import actor_critic_loss
 
     torch.manual_seed(0)
-    model = build_model(TrainConfig(image_size=40, feature_dim=32, hidden=16), 2)
+    model = build_model(TrainConfig(image_size=40, feature_dim=32, hidden=16, aux_actions=0.0), 2)
     g = torch.Generator().manual_seed(2)
     batch = (torch.rand(5, 3, 40, 40, generator=g), torch.rand(5, 3, 40, 40, generator=g),
              torch.tensor([0, 1, 2, 3, 0]), torch.tensor([0, 1, 1, 0, 1]), torch.randn(5, generator=g))
-    config = TrainConfig()
+    config = TrainConfig(aux_actions=0.0)
     total = actor_critic_loss(model, config, *batch)[0]
     mean = actor_critic_loss(model, replace(config, loss_reduction="mean"), *batch)[0]
     torch.testing.assert_close(mean, total / 5)
@@ -536,18 +538,17 @@ def test_learning_rate_schedules():
         TrainConfig(lr_schedule="cosine")
 
 
-def test_bundled_configs_parse_and_paper_is_the_default_method():
+def test_bundled_configs_parse_the_defaults_are_the_recipe_and_paper_is_one_file_away():
     root = Path(__file__).resolve().parents[1] / "configs"
-    paper = read_config_file(root / "paper.toml")
-    config = config_from_dict(paper, "paper.toml")
     defaults = TrainConfig()
-    assert all(getattr(config, key) == getattr(defaults, key) for key in paper), \
-        "configs/paper.toml states the defaults: a changed default must be a deliberate change of both"
-    assert config.shaping == 0 and config.aux_actions == 0 and config.targets is None
-    recipe = config_from_dict(read_config_file(root / "random-targets.toml"), "random-targets.toml")
+    recipe_file = read_config_file(root / "random-targets.toml")
+    recipe = config_from_dict(recipe_file, "random-targets.toml")
+    assert recipe == defaults, "configs/random-targets.toml states the defaults: change both or neither"
     assert recipe.targets is None and recipe.max_steps == 200  # the paper's task
-    changed = {f.name for f in dataclasses.fields(TrainConfig) if getattr(recipe, f.name) != getattr(defaults, f.name)}
-    assert changed == {"image_size", "shaping", "aux_actions"}, "the recipe is the paper's method plus its two options"
+    paper = config_from_dict(read_config_file(root / "paper.toml"), "paper.toml")
+    assert paper.algo == "a3c" and paper.shaping == 0 and paper.aux_actions == 0 and paper.imitation == 0
+    changed = {f.name for f in dataclasses.fields(TrainConfig) if getattr(paper, f.name) != getattr(defaults, f.name)}
+    assert changed == {"image_size", "shaping", "aux_actions"}, "the defaults are the paper's method plus its options"
 
 
 def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):

@@ -9,10 +9,11 @@ Each configuration trains for ``--steps`` steps from scratch; the rates printed 
 measured after start-up (worker processes spawned and the environments loaded), from the
 trainer's summary.
 
-``lockstep``: MERLIN and zhu2017 at the default input size (64) with 1 and 2 workers, 1 and
-16 episodes in lockstep per worker. ``ablation``: every row of ``gridnav experiment
-ablation`` and the random-target recipe (``configs/random-targets.toml``) at 48x48 with the
-default 2 workers x 16 episodes. Beside each rate: the FLOPs one env step costs (a forward
+``lockstep``: MERLIN and zhu2017 with the paper's method (``configs/paper.toml``) at 64x64
+with 1 and 2 workers, 1 and 16 episodes in lockstep per worker. ``ablation``: every row of
+``gridnav experiment ablation`` on the paper's method and the random-target recipe
+(``configs/random-targets.toml``, the trainer's defaults) at 48x48 with the default 2 workers
+x 16 episodes. Beside each rate: the FLOPs one env step costs (a forward
 pass to act, a forward and backward pass over the current and target views to learn,
 counted by ``torch.utils.flop_counter``), the bound that puts on env steps/s given the
 large-matmul rate measured on this machine at the start (on all its cores), and the share
@@ -27,7 +28,7 @@ REV (checked out into a temporary worktree and imported from there, in a subproc
 prints its row first, so that a change is measured beside the figure before it, in one run,
 on the same data and machine.
 
-``algo``: MERLIN at 48x48 with A3C (2 workers x 16 episodes) beside the synchronous learner
+``algo``: MERLIN (the paper's method) at 48x48 with A3C (2 workers x 16 episodes) beside the synchronous learner
 (``--algo a2c``) at B = 32, 128 and 512 episodes a rollout (B/2 per worker slot, i.e.
 ``workers 2 x envs_per_worker B/2``) on ``--device``; on a GPU (``--device cuda``) the A3C row
 is left out (its workers run on the CPU) and B goes up to 2048.
@@ -93,16 +94,18 @@ def flops_per_step(config, n_envs: int) -> float:
 
 def configurations(which: str, files, device: str = "cpu"):
     from merlin.ablation import row_configs
-    from merlin.config import TrainConfig, config_from_dict, read_config_file
+    from merlin.config import config_from_dict, read_config_file
 
+    # the paper's method (configs/paper.toml), with which these rows were first measured
+    paper = config_from_dict(read_config_file(ROOT / "configs/paper.toml") | {"data": files}, "configs/paper.toml")
     if which in ("lockstep", "all"):
         for lockstep in (1, 16):
             for model in ("merlin", "zhu2017"):
                 for workers in (1, 2):
                     yield (f"{model}, {workers} worker{'s' if workers > 1 else ''}, {lockstep} in lockstep, 64x64",
-                           TrainConfig(data=files, model=model, workers=workers, envs_per_worker=lockstep))
+                           replace(paper, model=model, workers=workers, envs_per_worker=lockstep, image_size=64))
     if which in ("ablation", "all"):
-        base = TrainConfig(data=files, image_size=48)
+        base = replace(paper, image_size=48)
         for label, config in row_configs(base, len(files)):
             yield f"{label}, 48x48", config
         recipe = config_from_dict(read_config_file(ROOT / "configs/random-targets.toml") | {"data": files},
@@ -119,7 +122,7 @@ def configurations(which: str, files, device: str = "cpu"):
             recipe, algo="ppo", workers=2, envs_per_worker=64, t_max=16, ppo_epochs=4, ppo_minibatches=4,
             optimizer="adam", lr=3e-4, loss_reduction="mean", grad_clip=0.5))
     if which in ("algo", "all"):
-        base = TrainConfig(data=files, image_size=48)
+        base = replace(paper, image_size=48)
         if device == "cpu":
             yield "MERLIN, A3C, 2 workers x 16 in lockstep, 48x48", base
         sizes = (32, 128, 512) if device == "cpu" else (64, 256, 1024, 2048)

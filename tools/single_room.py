@@ -1,13 +1,14 @@
 """The single-room setting of issue 26's "defaults that learn": the tiny bathroom's fixed
-central target, 400,000 env steps, with the trainer's defaults and one change at a time.
+central target, 400,000 env steps, with the paper's method and one change at a time.
 
     python tools/single_room.py [--out results/single-room] [--rows ROW,...] [--steps 400000]
 
 The data is the tiny bathroom as ``tools/bench_train.py`` renders it (64x64, 5 views per
 state); the target its most central state (:func:`gridnav.data.grid.central_state`, as
-``gridnav demo``'s). Rows (:data:`ROWS`): the trainer's defaults (the paper's method at a
-constant learning rate), the same with the learning rate decayed linearly to 0 over the budget
-(the default before the constant one), and ``configs/random-targets.toml``'s options. Every
+``gridnav demo``'s). Rows (:data:`ROWS`), each ``configs/paper.toml`` with one change: none
+(the trainer's defaults when the issue was filed: the paper's method at a constant learning
+rate), the learning rate decayed linearly to 0 over the budget (the default before the
+constant one), and ``configs/random-targets.toml``'s options (the trainer's defaults now). Every
 row evaluates its frozen weights every 50,000 steps (200 episodes) and stops when they
 succeed in 99% (``--converge-on evaluation --stop-at-convergence``). A finished run is reused,
 one cut short resumed. Writes ``OUT/runs/ROW/`` and ``OUT/single_room.md`` / ``.json``.
@@ -20,12 +21,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: label -> (description, options over the trainer's defaults)
+#: label -> (description, options over configs/paper.toml)
 ROWS = {
-    "defaults": ("the trainer's defaults (the paper's method, constant lr 7e-4)", {}),
-    "linear-lr": ("the defaults, the learning rate decayed linearly to 0 over the budget", {"lr_schedule": "linear"}),
-    "recipe": ("configs/random-targets.toml's options (48x48, shaping 0.1, next-best-action loss 1)",
-               {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0}),
+    "defaults": ("configs/paper.toml, the trainer's defaults until they became the recipe (the paper's method, "
+                 "64x64, constant lr 7e-4)", {}),
+    "linear-lr": ("the same, the learning rate decayed linearly to 0 over the budget", {"lr_schedule": "linear"}),
+    "recipe": ("configs/random-targets.toml, the trainer's defaults now (48x48, shaping 0.1, next-best-action "
+               "loss 1)", {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0}),
 }
 
 
@@ -41,16 +43,17 @@ def main():
 
     from gridnav.data.dataset import GridFile
     from gridnav.data.grid import central_state
-    from merlin.config import TrainConfig
+    from merlin.config import config_with_options
     from merlin.trainer import train
 
     path = next(f for f in four_rooms(args.data, echo=lambda *_: None) if f.endswith("tiny_bathroom.h5"))
+    paper = config_with_options(ROOT / "configs" / "paper.toml", {"data": [path]})
     with GridFile(path) as grid:
         target = central_state(grid.distances())
     for key in args.rows.split(","):
         description, options = ROWS[key]
         run = args.out / "runs" / key
-        config = replace(TrainConfig(data=[path]), **options, steps=args.steps, targets=[[target]], eval_every=50_000,
+        config = replace(paper, **options, steps=args.steps, targets=[[target]], eval_every=50_000,
                          eval_episodes=200, converge_on="evaluation", stop_at_convergence=True, log_every=10_000)
         summary = run / "summary.json"
         done = summary.exists() and (json.loads(summary.read_text())["steps"] >= args.steps
@@ -67,7 +70,7 @@ def main():
             table[key] = {"description": description, "converged": summary["converged"],
                           "evaluations": evaluations(run)}
     (args.out / "single_room.json").write_text(json.dumps({"target": target, "rows": table}, indent=1) + "\n")
-    lines = ["# The tiny bathroom's central target: the trainer's defaults and one change at a time", "",
+    lines = ["# The tiny bathroom's central target: the paper's method and one change at a time", "",
              f"Written by `python tools/single_room.py`; target state {target}; frozen evaluations of 200 "
              "episodes (sampled actions) every 50,000 env steps; a run stops when one succeeds in 99%.", ""]
     for key, row in table.items():
