@@ -28,6 +28,12 @@ ROWS = {
     "linear-lr": ("the same, the learning rate decayed linearly to 0 over the budget", {"lr_schedule": "linear"}),
     "recipe": ("configs/random-targets.toml, the trainer's defaults now (48x48, shaping 0.1, next-best-action "
                "loss 1)", {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0}),
+    "recipe-random": ("the trainer's defaults now on the paper's task: a random target every episode (no stop: "
+                      "the criterion is the fixed-target rows')",
+                      {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0, "targets": None,
+                       "stop_at_convergence": False}),
+    "paper-random": ("configs/paper.toml on the paper's task: a random target every episode",
+                     {"targets": None, "stop_at_convergence": False}),
 }
 
 
@@ -53,8 +59,8 @@ def main():
     for key in args.rows.split(","):
         description, options = ROWS[key]
         run = args.out / "runs" / key
-        config = replace(paper, **options, steps=args.steps, targets=[[target]], eval_every=50_000,
-                         eval_episodes=200, converge_on="evaluation", stop_at_convergence=True, log_every=10_000)
+        config = replace(paper, **({"targets": [[target]], "stop_at_convergence": True} | options), steps=args.steps,
+                         eval_every=50_000, eval_episodes=200, converge_on="evaluation", log_every=10_000)
         summary = run / "summary.json"
         done = summary.exists() and (json.loads(summary.read_text())["steps"] >= args.steps
                                      or json.loads(summary.read_text())["converged"] is not None)
