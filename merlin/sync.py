@@ -252,6 +252,12 @@ class Proximal(Synchronous):
     minibatches are its share of the union's, and their gradients are reduced before the clip
     as :class:`Synchronous` does."""
 
+    def __init__(self, config, *args, **kwargs):
+        super().__init__(config, *args, **kwargs)
+        if self.actions.numel() % config.ppo_minibatches:  # this rank's share of the episodes
+            raise GridnavError(f"ppo_minibatches {config.ppo_minibatches} does not divide each of the {self.size} "
+                               f"ranks' {self.actions.numel()} samples a rollout into equal minibatches")
+
     def reports(self):
         config, model = self.config, self.model
         sums = LossSums(self.n_envs)

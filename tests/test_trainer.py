@@ -103,10 +103,10 @@ def two_corridors(tmp_path, corridor):
 @pytest.mark.slow
 def test_the_room_classifier_learns_to_tell_two_rooms_apart(tmp_path, two_corridors):
     """RC accuracy with two rooms, where a constant answer scores 50%: trained until both rooms
-    converge (hogwild: the step differs run to run, the budget is generous)."""
+    converge (the budget is generous)."""
     run = tmp_path / "run"
-    summary = train(small(two_corridors, steps=80000, targets=[[13], [2]], stop_at_convergence=True), run,
-                    progress=False, echo=lambda *_: None)
+    summary = train(small(two_corridors, steps=80000, targets=[[13], [2]], stop_at_convergence=True, algo="a2c"),
+                    run, progress=False, echo=lambda *_: None)  # in-process (the suite's time): RC is the engines'
     assert summary["converged"] is not None, summary
     report = evaluate(run, episodes=200, seed=1)
     accuracy = [e["rc_accuracy_pct"] for e in report["environments"]]
@@ -611,7 +611,7 @@ def test_frozen_evaluations_during_training_and_convergence_judged_on_them(tmp_p
         small([corridor], converge_on="evaluation").check()
     run = tmp_path / "run"
     config = small([corridor], steps=60000, targets=[[13]], eval_every=1500, eval_episodes=20,
-                   converge_on="evaluation", stop_at_convergence=True)
+                   converge_on="evaluation", stop_at_convergence=True, algo="a2c")  # the trainer's, either engine
     summary = train(config, run, progress=False, echo=lambda *_: None)
     rows = list(csv.DictReader((run / "evaluations.csv").read_text().splitlines()))
     assert rows and all(0 <= float(r["success_pct"]) <= 100 and r["env_name"] == "corridor" for r in rows)
@@ -653,17 +653,18 @@ def test_a_finishing_phase_trains_on_at_a_lower_learning_rate_after_convergence(
 
     run = tmp_path / "run"
     config = small([corridor], algo=algo, steps=80000, targets=[[13]], stop_at_convergence=True, log_every=1000)
-    first = train(config, run, progress=False, echo=lambda *_: None)
-    converged = first["converged"]
-    assert converged is not None and first["finish"] is None, first
-    finished = train(dataclasses.replace(config, finish_steps=4000), run, resume=True, progress=False,
-                     echo=lambda *_: None)
-    assert finished["converged"]["step"] == converged["step"] and finished["steps"] >= converged["step"] + 4000
-    assert finished["finish"] == {"from_step": converged["step"], "steps": 4000, "lr_factor": 0.1, "done": True}
-    rows = [r for r in csv.DictReader((run / "metrics.csv").read_text().splitlines())
-            if int(r["step"]) > first["steps"] + 2000 and r["lr"] not in ("", "nan")]
-    assert rows and all(float(r["lr"]) == pytest.approx(0.1 * config.lr) for r in rows)
-    if algo == "a3c":  # and live, in one run: it trains past its convergence step, then stops
+    if algo == "a2c":  # the resume (the trainer's, whichever engine: run with the in-process one for the time)
+        first = train(config, run, progress=False, echo=lambda *_: None)
+        converged = first["converged"]
+        assert converged is not None and first["finish"] is None, first
+        finished = train(dataclasses.replace(config, finish_steps=4000), run, resume=True, progress=False,
+                         echo=lambda *_: None)
+        assert finished["converged"]["step"] == converged["step"] and finished["steps"] >= converged["step"] + 4000
+        assert finished["finish"] == {"from_step": converged["step"], "steps": 4000, "lr_factor": 0.1, "done": True}
+        rows = [r for r in csv.DictReader((run / "metrics.csv").read_text().splitlines())
+                if int(r["step"]) > first["steps"] + 2000 and r["lr"] not in ("", "nan")]
+        assert rows and all(float(r["lr"]) == pytest.approx(0.1 * config.lr) for r in rows)
+    if algo == "a3c":  # live, in one run, every worker's rate through the shared value: past convergence, then stop
         live = train(dataclasses.replace(config, finish_steps=4000, seed=1), tmp_path / "live", progress=False,
                      echo=lambda *_: None)
         assert live["converged"] and live["finish"]["done"] and live["steps"] >= live["converged"]["step"] + 4000
@@ -844,7 +845,7 @@ def test_a3c_refuses_a_gpu_and_a2c_names_a_missing_one(tmp_path, corridor):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
-@pytest.mark.slow  # trains twice with a worker process
+@pytest.mark.slow  # trains twice
 def test_a_resumed_run_evaluates_on_the_same_multiples_of_eval_every(tmp_path, corridor):
     """Frozen evaluations fall at the multiples of eval_every whether or not the run was resumed
     (a run resumed off that grid, e.g. after stopping at convergence, would otherwise evaluate at
@@ -853,7 +854,7 @@ def test_a_resumed_run_evaluates_on_the_same_multiples_of_eval_every(tmp_path, c
 
     run = tmp_path / "run"
     config = small([corridor], steps=2500, targets=[[13]], eval_every=1000, eval_episodes=4, workers=1,
-                   log_every=250, checkpoint_every=250)
+                   log_every=250, checkpoint_every=250, algo="a2c")  # the trainer's schedule, either engine
     train(config, run, progress=False, echo=lambda *_: None)
     stopped = load_checkpoint(run)["step"]
     assert stopped % 1000 > 0  # resumed off the grid
