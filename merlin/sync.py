@@ -192,10 +192,18 @@ class Synchronous:
         self.obs, self.info = obs, info
         return finished, bootstrap
 
+    def batch(self, bootstrap) -> tuple:
+        """The arguments of :func:`merlin.learner.actor_critic_loss` after the last rollout
+        (``bootstrap``: V(s_T)): its views, each episode's target once, the n-step returns."""
+        returns = n_step_returns(self.rewards, self.terminated, self.truncated, bootstrap, self.truncated_value,
+                                 self.config.gamma)
+        return (images(self.currents.reshape((-1,) + tuple(self.currents.shape[2:]))),
+                images(self.targets[:self.n_targets]), self.actions.reshape(-1), self.rooms.reshape(-1),
+                returns.reshape(-1), self.optimal.reshape(-1, 4), self.target_index.reshape(-1))
+
     def reports(self):
         config, model = self.config, self.model
         sums = LossSums(self.n_envs)
-        shape = (-1,) + tuple(self.currents.shape[2:])
 
         def reduce_gradients():
             all_reduce_gradients(model, config.loss_reduction, self.size)
@@ -205,12 +213,7 @@ class Synchronous:
             finished, bootstrap = self._collect()
             self.step += self.actions.numel() * self.size
             # 2. returns and losses
-            returns = n_step_returns(self.rewards, self.terminated, self.truncated, bootstrap, self.truncated_value,
-                                     config.gamma)
-            loss, terms = actor_critic_loss(model, config, images(self.currents.reshape(shape)),
-                                            images(self.targets[:self.n_targets]), self.actions.reshape(-1),
-                                            self.rooms.reshape(-1), returns.reshape(-1), self.optimal.reshape(-1, 4),
-                                            self.target_index.reshape(-1))
+            loss, terms = actor_critic_loss(model, config, *self.batch(bootstrap))
             # 3. step (with several ranks, on the gradients of all of them)
             lr = apply_update(model, self.optimizer, config, loss, self.step, self.lr_scale,
                               reduce_gradients if self.size > 1 else None)

@@ -690,16 +690,29 @@ def test_a_runs_relative_data_paths_are_found_from_another_folder(tmp_path, monk
     assert locate_data(["data/room.h5"], run) == ["data/room.h5"]
 
 
+#: the synchronous learners' options beyond the shared ones, and their updates per rollout
+SYNCHRONOUS = {
+    "a2c": ({}, 1),  # one update per rollout of 2 x 4 episodes
+    "ppo": ({"workers": 1, "envs_per_worker": 8, "t_max": 8, "ppo_epochs": 2, "ppo_minibatches": 2,  # 2 x 2 updates
+             "optimizer": "adam", "lr": 1e-3, "loss_reduction": "mean", "grad_clip": 0.5}, 2 * 2),
+}
+
+
 @pytest.mark.slow
-def test_the_synchronous_learner_learns_the_tiny_grid_and_resumes(tmp_path, corridor):
-    """--algo a2c: one process, the episodes as tensors; deterministic on the CPU for a seed."""
+@pytest.mark.parametrize("algo", sorted(SYNCHRONOUS))
+def test_the_synchronous_learners_learn_the_tiny_grid_and_resume(tmp_path, corridor, algo):
+    """--algo a2c and ppo: one process, the episodes as tensors; each learns the corridor's fixed
+    target (judged on frozen evaluations) with its own number of updates a rollout, and resumes
+    with the step column growing."""
+    options, per_rollout = SYNCHRONOUS[algo]
     run = tmp_path / "run"
-    config = small([corridor], algo="a2c", steps=40000, targets=[[13]], stop_at_convergence=True, eval_every=2000,
-                   eval_episodes=50, converge_on="evaluation", log_every=1000)
+    config = small([corridor], algo=algo, steps=40000, targets=[[13]], stop_at_convergence=True, eval_every=2000,
+                   eval_episodes=50, converge_on="evaluation", log_every=1000, **options)
     summary = train(config, run, progress=False, echo=lambda *_: None)
-    assert summary["algo"] == "a2c" and summary["device"] == "cpu" and summary["world_size"] == 1
+    assert summary["algo"] == algo and summary["device"] == "cpu" and summary["world_size"] == 1
     assert summary["converged"] is not None, summary
-    assert summary["updates"] == summary["steps"] // (2 * 4 * config.t_max)  # one update per rollout of 8 episodes
+    rollout = config.workers * config.envs_per_worker * config.t_max
+    assert summary["updates"] == summary["steps"] // rollout * per_rollout
     report = evaluate(run, episodes=200, seed=1)
     assert report["overall"]["success_pct"] >= 80.0, report
     # resumed with a larger budget: the step column keeps growing, the updates go on from the checkpoint
@@ -813,26 +826,6 @@ def test_the_imitation_term_is_minus_the_log_of_the_policys_next_best_probabilit
 def test_ppo_needs_equal_minibatches(corridor):
     with pytest.raises(GridnavError, match="ppo_minibatches 3 does not divide"):
         small([corridor], algo="ppo", t_max=5, workers=1, envs_per_worker=4, ppo_minibatches=3).check()
-
-
-@pytest.mark.slow
-def test_ppo_learns_the_tiny_grid_and_resumes(tmp_path, corridor):
-    """--algo ppo: epochs x minibatches updates a rollout; learns the corridor's fixed target
-    (judged on frozen evaluations) and resumes with the step column growing."""
-    run = tmp_path / "run"
-    config = small([corridor], algo="ppo", steps=40000, targets=[[13]], stop_at_convergence=True, eval_every=2000,
-                   eval_episodes=50, converge_on="evaluation", log_every=1000, workers=1, envs_per_worker=8, t_max=8,
-                   ppo_epochs=2, ppo_minibatches=2, optimizer="adam", lr=1e-3, loss_reduction="mean", grad_clip=0.5)
-    summary = train(config, run, progress=False, echo=lambda *_: None)
-    assert summary["algo"] == "ppo" and summary["converged"] is not None, summary
-    assert summary["updates"] == summary["steps"] // (8 * 8) * 2 * 2  # epochs x minibatches per rollout
-    report = evaluate(run, episodes=200, seed=1)
-    assert report["overall"]["success_pct"] >= 80.0, report
-    longer = dataclasses.replace(config, steps=summary["steps"] + 2000, stop_at_convergence=False)
-    more = train(longer, run, resume=True, progress=False, echo=lambda *_: None)
-    assert more["steps"] >= summary["steps"] + 2000 and more["updates"] > summary["updates"]
-    steps = [int(line.split(",")[0]) for line in (run / "metrics.csv").read_text().splitlines()[1:]]
-    assert steps == sorted(steps)
 
 
 def test_a3c_refuses_a_gpu_and_a2c_names_a_missing_one(tmp_path, corridor):

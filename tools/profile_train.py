@@ -109,25 +109,19 @@ def profile_a2c(config, environments, model, optimizer, timers, phase, args):
     import torch
 
     import merlin.learner as learner
-    from merlin.models import images
     from merlin.sync import Synchronous
 
     engine = Synchronous(config, environments, model, optimizer, 0, 0, torch.device("cpu"))
     engine.vec.step = timers.wrap("act: environment steps (vector env)", engine.vec.step)
     engine.vec.optimal_actions = timers.wrap("act: next-best actions (aux loss)", engine.vec.optimal_actions)
     sums = learner.LossSums(len(environments))
-    shape = (-1,) + tuple(engine.currents.shape[2:])
     step = 0
 
     def update(mark):
         nonlocal step
         _, bootstrap = engine._collect()
         mark("learn")
-        returns = learner.n_step_returns(engine.rewards, engine.terminated, engine.truncated, bootstrap,
-                                         engine.truncated_value, config.gamma)
-        batch = (images(engine.currents.reshape(shape)), images(engine.targets[:engine.n_targets]),
-                 engine.actions.reshape(-1), engine.rooms.reshape(-1), returns.reshape(-1),
-                 engine.optimal.reshape(-1, 4), engine.target_index.reshape(-1))
+        batch = engine.batch(bootstrap)
         mark()
         loss, terms = learner.actor_critic_loss(model, config, *batch)
         mark()
