@@ -23,7 +23,15 @@ from gridnav.env import Environment, GridNavEnv, optimal_actions
 from gridnav.errors import GridnavError, one_line
 
 from .config import TrainConfig
-from .learner import LossSums, actor_critic_loss, apply_update, episode_record, n_step_returns
+from .learner import (
+    LossSums,
+    actor_critic_loss,
+    apply_update,
+    curriculum_limits,
+    episode_record,
+    farthest_distances,
+    n_step_returns,
+)
 from .models import images
 
 
@@ -77,17 +85,22 @@ class Rollout:
 
 class Episodes:
     """The ``m`` lockstep episodes of a worker: their environments, current observations and
-    infos, and how to start the next episode of a slot."""
+    infos, and how to start the next episode of a slot. ``limits``: None, or a function that
+    gives the curriculum's per-environment distance limits of the moment (or None)."""
 
-    def __init__(self, slots, mine, rng):
-        self.slots, self.mine, self.rng = slots, mine, rng
+    def __init__(self, slots, mine, rng, limits=None):
+        self.slots, self.mine, self.rng, self.limits = slots, mine, rng, limits
         self.counts = [0] * len(slots)
         self.observations, self.infos = map(list, zip(*(self.start(j) for j in range(len(slots)))))
 
     def start(self, j):
         """A new episode in slot ``j``: the worker's environments in turn, an episode each."""
-        return self.slots[j].reset(seed=int(self.rng.integers(2**31)),
-                                   options={"env_index": self.mine[(j + self.counts[j]) % len(self.mine)]})
+        room = self.mine[(j + self.counts[j]) % len(self.mine)]
+        options = {"env_index": room}
+        limits = self.limits() if self.limits else None
+        if limits is not None:
+            options["max_distance"] = limits[room]
+        return self.slots[j].reset(seed=int(self.rng.integers(2**31)), options=options)
 
 
 def collect(model, episodes: Episodes, rollout: Rollout, environments, with_optimal: bool) -> list:
@@ -149,8 +162,10 @@ def worker(rank, config_dict, payload, model, optimizer, counter, updates, stop,
     environments = [Environment(name, *(t.numpy() for t in tensors)) for name, tensors in payload]
     slots = [GridNavEnv(environments=environments, max_steps=config.max_steps, rewards=config.rewards())
              for _ in range(config.envs_per_worker)]
+    farthest = farthest_distances(environments)
     episodes = Episodes(slots, worker_environments(rank, config.workers, len(environments)),
-                         np.random.default_rng([config.seed, rank]))
+                        np.random.default_rng([config.seed, rank]),
+                        limits=lambda: curriculum_limits(config, counter.value, farthest))
     rollout = Rollout(config.t_max, len(slots), episodes.observations[0]["current"].shape)
     sums = LossSums(len(environments))
     parent = parent or os.getppid()  # when the main process is killed outright, the worker is re-parented: stop

@@ -42,6 +42,7 @@ LIMITS = {
     "eval_episodes": (int, 1, 10**6, False),
     "ppo_epochs": (int, 1, 1000, False), "ppo_minibatches": (int, 1, 10**6, False),
     "ppo_clip": (float, 0.0, 10.0, True), "gae_lambda": (float, 0.0, 1.0, False),
+    "curriculum_steps": (int, 0, 10**12, False),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
@@ -74,6 +75,10 @@ HELP = {
     "aux_actions": "Weight of an auxiliary next-best-action loss; 0: none, as in the paper.",
     "imitation": "Weight of a next-best-action loss on the policy itself (-log of the probability it gives the "
                  "shortest paths' actions, on the states it visits); 0: none, as in the paper.",
+    "curriculum_steps": "A start-target distance curriculum: over the first this many env steps, a training "
+                        "episode starts at most a growing share of its room's largest distance from its target "
+                        "(1 action at first, the whole room at the end); convergence on the training episodes is "
+                        "judged only on episodes that end after it; 0: none, as in the paper.",
     "experts": "MERLIN experts, 0 for one per environment.",
     "room_loss": "The room classifier's loss.",
     "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
@@ -137,6 +142,7 @@ class TrainConfig:
     shaping: float = 0.1               # the paper's reward has none (paper.toml: 0)
     aux_actions: float = 1.0           # the paper has no auxiliary loss (paper.toml: 0)
     imitation: float = 0.0             # not in the paper: the policy imitates the shortest paths (an oracle)
+    curriculum_steps: int = 0          # not in the paper: near targets first
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this

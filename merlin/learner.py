@@ -4,6 +4,8 @@ rollout batch, the learning-rate schedule, one optimiser update (:func:`apply_up
 per-environment sums of the loss terms that the metrics report (:class:`LossSums`) and the
 record of a finished episode (:func:`episode_record`)."""
 
+import math
+
 import numpy as np
 import torch
 
@@ -131,6 +133,22 @@ def gae(rewards, values, terminated, truncated, truncated_value, bootstrap, gamm
         advantages[t] = running
         next_value = values[t]
     return advantages
+
+
+def curriculum_limits(config: TrainConfig, step: int, farthest) -> list[int] | None:
+    """The start-target distance curriculum (``curriculum_steps``) at env step ``step``: per
+    environment, the farthest a new training episode may start from its target, in actions
+    (``farthest``: each environment's largest start-target distance), growing linearly from 1
+    to ``farthest``; None once it is over, or without one."""
+    if not config.curriculum_steps or step >= config.curriculum_steps:
+        return None
+    share = step / config.curriculum_steps
+    return [max(1, math.ceil(share * int(f))) for f in farthest]
+
+
+def farthest_distances(environments) -> list[int]:
+    """Each environment's largest finite start-target distance (curriculum_limits' ``farthest``)."""
+    return [int(e.shortest_path.max()) for e in environments]
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:

@@ -26,7 +26,17 @@ import torch
 from gridnav.env.vector_env import GridVectorEnv
 from gridnav.errors import GridnavError
 
-from .learner import LossSums, actor_critic_loss, apply_update, episode_record, gae, n_step_returns, ppo_loss
+from .learner import (
+    LossSums,
+    actor_critic_loss,
+    apply_update,
+    curriculum_limits,
+    episode_record,
+    farthest_distances,
+    gae,
+    n_step_returns,
+    ppo_loss,
+)
 from .models import images
 
 
@@ -104,6 +114,7 @@ class Synchronous:
         self.vec = GridVectorEnv(environments=environments, num_envs=episodes // self.size,
                                  max_steps=config.max_steps, rewards=config.rewards(), device=device)
         self.step, self.updates = int(start_step), int(start_updates)
+        self.farthest = farthest_distances(environments)
         self._stopped = False
         self.lr_scale = 1.0  # the finishing phase's factor (finish_steps), rank 0's on every rank
         if self.size > 1:  # every rank starts from rank 0's weights; each samples its own actions
@@ -112,6 +123,7 @@ class Synchronous:
             for p in model.parameters():
                 dist.broadcast(p.data, 0)
             torch.manual_seed(config.seed * 1009 + self.rank)
+        self.vec.max_distance = curriculum_limits(config, self.step, self.farthest)
         # a resumed run starts fresh episodes, seeded by the step it resumes from (and the rank)
         self.obs, self.info = self.vec.reset(seed=(config.seed * 1_000_003 + self.step + 7919 * self.rank) % 2**62)
         t, b, side = config.t_max, self.vec.num_envs, self.vec.image_size
@@ -149,6 +161,7 @@ class Synchronous:
         finished episodes and V(s_T) of the last states."""
         model, vec, with_optimal = self.model, self.vec, self.config.aux_actions > 0 or self.config.imitation > 0
         obs, info, finished = self.obs, self.info, []
+        vec.max_distance = curriculum_limits(self.config, self.step, self.farthest)
         self.truncated_value.zero_()
         b = vec.num_envs
         self.targets[:b] = obs["target"]

@@ -60,8 +60,9 @@ METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_su
 class _Tracker:
     """Per-environment rolling episode statistics, losses, and convergence."""
 
-    def __init__(self, names, window, threshold, history=None, by_episodes=True):
+    def __init__(self, names, window, threshold, history=None, by_episodes=True, from_step=0):
         self.by_episodes = by_episodes  # convergence from the training episodes (else from frozen evaluations)
+        self.from_step = from_step      # the episodes that end before it do not count for convergence (a curriculum)
         self.names = names
         self.window = window
         self.threshold = threshold
@@ -69,8 +70,10 @@ class _Tracker:
         self.recent = [deque(maxlen=window) for _ in names]
         self.losses = [dict() for _ in names]
         self.converged = None
+        self.counted = [0] * len(names)  # episodes that ended at from_step or after
         if history:
             self.episodes = list(history["episodes"])
+            self.counted = list(history.get("counted", self.episodes))
             for recent, items in zip(self.recent, history["recent"]):
                 recent.extend(tuple(item) for item in items)
             self.converged = history.get("converged")
@@ -78,7 +81,8 @@ class _Tracker:
     def episode(self, env, result):
         self.episodes[env] += 1
         self.recent[env].append((int(result["success"]), int(result["length"])))
-        if self.converged is None and self.by_episodes and all(len(r) >= self.window for r in self.recent) and \
+        self.counted[env] += int(result["step"]) >= self.from_step
+        if self.converged is None and self.by_episodes and all(n >= self.window for n in self.counted) and \
                 all(self.success(e) >= self.threshold for e in range(len(self.names))):
             self.converged = {"step": int(result["step"]), "episodes": int(sum(self.episodes)),
                               "episodes_per_env": list(self.episodes)}
@@ -116,7 +120,7 @@ class _Tracker:
 
     def history(self) -> dict:
         return {"episodes": list(self.episodes), "recent": [[list(item) for item in r] for r in self.recent],
-                "converged": self.converged}
+                "converged": self.converged, "counted": list(self.counted)}
 
 
 def _save_checkpoint(run: Path, model, optimizer, config, step, tracker, updates=0, seconds=None):
@@ -436,7 +440,8 @@ def _begin(config: TrainConfig, run: Path, resume: bool, device):
         _check_resume(run, config, checkpoint)
     start = _Start(config, run, checkpoint, device)
     tracker = _Tracker([e.name for e in start.environments], config.window, config.converged_at,
-                       checkpoint and checkpoint["history"], by_episodes=config.converge_on == "training")
+                       checkpoint and checkpoint["history"], by_episodes=config.converge_on == "training",
+                       from_step=config.curriculum_steps)
     check_free_space(run / CHECKPOINT, checkpoint_bytes(start.model), "the checkpoint")  # before any work is done
     if start.step >= config.steps:
         raise GridnavError(f"{run}: the run already has {start.step} of its {config.steps} steps; pass a larger "

@@ -71,6 +71,29 @@ def test_starts_reach_the_target(two_files):
         assert info["env_index"] == seed % 2 and info["shortest_path"] >= 1
 
 
+def test_max_distance_draws_starts_near_the_target_uniformly(two_files):
+    env = GridNavEnv(two_files, image_size=8)
+    room = env.environments[0]
+    for limit in (1, 3):
+        seen = []
+        for seed in range(300):
+            _, info = env.reset(seed=seed, options={"env_index": 0, "max_distance": limit})
+            seen.append(info["shortest_path"])
+            assert 1 <= info["shortest_path"] <= limit
+        assert set(seen) == set(range(1, limit + 1))  # every distance the limit allows
+    # uniform over the states within the limit: a fixed target's starts, counted
+    target = 5
+    d = room.shortest_path[:, target]
+    allowed = np.flatnonzero((d > 0) & (d <= 3))
+    starts = [env.reset(seed=s, options={"env_index": 0, "target": target, "max_distance": 3})[1]["state"]
+              for s in range(40 * len(allowed))]
+    counts = np.bincount(starts, minlength=len(d))
+    assert set(np.flatnonzero(counts)) == set(allowed)
+    assert counts[allowed].min() > 0.4 * counts[allowed].mean()
+    with pytest.raises(GridnavError, match="max_distance must be at least 1"):
+        env.reset(options={"max_distance": 0})
+
+
 def test_bad_input(tmp_path, two_files):
     with pytest.raises(GridnavError, match="no grid file"):
         GridNavEnv([])

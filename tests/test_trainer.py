@@ -855,3 +855,42 @@ def test_a_resumed_run_evaluates_on_the_same_multiples_of_eval_every(tmp_path, c
     steps = sorted({int(r["step"]) for r in csv.DictReader((run / "evaluations.csv").read_text().splitlines())})
     assert [s // 1000 for s in steps] == list(range(1, len(steps) + 1)) and steps[-1] >= 4000, steps
     assert all(s % 1000 < 200 for s in steps), steps  # at the first report past each multiple (20 steps a rollout)
+
+
+def test_the_distance_curriculum_grows_from_one_action_to_the_whole_room(tmp_path):
+    """curriculum_steps: the limits by hand; both engines' episodes start within them; the
+    training episodes count for convergence only once it is over."""
+    from gridnav.env import GridNavEnv, load_environments
+    from merlin.a3c import Episodes
+    from merlin.learner import curriculum_limits, farthest_distances
+    from merlin.sync import Synchronous
+    from merlin.trainer import _Tracker
+
+    config = TrainConfig(curriculum_steps=1000)
+    assert curriculum_limits(config, 0, [20, 7]) == [1, 1]
+    assert curriculum_limits(config, 500, [20, 7]) == [10, 4]  # ceil(0.5 * 7)
+    assert curriculum_limits(config, 999, [20, 7]) == [20, 7]
+    assert curriculum_limits(config, 1000, [20, 7]) is None and curriculum_limits(TrainConfig(), 0, [20]) is None
+    path = tmp_path / "room.h5"
+    write_grid(path, make_grid(views=1, size=40, seed=0, name="room"))
+    environments = load_environments([path], image_size=40)
+    farthest = farthest_distances(environments)
+    assert farthest == [int(environments[0].shortest_path.max())] and farthest[0] > 3
+    slots = [GridNavEnv(environments=environments, max_steps=5) for _ in range(64)]
+    episodes = Episodes(slots, [0], np.random.default_rng(0), limits=lambda: [2])
+    assert {i["shortest_path"] for i in episodes.infos} == {1, 2}
+    small_run = dict(workers=1, envs_per_worker=64, image_size=40, feature_dim=16, hidden=16)
+    config = TrainConfig(data=[str(path)], curriculum_steps=1000, algo="a2c", **small_run)
+    model = build_model(config, 1)
+    learner = Synchronous(config, environments, model, build_optimizer(config, model), 0, 0, torch.device("cpu"))
+    assert learner.vec.max_distance == [1] and set(learner.info["shortest_path"].tolist()) == {1}
+    resumed = Synchronous(config, environments, model, build_optimizer(config, model), 500, 0, torch.device("cpu"))
+    assert resumed.vec.max_distance == curriculum_limits(config, 500, farthest)
+    tracker = _Tracker(["room"], window=3, threshold=0.5, from_step=1000)
+    for step in (10, 20, 30, 1000, 1010):
+        tracker.episode(0, {"success": 1, "length": 1, "step": step})
+    assert tracker.converged is None  # 3 successes in the window, but 2 after the curriculum
+    tracker.episode(0, {"success": 1, "length": 1, "step": 1020})
+    assert tracker.converged["step"] == 1020
+    restored = _Tracker(["room"], window=3, threshold=0.5, history=tracker.history(), from_step=1000)
+    assert restored.counted == [3]

@@ -76,6 +76,29 @@ def test_episodes_are_drawn_as_gridnavenv_draws_them(rooms):
     assert set(fixed["env_index"].tolist()) == {1} and set(fixed["state"].tolist()) == {0}
 
 
+def test_max_distance_limits_the_starts_per_environment(rooms):
+    environments = load_environments(rooms, image_size=8)
+    vec = GridVectorEnv(environments=environments, num_envs=256, max_steps=3)
+    vec.max_distance = [1, 4]
+    _, info = vec.reset(seed=0)
+    first = {0: [], 1: []}
+    for _ in range(10):  # starts at reset and at the autoresets
+        for e, d in zip(info["env_index"].tolist(), info["shortest_path"].tolist()):
+            first[e].append(d)
+        _, _, _, _, info = vec.step(torch.randint(0, 4, (256,)))
+    assert set(first[0]) == {1} and set(first[1]) == {1, 2, 3, 4}
+    vec.max_distance = 2  # one limit for every environment
+    _, info = vec.reset(seed=1)
+    assert set(info["shortest_path"].tolist()) == {1, 2}
+    vec.max_distance = None
+    _, info = vec.reset(seed=1)
+    assert info["shortest_path"].max() > 4
+    for bad in ([1, 2, 3], 0):
+        vec.max_distance = bad
+        with pytest.raises(GridnavError, match="max_distance must be one limit"):
+            vec.reset(seed=0)
+
+
 def test_bad_actions_devices_and_options_are_refused(rooms):
     vec = GridVectorEnv(rooms, num_envs=4, image_size=8)
     with pytest.raises(GridnavError, match="call reset"):

@@ -1,7 +1,7 @@
 """A screen of learners on the paper's task (random targets, four rooms): frozen success
 against wall time, env steps and optimiser updates, one seed each.
 
-    python tools/learner_screen.py [--out results/learners] [--rows a3c,a2c,ppo,a3c-imitation] [--seed 0]
+    python tools/learner_screen.py [--out results/learners] [--rows a3c,a2c,ppo,a3c-imitation,a3c-curriculum] [--seed 0]
 
 Every row is ``configs/random-targets.toml`` (MERLIN at 48x48, shaping 0.1, the next-best
 action loss, constant learning rate) on the kitchen, living room, bathroom and tiny
@@ -34,6 +34,8 @@ ROWS = {
              "optimizer": "adam", "lr": 3e-4, "loss_reduction": "mean", "grad_clip": 0.5}, 300_000),
     "a3c-imitation": ("A3C as the recipe, + imitation 1 (the policy's own next-best-action loss)",
                       {"imitation": 1.0}, 450_000),
+    "a3c-curriculum": ("A3C as the recipe, + a start-target distance curriculum over the first 150,000 env steps",
+                       {"curriculum_steps": 150_000}, 450_000),
 }
 
 

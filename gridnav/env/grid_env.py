@@ -9,7 +9,8 @@ Spaces
 Episodes
     ``reset`` picks an environment (uniformly, or ``options={"env_index": i}``), a target
     state (uniformly, from ``targets``, or ``options["target"]``) and a start state with a
-    finite shortest path of at least one action to it (or ``options["start"]``). The episode
+    finite shortest path of at least one action to it (or ``options["start"]``), and of at
+    most ``options["max_distance"]`` actions where that is given (a curriculum). The episode
     *terminates* when the agent reaches the target state (cell and rotation) and is
     *truncated* after ``max_steps`` (t_lm) actions.
 
@@ -68,13 +69,21 @@ class GridNavEnv(gymnasium.Env):
         if not 0 <= index < len(self.environments):
             raise GridnavError(f"env_index {index} is not in 0..{len(self.environments) - 1}")
         env = self.environments[index]
+        limit = options.get("max_distance")
+        if limit is not None and int(limit) < 1:
+            raise GridnavError(f"max_distance must be at least 1 action, got {limit}")
+
+        def starts_of(target):
+            d = env.shortest_path[:, target]
+            return np.flatnonzero((d > 0) & (d <= int(limit))) if limit is not None else np.flatnonzero(d > 0)
+
         if "target" in options:
             target = int(options["target"])
-            starts = np.flatnonzero(env.shortest_path[:, target] > 0)
+            starts = starts_of(target)
         else:
             for _ in range(1000):
                 target = int(env.targets[rng.integers(len(env.targets))])
-                starts = np.flatnonzero(env.shortest_path[:, target] > 0)
+                starts = starts_of(target)  # a reachable target has starts at every distance up to its farthest
                 if len(starts):
                     break
         if not len(starts):

@@ -8,7 +8,8 @@ The episodes are :class:`gridnav.env.GridNavEnv`'s — the same start, target, r
 termination, truncation and ``info`` (the tests check it step by step) — with gymnasium's
 same-step autoreset: an episode that ends is restarted in the same call, its last
 observation and info in ``infos["final_obs"]`` and ``infos["final_info"]``
-(``infos["_final_info"]`` marks which).
+(``infos["_final_info"]`` marks which). ``max_distance`` (an attribute, None by default) limits
+how far from its target a new episode starts, as GridNavEnv's reset option of that name.
 
 Views that would not fit in the device's memory stay in host memory (pinned for CUDA) and
 the B current and target views are gathered there each step and copied over; on the host,
@@ -121,6 +122,9 @@ class GridVectorEnv(gymnasium.vector.VectorEnv):
         self._env, self._state, self._goal = zeros.clone(), zeros.clone(), zeros.clone()
         self._steps, self._collisions, self._optimal = zeros.clone(), zeros.clone(), zeros.clone()
         self._started = False
+        #: None, or the farthest a new episode's start may be from its target, in actions: one
+        #: limit, or one per environment (a curriculum; the trainer's curriculum_steps sets it)
+        self.max_distance = None
 
     def _placement(self, nbytes: int, views_on: str) -> str:
         if views_on not in ("auto", "device", "host"):
@@ -145,6 +149,26 @@ class GridVectorEnv(gymnasium.vector.VectorEnv):
         """An integer in 0..high-1 for each entry of the tensor ``high``."""
         return (torch.rand(high.shape, generator=self._generator, device=self.device) * high).long().clamp_max(high - 1)
 
+    def _near_start(self, env, goal):
+        """A start for each row, uniform over the states of its environment 1..max_distance[env]
+        actions from ``goal`` (global numbers)."""
+        limit = torch.as_tensor(self.max_distance, dtype=torch.int64, device=self.device)
+        if limit.numel() == 1:
+            limit = limit.reshape(1).expand(len(self.environments))
+        if limit.shape != (len(self.environments),) or (limit < 1).any():
+            raise GridnavError(f"max_distance must be one limit of at least 1 action, or one per environment "
+                               f"({len(self.environments)}), got {self.max_distance!r}")
+        off, n = self._offset[env], self._size[env]
+        local = torch.arange(int(n.max()), device=self.device)
+        inside = local[None, :] < n[:, None]
+        state = local[None, :].clamp_max(n[:, None] - 1)
+        index = self._dist_base[env][:, None] + state * n[:, None] + (goal - off)[:, None]
+        d = self._dist[index]
+        ok = inside & (d > 0) & (d <= limit[env][:, None])
+        if not ok.any(dim=1).all():
+            raise GridnavError("no start state reaches the drawn target")
+        return off + torch.multinomial(ok.float(), 1, generator=self._generator).squeeze(1)
+
     def _reset_rows(self, rows, env_index=None, start=None, target=None):
         b = len(rows)
         if b == 0:
@@ -160,7 +184,9 @@ class GridVectorEnv(gymnasium.vector.VectorEnv):
             goal = off + self._targets[self._target_base[env] + self._uniform(self._target_count[env])]
         else:
             goal = off + torch.as_tensor(target, dtype=torch.int64, device=self.device).expand(b)
-        if start is None:
+        if start is None and self.max_distance is not None:
+            begin = self._near_start(env, goal)
+        elif start is None:
             begin = off + self._uniform(self._size[env])
             for _ in range(10_000):  # uniform over the states that reach the target: rejection
                 bad = self._distance(env, begin, goal) <= 0
