@@ -26,8 +26,9 @@ from gridnav.outputs import output_folder
 from .config import TrainConfig
 from .experiment import check_inputs
 from .models import build_model, parameter_count
-from .report import markdown, mean_ci, mean_ci_text, write_curves, write_tables
+from .report import frozen_curve_area, markdown, mean_ci, mean_ci_text, write_curves, write_tables
 from .runs import evaluate_or_reuse, train_or_reuse
+from .stats import tests_table
 
 #: (key, label, options that differ from the base configuration) of every row, in table order;
 #: the key names the row on the command line (``--rows merlin,joint``).
@@ -159,7 +160,26 @@ def _write(out: Path, table: dict, results):
             f"updates: the first step at which every environment's rolling success over {base['window']} episodes "
             f"reached {base['converged_at']:.0%}, over the runs that converged.")
     runs = [{k: r[k] for k in ("label", "seed", "run", "parameters", "summary", "sampled", "greedy")} for r in results]
-    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs}, more=_runs_table(results))
+    tests, tests_text = ablation_tests(results)
+    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs, "tests": tests},
+                 more=_runs_table(results) + (tests_text and "\n" + tests_text))
+
+
+#: The primary metrics the tests compare, fixed before the runs: (key, name, digits).
+PRIMARY = (("success_pct", "reach goal % (sampled)", 1), ("spl", "SPL (sampled)", 3),
+           ("greedy_success_pct", "reach goal % (greedy)", 1), ("curve_auc_pct", "frozen-curve AUC %", 1))
+
+
+def ablation_tests(results) -> tuple[list, str]:
+    """Every row against the first (MERLIN where it is in the table) on :data:`PRIMARY`
+    (:func:`merlin.stats.tests_table`); ``results``: the ablation's runs (an ablation.json's ``runs``)."""
+    groups = {}
+    for r in results:
+        groups.setdefault(r["label"], []).append({
+            "seed": r["seed"], "success_pct": r["sampled"]["overall"]["success_pct"],
+            "spl": r["sampled"]["overall"]["spl"], "greedy_success_pct": r["greedy"]["overall"]["success_pct"],
+            "curve_auc_pct": frozen_curve_area(r["run"])})
+    return tests_table(groups, next(iter(groups), None), PRIMARY) if groups else ([], "")
 
 
 def _runs_table(results) -> str:

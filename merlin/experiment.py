@@ -26,7 +26,7 @@ from gridnav.outputs import check_output_folder, output_folder
 from .config import TrainConfig
 from .evaluate import random_walk
 from .noise import NOISE_FIGURES, check_noise_runs, run_noise  # noqa: F401  (public here too: its former home)
-from .report import frozen_curve, mean_ci, write_curves, write_tables  # noqa: F401  (public here too)
+from .report import frozen_curve, frozen_curve_area, mean_ci, write_curves, write_tables  # noqa: F401
 from .runs import (  # noqa: F401  (public here too: the run cache's former home)
     IDENTITY_FREE,
     SEED_FREE,
@@ -38,6 +38,7 @@ from .runs import (  # noqa: F401  (public here too: the run cache's former home
     train_or_reuse,
     trained,
 )
+from .stats import tests_table
 
 RANDOM = "Random walk"
 
@@ -160,6 +161,25 @@ def _write(out: Path, table: dict, results):
             f"targets, untrained, for reference.")
     runs = [{"label": r["label"], "seed": r["seed"], "run": r["run"], "summary": r["summary"],
              "evaluation": r["evaluation"]} for r in results]  # per environment: success, SPL, collisions
-    write_tables(out / "table", note, header, csv_rows, table | {"runs": runs})
+    tests, tests_text = table_tests(results)
+    write_tables(out / "table", note, header, csv_rows, table | {"runs": runs, "tests": tests}, more=tests_text)
+
+
+def table_tests(results) -> tuple[list, str]:
+    """Every model against MERLIN on :data:`PRIMARY` (:func:`merlin.stats.tests_table`);
+    ``results``: the table's runs (a table.json's ``runs``; tables before this change named
+    the label ``model``)."""
+    groups = {}
+    for r in results:
+        label = r.get("label", r.get("model"))
+        if label != RANDOM:
+            groups.setdefault(label, []).append({
+                "seed": r["seed"], "success_pct": r["evaluation"]["overall"]["success_pct"],
+                "spl": r["evaluation"]["overall"]["spl"], "curve_auc_pct": frozen_curve_area(r["run"])})
+    return tests_table(groups, "MERLIN", PRIMARY) if "MERLIN" in groups else ([], "")
+
+
+#: The primary metrics the tests compare, fixed before the runs: (key, name, digits).
+PRIMARY = (("success_pct", "reach goal %", 1), ("spl", "SPL", 3), ("curve_auc_pct", "frozen-curve AUC %", 1))
 
 

@@ -19,6 +19,7 @@ from .config import saved_config
 from .evaluate import locate_data
 from .report import label_colours, markdown, mean_ci, mean_ci_text
 from .runs import evaluate_or_reuse, seed_groups
+from .stats import ALPHA, compare, comparison_text
 
 #: the overall figures of an evaluation that the noise figure reports: key -> (heading, digits)
 NOISE_FIGURES = {"success_pct": ("success %", 1), "episode_length": ("episode length", 1), "spl": ("SPL", 3)}
@@ -115,9 +116,10 @@ def _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, work
             spread = "" if row["success_pct_ci95"] is None else f" ± {row['success_pct_ci95']:.1f}"
             echo(f"noise ratio {ratio:g}: {label} {row['success_pct']:.1f}{spread}% success "
                  f"({len(folders)} run{'s' if len(folders) > 1 else ''})")
+    tests, tests_text = noise_tests(rows)
     paths = [out / f"noise.{suffix}" for suffix in ("md", "csv", "json")]
     with atomic_outputs(paths) as (md, csv_tmp, json_tmp):
-        md.write_text(_noise_markdown(rows, episodes))
+        md.write_text(_noise_markdown(rows, episodes) + (tests_text and "\n" + tests_text))
         with open(csv_tmp, "w", newline="") as stream:
             writer = csv.DictWriter(stream, fieldnames=[key for key in rows[0] if key != "per_run"],
                                     extrasaction="ignore")
@@ -126,9 +128,36 @@ def _noise(scenes, groups, out, ratios, samples, episodes, max_steps, size, work
         json_tmp.write_text(json.dumps({"scenes": [str(s) for s in scenes],
                                         "runs": {k: [str(f) for f in v] for k, v in groups.items()},
                                         "targets": targets,
-                                        "samples": samples, "rows": rows}, indent=2))
+                                        "samples": samples, "rows": rows, "tests": tests}, indent=2))
     _noise_plot(out / "noise.png", rows)
     return {"rows": rows}
+
+
+def noise_tests(rows) -> tuple[list, str]:
+    """At each ρ, every label against the first (MERLIN in the paper's figure) on success, the
+    figure's primary metric (:func:`merlin.stats.compare`, unpaired: the labels' runs are not
+    matched by seed here). The ρ levels reuse the same checkpoints, so the tests at several ρ
+    are not independent of each other. ``rows``: a noise.json's ``rows``."""
+    labels = list(dict.fromkeys(r["model"] for r in rows))
+    out, lines = [], []
+    for ratio in dict.fromkeys(r["ratio"] for r in rows):
+        at = {r["model"]: [run["success_pct"] for run in r["per_run"]] for r in rows if r["ratio"] == ratio}
+        for label in labels[1:]:
+            if label not in at or labels[0] not in at:
+                continue
+            result = compare(at[labels[0]], at[label])
+            if result["welch"] is None:  # a label of one run: nothing to test
+                continue
+            out.append({"ratio": ratio, "reference": labels[0], "model": label, "metric": "success_pct", **result})
+            lines.append(f"| {ratio:g} | {labels[0]} − {label} | {comparison_text(result)} |")
+    if not out:
+        return out, ""
+    head = (f"Tests of success %, each label against {labels[0]} at each ρ, two-sided at {ALPHA:g}: Welch's t "
+            "(primary) and the exact permutation test over the runs; the levels share the same checkpoints, so they "
+            "are not independent tests; a label of one run is not tested. \"Separated\" only where Welch's p is below the "
+            "level.\n\n"
+            "| ρ | comparison | result |\n| --- | --- | --- |\n")
+    return out, head + "\n".join(lines) + "\n"
 
 
 def _noise_markdown(rows, episodes: int) -> str:

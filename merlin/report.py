@@ -108,6 +108,16 @@ def frozen_curve(run: Path):
     return _mean_by_step(run / EVALUATIONS, "success_pct", 0.01) if (run / EVALUATIONS).is_file() else ([], [])
 
 
+def frozen_curve_area(run) -> float | None:
+    """The area under a run's frozen-evaluation curve as its mean success % over the steps
+    evaluated (:func:`merlin.stats.area_under_curve`); None without two evaluations."""
+    from .stats import area_under_curve
+
+    steps, success = frozen_curve(Path(run)) if run else ([], [])
+    area = area_under_curve(steps, success)
+    return None if area is None else 100 * area
+
+
 def _mean_by_step(path: Path, column: str, scale: float = 1.0):
     """(sorted steps, the mean of ``column`` times ``scale`` over each step's rows) of a CSV file."""
     by_step = {}

@@ -37,6 +37,11 @@ def test_experiment_table(tmp_path):
     assert table["rows"][0]["rc_accuracy_pct"] is None  # zhu2017 has no room classifier
     markdown = (out / "table.md").read_text()
     assert "| MERLIN |" in markdown and "±" in markdown and "left ep. length" in markdown
+    # the tests: every trained model against MERLIN on the primary metrics, two seeds a side
+    tested = {(t["model"], t["metric"]): t for t in table["tests"]}
+    assert set(tested) == {(m, k) for m in ("Expert_1", "Expert_2", "Joint Expert") for k in ("success_pct", "spl")}
+    assert all(t["n"] == [2, 2] and t["verdict"] in ("separated", "not separated") for t in tested.values())
+    assert "Tests, fixed before the runs" in markdown and "| MERLIN − Joint Expert | SPL | Δ " in markdown
     assert "right reach goal %" in markdown  # each environment's success
     rows = list(csv.DictReader((out / "table.csv").read_text().splitlines()))
     assert len(rows) == 5 and rows[-2]["model"] == "MERLIN"
@@ -300,7 +305,7 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert "± 95% confidence interval" in (out / "ablation.md").read_text()
     per_run = (out / "ablation.md").read_text().split("Each run (4):")[1].splitlines()
     assert per_run[2].startswith("| model | seed | reach goal % (sampled) |") and "| left % (sampled) |" in per_run[2]
-    assert [line.split(" | ")[:2] for line in per_run[4:]] == [["| Joint Expert", "0"], ["| Joint Expert", "1"],
+    assert [line.split(" | ")[:2] for line in per_run[4:8]] == [["| Joint Expert", "0"], ["| Joint Expert", "1"],
                                                                 ["| Zhu2017 + RC", "0"], ["| Zhu2017 + RC", "1"]]
     assert cv2.imread(str(out / "curves.png")) is not None
     # one more seed: only the new seed's runs are trained
@@ -308,6 +313,19 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert result.exit_code == 0, result.output
     assert result.output.count("training ") == 2 and "seed 2" in result.output
     assert json.loads((out / "ablation.json").read_text())["rows"][0]["seeds"] == 3
+    # the tests against the first row, with three runs a side; tools/report_tests.py makes the same from the file
+    tests = json.loads((out / "ablation.json").read_text())["tests"]
+    assert {(t["reference"], t["model"], tuple(t["n"])) for t in tests} == {("Joint Expert", "Zhu2017 + RC", (3, 3))}
+    assert {t["metric"] for t in tests} == {"success_pct", "spl", "greedy_success_pct"}  # no frozen curves here
+    assert all(t["permutation"]["smallest_p"] == pytest.approx(0.1) and t["paired"] is not None for t in tests)
+    import subprocess
+    import sys
+
+    retest = Path(__file__).resolve().parents[1] / "tools" / "report_tests.py"
+    result = subprocess.run([sys.executable, str(retest), str(out / "ablation.json")], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    section = (out / "ablation.md").read_text().split("Tests, fixed before the runs")[1]
+    assert section in (out / "tests.md").read_text()
     # the finished runs' evaluations were kept in their folders and reused: only the new runs' ran
     assert len(evaluations) == 2 * 4 + 2 * 2
     assert len(list((out / "runs" / "joint_expert_seed0" / "evaluations").glob("*.json"))) == 2
@@ -321,9 +339,6 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert len(trainings) == 3 and not any("Joint Expert" in line for line in trainings)
     assert not (tmp_path / "table" / "runs").exists() and (out / "runs" / "expert_1_seed0").is_dir()
     # success by start–target distance, from either report (both name a run's row "label")
-    import subprocess
-    import sys
-
     tool = Path(__file__).resolve().parents[1] / "tools" / "distance_table.py"
     ablation_rows = ["Joint Expert (3 runs)", "Zhu2017 + RC (3 runs)"]
     table_rows = ["Expert_1 (1 run)", "Expert_2 (1 run)", "Joint Expert (1 run)", "MERLIN (1 run)"]

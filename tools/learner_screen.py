@@ -1,7 +1,8 @@
 """A screen of learners on the paper's task (random targets, four rooms): frozen success
 against wall time, env steps and optimiser updates, one seed each.
 
-    python tools/learner_screen.py [--out results/learners] [--rows a3c,a2c,ppo,a3c-imitation,a3c-curriculum] [--seed 0]
+    python tools/learner_screen.py [--out results/learners] [--rows a3c,a2c,...] [--seeds 0[,1,2]]
+                                   [--final-episodes 1000]
 
 Every row is ``configs/random-targets.toml`` (MERLIN at 48x48, shaping 0.1, the next-best
 action loss, constant learning rate) on the kitchen, living room, bathroom and tiny
@@ -14,7 +15,10 @@ at each evaluation. A row's run is reused when finished and resumed from its che
 when not. Writes ``OUT/runs/ROW_seedS/`` and ``OUT/screen.md`` / ``screen.json`` (every
 evaluation of every row that has a run of the seed, whichever invocation trained it).
 
-One seed is a screen, not a result: it says which learner to spend seeds on.
+One seed is a screen, not a result: it says which learner to spend seeds on. With
+``--seeds 0,1,2 --final-episodes 1000`` a row becomes a result: every run's last weights
+evaluated on 1,000 episodes (``OUT/final.md`` / ``final.json``: mean ± 95% interval over the
+seeds, per room, and whether each run met the goal, >= 95% overall and >= 90% in every room).
 """
 
 import argparse
@@ -36,6 +40,8 @@ ROWS = {
                       {"imitation": 1.0}, 450_000),
     "a3c-curriculum": ("A3C as the recipe, + a start-target distance curriculum over the first 150,000 env steps",
                        {"curriculum_steps": 150_000}, 450_000),
+    "recipe-15min": ("A3C, the recipe (the trainer's defaults), for about 15 minutes here: 720,000 env steps",
+                     {}, 720_000),
 }
 
 
@@ -57,12 +63,89 @@ def evaluations(run: Path) -> list[dict]:
     return out
 
 
+def run_folder(out: Path, key: str, seed: int) -> Path:
+    return out / "runs" / f"{key}_seed{seed}"
+
+
+def final_table(out: Path, keys, seeds, episodes: int, files) -> dict:
+    """Every finished run of ``keys`` x ``seeds`` evaluated on ``episodes`` frozen episodes
+    (sampled actions, the run's seed; kept in the run folder and reused), per row the mean ±
+    95% interval over its seeds, and whether each run met the goal's criterion."""
+    from merlin.report import mean_ci
+    from merlin.runs import evaluate_or_reuse
+    from merlin.stats import area_under_curve
+
+    rows = {}
+    for key in keys:
+        runs = []
+        for seed in seeds:
+            run = run_folder(out, key, seed)
+            if not (run / "summary.json").exists():
+                continue
+            summary = json.loads((run / "summary.json").read_text())
+            report = evaluate_or_reuse(run, files, episodes=episodes, seed=seed)
+            curve = evaluations(run)
+            rooms = {e["env"]: e["success_pct"] for e in report["environments"]}
+            runs.append({"seed": seed, "steps": summary["steps"], "updates": summary["updates"],
+                         "training_seconds": summary.get("training_seconds") or summary["seconds"],
+                         "success_pct": report["overall"]["success_pct"], "spl": report["overall"]["spl"],
+                         "rooms": rooms, "met_goal": report["overall"]["success_pct"] >= GOAL[0]
+                         and min(rooms.values()) >= GOAL[1],
+                         "curve_auc_pct": area_under_curve([e["step"] for e in curve],
+                                                           [e["success_pct"] for e in curve])})
+        if runs:
+            names = list(runs[0]["rooms"])
+            rows[key] = {"description": ROWS[key][0], "runs": runs,
+                         **{k: mean_ci(r[k] for r in runs) for k in ("success_pct", "spl", "steps", "updates",
+                                                                     "training_seconds", "curve_auc_pct")},
+                         "rooms": {n: mean_ci(r["rooms"][n] for r in runs) for n in names}}
+    return rows
+
+
+#: The goal's criterion (issue 26): frozen success overall and in every room, %.
+GOAL = (95.0, 90.0)
+
+
+def write_final(out: Path, rows: dict, episodes: int):
+    from merlin.report import mean_ci_text
+
+    lines = ["# Learners on the paper's task, four rooms: frozen success at the end of each run", "",
+             f"Written by `python tools/learner_screen.py --final-episodes {episodes}`: each finished run's last "
+             f"weights evaluated on {episodes} episodes (sampled actions, the run's seed), mean ± 95% interval over "
+             f"the seeds (Student's t). The goal (issue 26): >= {GOAL[0]:g}% overall and >= {GOAL[1]:g}% in every "
+             "room; curve AUC: the mean of the run's frozen-evaluation curve (200 episodes each) over its steps.", ""]
+    names = list(next(iter(rows.values()))["rooms"]) if rows else []
+    header = ["row", "seeds", "success %", "SPL", *(f"{n} %" for n in names), "env steps", "updates",
+              "training minutes", "curve AUC %", "met the goal"]
+    lines += ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    for key, row in rows.items():
+        minutes = {k: v and v / 60 for k, v in row["training_seconds"].items()} | {"n": row["training_seconds"]["n"]}
+        cells = [key, ", ".join(str(r["seed"]) for r in row["runs"]), mean_ci_text(row["success_pct"]),
+                 mean_ci_text(row["spl"], 3), *(mean_ci_text(row["rooms"][n]) for n in names),
+                 mean_ci_text(row["steps"], 0), mean_ci_text(row["updates"], 0), mean_ci_text(minutes),
+                 mean_ci_text(row["curve_auc_pct"]), f"{sum(r['met_goal'] for r in row['runs'])}/{len(row['runs'])}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Each run:", "", "| row | seed | success % | SPL | " + " | ".join(f"{n} %" for n in names)
+              + " | env steps | updates | training minutes |", "|" + " --- |" * (7 + len(names))]
+    for key, row in rows.items():
+        for r in row["runs"]:
+            lines.append(f"| {key} | {r['seed']} | {r['success_pct']:.1f} | {r['spl']:.3f} | "
+                         + " | ".join(f"{r['rooms'][n]:.1f}" for n in names)
+                         + f" | {r['steps']:,} | {r['updates']:,} | {r['training_seconds'] / 60:.1f} |")
+    (out / "final.md").write_text("\n".join(lines) + "\n")
+    (out / "final.json").write_text(json.dumps({"episodes": episodes, "goal": GOAL, "rows": rows}, indent=1) + "\n")
+    print((out / "final.md").read_text())
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "learners")
     parser.add_argument("--rows", default=",".join(ROWS))
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", default="0", help="comma-separated seeds, each row trained with each")
     parser.add_argument("--eval-every", type=int, default=50_000)
+    parser.add_argument("--final-episodes", type=int, default=0,
+                        help="then evaluate every finished run of the rows and seeds on this many episodes "
+                             "(OUT/final.md, final.json); 0: not")
     parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
     args = parser.parse_args()
     from bench_train import four_rooms
@@ -70,36 +153,47 @@ def main():
     from merlin.config import config_with_options
     from merlin.trainer import train
 
+    keys, seeds = args.rows.split(","), [int(s) for s in args.seeds.split(",")]
+    unknown = sorted(set(keys) - set(ROWS))
+    if unknown:
+        parser.error(f"unknown row(s) {', '.join(unknown)} (known: {', '.join(ROWS)})")
     files = four_rooms(args.data, echo=lambda *_: None)
     base = config_with_options(ROOT / "configs" / "random-targets.toml", {"data": files})
-    for key in args.rows.split(","):
-        description, options, steps = ROWS[key]
-        run = args.out / "runs" / f"{key}_seed{args.seed}"
-        config = replace(base, **options, steps=steps, seed=args.seed, eval_every=args.eval_every,
-                         eval_episodes=200, log_every=10_000, checkpoint_every=50_000)
-        config.check()
-        summary = run / "summary.json"
-        done = summary.exists() and json.loads(summary.read_text())["steps"] >= steps
-        if not done:
-            print(f"{key}: training {run} ({description}, {steps} env steps)", flush=True)
-            train(config, run, resume=(run / "checkpoint.pt").exists(), progress=False,
-                  echo=lambda *a: print(*a, flush=True))
-    # every row with a run of this seed, asked for now or before
-    runs = {key: args.out / "runs" / f"{key}_seed{args.seed}" for key in ROWS}
-    table = {key: {"description": description, "steps": steps, "evaluations": evaluations(runs[key])}
-             for key, (description, _, steps) in ROWS.items() if runs[key].is_dir()}
+    for seed in seeds:
+        for key in keys:
+            description, options, steps = ROWS[key]
+            run = run_folder(args.out, key, seed)
+            config = replace(base, **options, steps=steps, seed=seed, eval_every=args.eval_every,
+                             eval_episodes=200, log_every=10_000, checkpoint_every=50_000)
+            config.check()
+            summary = run / "summary.json"
+            done = summary.exists() and json.loads(summary.read_text())["steps"] >= steps
+            if not done:
+                print(f"{key}: training {run} ({description}, {steps} env steps)", flush=True)
+                train(config, run, resume=(run / "checkpoint.pt").exists(), progress=False,
+                      echo=lambda *a: print(*a, flush=True))
+    # every run of every row, asked for now or before
+    table = {}
+    for key, (description, _, steps) in ROWS.items():
+        for run in sorted((args.out / "runs").glob(f"{key}_seed*")):
+            seed = run.name.rsplit("_seed", 1)[1]
+            if seed.isdigit():
+                table[f"{key}_seed{seed}"] = {"row": key, "seed": int(seed), "description": description,
+                                              "steps": steps, "evaluations": evaluations(run)}
     (args.out / "screen.json").write_text(json.dumps(table, indent=1) + "\n")
     lines = ["# Learners on the paper's task, four rooms: a one-seed screen", "",
              "Written by `python tools/learner_screen.py`; frozen evaluations of 200 episodes (sampled actions) "
              "during training; seconds are the run's training seconds at the evaluation.", ""]
-    for key, row in table.items():
-        lines += [f"## {key}: {row['description']}", "",
+    for row in table.values():
+        lines += [f"## {row['row']}, seed {row['seed']}: {row['description']}", "",
                   "| env steps | updates | seconds | success % | smallest room % | SPL |", "|---|---|---|---|---|---|"]
         lines += [f"| {e['step']:,} | {e['updates']:,} | {e['seconds']:.0f} | {e['success_pct']:.1f} | "
                   f"{e['min_room_pct']:.1f} | {e['spl']:.3f} |" for e in row["evaluations"]]
         lines.append("")
     (args.out / "screen.md").write_text("\n".join(lines))
     print((args.out / "screen.md").read_text())
+    if args.final_episodes:
+        write_final(args.out, final_table(args.out, keys, seeds, args.final_episodes, files), args.final_episodes)
 
 
 if __name__ == "__main__":
