@@ -170,16 +170,17 @@ PRIMARY = (("success_pct", "reach goal % (sampled)", 1), ("spl", "SPL (sampled)"
            ("greedy_success_pct", "reach goal % (greedy)", 1), ("curve_auc_pct", "frozen-curve AUC %", 1))
 
 
-def ablation_tests(results) -> tuple[list, str]:
-    """Every row against the first (MERLIN where it is in the table) on :data:`PRIMARY`
-    (:func:`merlin.stats.tests_table`); ``results``: the ablation's runs (an ablation.json's ``runs``)."""
+def ablation_tests(results, reference: str | None = None) -> tuple[list, str]:
+    """Every row against ``reference`` (default: the first, MERLIN where it is in the table) on
+    :data:`PRIMARY` (:func:`merlin.stats.tests_table`); ``results``: the ablation's runs (an
+    ablation.json's ``runs``)."""
     groups = {}
     for r in results:
         groups.setdefault(r["label"], []).append({
             "seed": r["seed"], "success_pct": r["sampled"]["overall"]["success_pct"],
             "spl": r["sampled"]["overall"]["spl"], "greedy_success_pct": r["greedy"]["overall"]["success_pct"],
             "curve_auc_pct": frozen_curve_area(r["run"])})
-    return tests_table(groups, next(iter(groups), None), PRIMARY) if groups else ([], "")
+    return tests_table(groups, reference or next(iter(groups), None), PRIMARY) if groups else ([], "")
 
 
 def _runs_table(results) -> str:

@@ -153,9 +153,9 @@ def noise_tests(rows) -> tuple[list, str]:
     if not out:
         return out, ""
     head = (f"Tests of success %, each label against {labels[0]} at each ρ, two-sided at {ALPHA:g}: Welch's t "
-            "(primary) and the exact permutation test over the runs; the levels share the same checkpoints, so they "
-            "are not independent tests; a label of one run is not tested. \"Separated\" only where Welch's p is below the "
-            "level.\n\n"
+            "(primary) and the exact permutation test over the runs; the levels share the same checkpoints, so "
+            "they are not independent tests; a label of one run is not tested. \"Separated\" only where Welch's p "
+            "is below the level.\n\n"
             "| ρ | comparison | result |\n| --- | --- | --- |\n")
     return out, head + "\n".join(lines) + "\n"
 

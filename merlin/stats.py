@@ -169,6 +169,7 @@ def tests_table(groups: dict, reference: str, metrics) -> tuple[list[dict], str]
         return rows, ""
     head = (f"Tests, fixed before the runs: each model against {reference} on each primary metric, two-sided at "
             f"{ALPHA:g}: Welch's t (the difference of the means and its 95% interval), the exact permutation test "
-            "over the runs and, where the seeds pair the runs, the paired t and sign-flip tests (a model of one run is not "
-            "tested). \"Separated\" only where Welch's p is below the level.\n\n| comparison | metric | result |\n| --- | --- | --- |\n")
+            "over the runs and, where the seeds pair the runs, the paired t and sign-flip tests (a model of one run "
+            "is not tested). \"Separated\" only where Welch's p is below the level.\n\n"
+            "| comparison | metric | result |\n| --- | --- | --- |\n")
     return rows, head + "\n".join(lines) + "\n"

@@ -326,6 +326,13 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert result.returncode == 0, result.stderr
     section = (out / "ablation.md").read_text().split("Tests, fixed before the runs")[1]
     assert section in (out / "tests.md").read_text()
+    result = subprocess.run([sys.executable, str(retest), "--reference", "Zhu2017 + RC", str(out / "ablation.json")],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "| Zhu2017 + RC − Joint Expert | SPL (sampled) |" in (out / "tests-vs-zhu2017-rc.md").read_text()
+    result = subprocess.run([sys.executable, str(retest), "--reference", "nobody", str(out / "ablation.json")],
+                            capture_output=True, text=True)
+    assert result.returncode == 2 and "no row 'nobody'" in result.stderr
     # the finished runs' evaluations were kept in their folders and reused: only the new runs' ran
     assert len(evaluations) == 2 * 4 + 2 * 2
     assert len(list((out / "runs" / "joint_expert_seed0" / "evaluations").glob("*.json"))) == 2
@@ -449,10 +456,23 @@ def test_frozen_table_sets_runs_side_by_side_at_equal_env_steps(tmp_path):
     tool = Path(__file__).resolve().parents[1] / "tools" / "frozen_table.py"
     result = subprocess.run([sys.executable, str(tool), f"A={tmp_path}/a_seed*", f"B={tmp_path}/b_seed*"],
                             capture_output=True, text=True, check=True)
-    header, _, a, b = result.stdout.splitlines()
+    header, _, a, b, _, note, _, test_header, _, test = result.stdout.splitlines()
     assert header == "| frozen success %, mean over rooms | 100 steps | 200 steps |"
     assert a == "| A (2 runs) | 30.0 ± 127.1 | 60.0 (1/2) |"  # 20 and 40: t(1) 12.706 x 10
     assert b == "| B (1 run) | 50.0 | – |"
+    assert note.startswith("Tests at each column") and test_header.startswith("| A − ...: Δ, Welch p")
+    assert test == "| B | – | – |"  # one run of B: nothing to test
+    run("d_seed0", 100, [(100, 0, 60), (100, 1, 60)])
+    run("d_seed1", 100, [(100, 0, 62), (100, 1, 62)])
+    out = tmp_path / "frozen.md"
+    result = subprocess.run([sys.executable, str(tool), "--out", str(out), f"A={tmp_path}/a_seed*",
+                             f"D={tmp_path}/d_seed*"], capture_output=True, text=True, check=True)
+    from merlin.stats import welch
+
+    expected = welch([20.0, 40.0], [60.0, 62.0])
+    assert f"| D | {expected['difference']:+.1f}, p {expected['p']:.3f} / 0.33 | – |" in result.stdout
+    assert out.read_text() == f'Written by `python tools/frozen_table.py "A={tmp_path}/a_seed*" ' \
+                              f'"D={tmp_path}/d_seed*"`.\n\n' + result.stdout
     run("c_seed0", 50, [(50, 0, 10)])
     result = subprocess.run([sys.executable, str(tool), f"A={tmp_path}/a_seed*", f"C={tmp_path}/c_seed*"],
                             capture_output=True, text=True)
@@ -506,3 +526,30 @@ def test_experiments_refuse_bad_grid_files_before_training_and_leave_no_report_f
                                            str(out), "--steps", "100"])
         assert result.exit_code == 1 and words in result.output and "Traceback" not in result.output, result.output
         assert "training" not in result.output and not (tmp_path / "report").exists()
+
+
+def test_attention_table_reads_reports_and_kept_evaluations(tmp_path):
+    import subprocess
+    import sys
+
+    def env(name, weight, first):
+        return {"env": name, "attention": {"mean_weight": weight, "first_choice_pct": first}}
+
+    report = tmp_path / "ablation.json"
+    report.write_text(json.dumps({"runs": [
+        {"label": "MERLIN", "seed": 0, "sampled": {"environments": [env("a", [0.9, 0.1], [95.0, 5.0])]}},
+        {"label": "Joint Expert", "seed": 0, "sampled": {"environments": [{"env": "a"}]}}]}))
+    kept = tmp_path / "run" / "evaluations" / "key.json"
+    kept.parent.mkdir(parents=True)
+    kept.write_text(json.dumps({"key": {}, "report": {"environments": [env("b", [0.5, 0.5], [49.0, 51.0])]}}))
+    tool = Path(__file__).resolve().parents[1] / "tools" / "attention_table.py"
+    out = tmp_path / "attention.md"
+    result = subprocess.run([sys.executable, str(tool), "--out", str(out), str(report), f"kept={kept}"],
+                            capture_output=True, text=True, check=True)
+    header, _, first, second = result.stdout.splitlines()
+    assert header == "| mean weight (first choice) | expert 1 | expert 2 | largest first choice |"
+    assert first == "| MERLIN, seed 0, a | 0.90 (95%) | 0.10 (5%) | 95% |"  # the Joint Expert has no attention
+    assert second == "| kept, b | 0.50 (49%) | 0.50 (51%) | 51% |"
+    assert out.read_text().endswith(result.stdout) and out.read_text().startswith("Written by `python tools/")
+    bad = subprocess.run([sys.executable, str(tool), str(tmp_path / "missing.json")], capture_output=True, text=True)
+    assert bad.returncode != 0 and "missing.json: not a JSON report" in bad.stderr

@@ -8,9 +8,11 @@ of the final evaluation in each bin of the start–target shortest path
 (``merlin.evaluate.DISTANCE_BINS``), mean ± 95% CI over the row's runs (Student's t,
 ``merlin.ablation.mean_ci``). ``--env``: one environment by name, or ``overall`` (the
 default: the episodes of every environment pooled); ``--greedy``: the greedy evaluation (an
-ablation's; a table has only sampled actions). Every run of a report is evaluated on the same
-starts and targets (the evaluation seed is fixed), so a bin's episode count is the same
-across runs.
+ablation's; a table has only sampled actions). A run is evaluated with its own seed, so the
+runs of one seed share their starts and targets (a bin's episode count is the same across
+the rows) and the runs of other seeds do not: the header gives a bin's count, or its
+range over the runs where the seeds differ. ``--out FILE``: also write the table there,
+headed by the command.
 """
 
 import argparse
@@ -46,6 +48,7 @@ def main(argv=None):
     parser.add_argument("report", type=Path, help="ablation.json or table.json")
     parser.add_argument("--env", default="overall", help="an environment's name, or overall (pooled)")
     parser.add_argument("--greedy", action="store_true", help="the greedy evaluation instead of sampled actions")
+    parser.add_argument("--out", type=Path, help="also write the table to this file")
     args = parser.parse_args(argv)
     try:
         runs = json.loads(args.report.read_text())["runs"]
@@ -66,8 +69,13 @@ def main(argv=None):
         sys.exit(f"{args.report}: no run with a{' greedy' if args.greedy else ''} evaluation")
     first = next(iter(rows.values()))[0]
     policy = "greedy" if args.greedy else "sampled"
+
+    def count(k):
+        counts = sorted({bins[k]["episodes"] for per_run in rows.values() for bins in per_run})
+        return f"{counts[0]} ep." if len(counts) == 1 else f"{counts[0]}–{counts[-1]} ep. by seed"
+
     header = [f"reach goal % by shortest path, {args.env}, {policy}"] + [
-        f"{b['distance']} ({b['episodes']} ep.)" for b in first]
+        f"{b['distance']} ({count(k)})" for k, b in enumerate(first)]
     lines = []
     for label, per_run in rows.items():
         cells = [f"{label} ({len(per_run)} run{'s' * (len(per_run) != 1)})"]
@@ -78,7 +86,12 @@ def main(argv=None):
             else:
                 cells.append(f"{stat['mean']:.1f}" + ("" if stat["ci95"] is None else f" ± {stat['ci95']:.1f}"))
         lines.append(dict(zip(header, cells)))
-    print(markdown(header, lines), end="")
+    text = markdown(header, lines)
+    if args.out:
+        command = " ".join(["python tools/distance_table.py", str(args.report)]
+                           + (["--env", args.env] if args.env != "overall" else []) + (["--greedy"] * args.greedy))
+        args.out.write_text(f"Written by `{command}`.\n\n{text}")
+    print(text, end="")
 
 
 if __name__ == "__main__":

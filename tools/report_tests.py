@@ -5,6 +5,10 @@ and their committed ``evaluations.csv``; written as ``tests.md`` and ``tests.jso
 report.
 
     python tools/report_tests.py results/random-targets-4rooms/ablation.json [...]
+    python tools/report_tests.py --reference "Joint Expert" results/ablation-2rooms/ablation.json
+
+``--reference LABEL`` tests every row of an ablation against that row instead (written as
+``tests-vs-LABEL.md`` / ``.json``).
 
 Run from anywhere: the reports' run folders are relative to the project root. Reports written
 since the tests were added carry the same section already; this makes it for the older ones.
@@ -13,6 +17,7 @@ since the tests were added carry the same section already; this makes it for the
 import argparse
 import json
 import os
+import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reports", nargs="+", type=Path)
+    parser.add_argument("--reference", help="an ablation's row to test the others against (default: the first)")
     args = parser.parse_args()
     from merlin.ablation import ablation_tests
     from merlin.experiment import table_tests
@@ -34,13 +40,20 @@ def main():
             tests, text = noise_tests(report["rows"])
         else:
             runs = report["runs"]
-            tests, text = (ablation_tests if runs and "sampled" in runs[0] else table_tests)(runs)
+            if args.reference and not (runs and "sampled" in runs[0]):
+                parser.error(f"{path}: --reference is for an ablation.json")
+            if args.reference and args.reference not in {r["label"] for r in runs}:
+                parser.error(f"{path}: no row {args.reference!r}")
+            tests, text = ablation_tests(runs, args.reference) if runs and "sampled" in runs[0] else table_tests(runs)
         source = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
-        note = (f"Written by `python tools/report_tests.py {source}` from that report's runs (their final "
+        option = f'--reference "{args.reference}" ' if args.reference else ""
+        stem = "tests" + (f"-vs-{re.sub('[^a-z0-9]+', '-', args.reference.lower()).strip('-')}"
+                          if args.reference else "")
+        note = (f"Written by `python tools/report_tests.py {option}{source}` from that report's runs (their final "
                 "evaluations and evaluations.csv).\n\n")
-        (path.parent / "tests.md").write_text(note + (text or "No two models with two runs or more.\n"))
-        (path.parent / "tests.json").write_text(json.dumps({"report": str(source), "tests": tests}, indent=1) + "\n")
-        print(f"{path.parent / 'tests.md'}:\n{text}")
+        (path.parent / f"{stem}.md").write_text(note + (text or "No two models with two runs or more.\n"))
+        (path.parent / f"{stem}.json").write_text(json.dumps({"report": str(source), "tests": tests}, indent=1) + "\n")
+        print(f"{path.parent / f'{stem}.md'}:\n{text}")
 
 
 if __name__ == "__main__":
