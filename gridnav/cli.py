@@ -419,6 +419,55 @@ def preview(file, output, cell_px, rows, columns, overlay):
     click.echo(f"wrote {output} ({width}x{height})")
 
 
+@main.command(short_help="Look at grid files in the browser: map, views, paths, card (local files or URLs).")
+@click.argument("files", nargs=-1, required=True, type=GRID_SOURCE)
+@click.option("--port", type=click.IntRange(0, 65535), default=8765, show_default=True,
+              help="Port to serve on (0: any free port).")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address to serve on. The default is the loopback interface: only this machine can open the "
+                   "page; 0.0.0.0 shares it with your network (anyone who can reach the port sees the files).")
+@click.option("--open", "open_browser", is_flag=True, help="Open the page in the default browser.")
+@click.option("--run", "run", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="A trained run folder: the page can draw its policy's moves toward a target (needs torch).")
+def view(files, port, host, open_browser, run):
+    """Serve a page that shows grid files: the top-down map (pan, zoom), each state's views
+    with depth and segmentation where stored, the shortest path to a target, the dataset card
+    and validate's verdict. Views are read per click, never the whole file; over http(s) with
+    range requests."""
+    from gridnav.view import Viewer, make_server
+
+    if run is not None:
+        try:
+            import torch  # noqa: F401
+        except ImportError:
+            raise click.UsageError("--run needs torch: pip install 'gridnav[train]'") from None
+    viewer = Viewer(files, run=run)
+    try:
+        server = make_server(viewer, host, port)
+        url = f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{server.server_address[1]}/"
+        names = ", ".join(f"{d.name} ({d.grid.num_states} states)" for d in viewer.datasets)
+        scope = ("loopback only: only this machine can open it (--host 0.0.0.0 shares it)"
+                 if host in ("127.0.0.1", "localhost", "::1") else f"on {host}: anyone who can reach the port can")
+        click.echo(f"gridnav view: {names} at {url} ({scope}); Ctrl-C stops")
+        for d in viewer.datasets:
+            read, size = d.grid.transferred_bytes, d.grid.size_bytes
+            if read is not None:
+                click.echo(f"  {d.grid.path}: opened after reading {read / 1024:.0f} KiB of {size / 2**20:.1f} MiB "
+                           f"({100 * read / size:.1f}%)")
+        if open_browser:
+            import webbrowser
+
+            webbrowser.open(url)
+        try:
+            server.serve_forever()
+        except KeyboardInterrupt:
+            click.echo("gridnav view: stopped")
+        finally:
+            server.server_close()
+    finally:
+        viewer.close()
+
+
 @main.command()
 @click.argument("file", type=GRID_SOURCE)
 @click.option("--format", "fmt", type=click.Choice(["zhu2017"]), required=True,

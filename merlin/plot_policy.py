@@ -112,18 +112,22 @@ def policy_map(run, data, target: int | None = None, *, start: int | None = None
     return canvas, states, video, bool(terminated)
 
 
-def _draw_policy(image, model, grid, code, room, device, cell, rotation, centre, px):
-    """An arrow from each cell of ``image``: the policy's expected move there toward the
-    target (``code``), over the cell's headings, where it is longer than 5% of a cell."""
+def cell_moves(model, grid, code, room, device, cell, rotation) -> list[tuple[tuple, np.ndarray]]:
+    """(cell, expected move) of every cell toward the target (``code``): for each of the
+    cell's headings r, P(forward) along heading r minus P(backward), averaged; in cells."""
     n = len(grid.next_state)
     with torch.no_grad():
         probabilities = torch.cat([model(images(grid.views[s:s + 64, 0]).to(device), target_code=code,
                                          env_index=room.expand(len(grid.views[s:s + 64])))["policy"]
                                    for s in range(0, n, 64)]).cpu().numpy()
     move = (probabilities[:, FORWARD, None] - probabilities[:, BACKWARD, None]) * HEADINGS[rotation]
-    for c in np.unique(cell, axis=0):
-        states = np.flatnonzero((cell == c).all(axis=1))
-        vector = move[states].mean(axis=0)
+    return [(tuple(c), move[np.flatnonzero((cell == c).all(axis=1))].mean(axis=0)) for c in np.unique(cell, axis=0)]
+
+
+def _draw_policy(image, model, grid, code, room, device, cell, rotation, centre, px):
+    """An arrow from each cell of ``image``: the policy's expected move there toward the
+    target (:func:`cell_moves`), where it is longer than 5% of a cell."""
+    for c, vector in cell_moves(model, grid, code, room, device, cell, rotation):
         (u, v) = centre(c)
         tip = (int(u + vector[0] * px * 0.9), int(v - vector[1] * px * 0.9))
         if np.hypot(*vector) > 0.05:

@@ -1,0 +1,5 @@
+"""``gridnav view``: look at grid files in the browser (see :mod:`gridnav.view.server`)."""
+
+from gridnav.view.server import Dataset, RequestError, Viewer, distances_to, make_server
+
+__all__ = ["Dataset", "RequestError", "Viewer", "distances_to", "make_server"]
