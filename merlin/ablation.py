@@ -42,10 +42,12 @@ ROWS = (
     ("oracle", "Zhu2017, per-env heads (oracle)", {"model": "zhu2017", "zhu_heads": "per-env"}),
     ("zhu-rc", "Zhu2017 + RC", {"model": "zhu2017", "zhu_room_classifier": True}),
     ("joint-wide", "Joint Expert, MERLIN's size", {"model": "zhu2017", "zhu_width": "match"}),
+    ("gate-supervised", "MERLIN, gate supervised by the room", {"model": "merlin", "gate": "supervised"}),
+    ("gate-rc", "MERLIN, gate = RC's posterior", {"model": "merlin", "gate": "rc"}),
 )
 ROW_KEYS = tuple(key for key, _, _ in ROWS)
 #: The model options a row sets; every other option is the base configuration's.
-MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier")
+MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier", "gate")
 
 def row_configs(base: TrainConfig, n_envs: int, keys=None) -> list[tuple[str, TrainConfig]]:
     """(label, configuration) of every row (of the rows ``keys`` name, in table order): the

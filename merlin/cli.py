@@ -133,8 +133,8 @@ def _cache(ctx, param, value):
 @training_options("model", "algo", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max",
                   "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
-                  "imitation", "curriculum_steps", "experts", "room_loss", "zhu_heads", "targets",
-                  "stop_at_convergence", "log_every",
+                  "imitation", "curriculum_steps", "experts", "gate", "gate_weight", "room_loss", "zhu_heads",
+                  "targets", "stop_at_convergence", "log_every",
                   "checkpoint_every", "eval_every", "eval_episodes", "converge_on", "finish_steps",
                   "finish_lr_factor", "ppo_epochs", "ppo_minibatches", "ppo_clip", "gae_lambda")
 @click.option("--progress/--no-progress", default=None, help="Progress bar [default: on a terminal].")
@@ -261,7 +261,8 @@ def _experiment_base(data, more_data, config_file, options):
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
 @click.option("--rows", callback=lambda ctx, param, value: _ablation_rows(value),
               help="Only these rows, by key, comma-separated (e.g. merlin,joint,zhu-norm) [default: all]: "
-                   "merlin, no-rc, one-expert, one-expert-no-rc, joint, zhu-norm, oracle, zhu-rc, joint-wide.")
+                   "merlin, no-rc, one-expert, one-expert-no-rc, joint, zhu-norm, oracle, zhu-rc, joint-wide, "
+                   "gate-supervised, gate-rc.")
 def experiment_ablation(more_data, data, out, config_file, runs_dir, device, seeds, episodes, rows, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from .ablation import run_ablation

@@ -20,7 +20,7 @@ MIN_IMAGE_SIZE = 36
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
            "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation"),
-           "algo": ("a3c", "a2c", "ppo")}
+           "algo": ("a3c", "a2c", "ppo"), "gate": ("learned", "supervised", "rc")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -42,7 +42,7 @@ LIMITS = {
     "eval_episodes": (int, 1, 10**6, False),
     "ppo_epochs": (int, 1, 1000, False), "ppo_minibatches": (int, 1, 10**6, False),
     "ppo_clip": (float, 0.0, 10.0, True), "gae_lambda": (float, 0.0, 1.0, False),
-    "curriculum_steps": (int, 0, 10**12, False),
+    "curriculum_steps": (int, 0, 10**12, False), "gate_weight": (float, 0.0, 1e3, False),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
@@ -80,6 +80,11 @@ HELP = {
                         "(1 action at first, the whole room at the end); convergence on the training episodes is "
                         "judged only on episodes that end after it; 0: none, as in the paper.",
     "experts": "MERLIN experts, 0 for one per environment.",
+    "gate": "MERLIN's gate over the experts: learned (the paper's attention network, trained by the RL loss "
+            "alone); supervised (the same, plus a loss that asks it to pick expert i in room i, weight "
+            "--gate-weight); rc (the room classifier's posterior, without gradient, so expert i is room i's). "
+            "supervised and rc need one expert per environment.",
+    "gate_weight": "gate supervised: the weight of its loss, -log of the attention weight of the room's expert.",
     "room_loss": "The room classifier's loss.",
     "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
     "targets": 'Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any) '
@@ -129,6 +134,8 @@ class TrainConfig:
     feature_dim: int = 512
     hidden: int = 512
     experts: int = 0
+    gate: str = "learned"              # learned: the paper's attention network
+    gate_weight: float = 1.0
     room_loss: str = "paper"           # paper: 1 − RC·M
     room_weight: float = 1.0
     zhu_heads: str = "shared"          # shared: the Joint Expert and Expert_i; per-env: an oracle
@@ -204,6 +211,10 @@ class TrainConfig:
             raise GridnavError(f"ppo_minibatches {self.ppo_minibatches} does not divide a rollout's "
                                f"{self.t_max * self.workers * self.envs_per_worker} samples (t_max x workers x "
                                f"envs_per_worker) into equal minibatches")
+        if self.gate != "learned" and (self.model != "merlin" or self.experts not in (0, len(self.data))):
+            raise GridnavError(f"gate {self.gate} gives expert i to room i: it needs --model merlin with one expert "
+                               f"per environment (--experts 0 or {len(self.data)}), got --model {self.model} "
+                               f"--experts {self.experts}")
         if self.targets is not None and len(self.targets) != len(self.data):
             raise GridnavError(f"targets lists {len(self.targets)} environments but --data has {len(self.data)}")
 

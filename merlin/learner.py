@@ -88,6 +88,10 @@ def _total(out, config: TrainConfig, terms: dict, rooms, optimal):
         act = action_loss(out["action_logits"], optimal)
         per_sample = per_sample + config.aux_actions * act
         terms["action_loss"] = act
+    if "gate_log_weights" in out:  # gate supervised: expert i for room i
+        gate = -out["gate_log_weights"].gather(1, rooms.unsqueeze(1)).squeeze(1)
+        per_sample = per_sample + config.gate_weight * gate
+        terms["gate_loss"] = gate
     if config.imitation > 0:
         if optimal is None:
             raise ValueError("imitation needs the next-best actions (optimal)")
@@ -245,7 +249,7 @@ class LossSums:
 
     EVERY = 20
     NAMES = ("policy_loss", "value_loss", "entropy", "rc_loss", "rc_correct", "action_loss", "imitation_loss",
-             "samples")
+             "gate_loss", "samples")
 
     def __init__(self, n_envs: int):
         self.n_envs = n_envs

@@ -50,11 +50,21 @@ class Merlin(nn.Module):
     π = Σ_i W_i·A_i and V = Σ_i W_i·V_i; the room classifier RC gives room logits from F(s).
     The RL loss reaches the experts, the attention network and E_f, never RC (RC's output is
     not in it); the RC loss reaches only RC and E_f (nothing else computes RC's input).
+
+    ``gate`` (not in the paper, beyond ``learned``): ``supervised`` adds ``gate_log_weights``
+    to the output, for a loss that asks the attention for expert i in room i; ``rc`` makes W
+    the room classifier's posterior, detached (the RL loss still never reaches RC), so that
+    expert i serves room i as far as RC tells the rooms apart.
     """
 
     def __init__(self, n_experts: int, n_rooms: int, image_size: int = 64, feature_dim: int = 512,
-                 hidden: int = 512, n_actions: int = 4, aux_actions: bool = False):
+                 hidden: int = 512, n_actions: int = 4, aux_actions: bool = False, gate: str = "learned"):
         super().__init__()
+        if gate not in ("learned", "supervised", "rc"):
+            raise ValueError(f"gate must be learned, supervised or rc, got {gate!r}")
+        if gate != "learned" and n_experts != n_rooms:
+            raise ValueError(f"gate {gate} needs one expert per room ({n_rooms}), got {n_experts}")
+        self.gate = gate
         self.extractor = FeatureExtractor(image_size, feature_dim)
         self.norm_current = nn.LayerNorm(feature_dim)
         self.norm_target = nn.LayerNorm(feature_dim)
@@ -89,12 +99,20 @@ class Merlin(nn.Module):
         hidden = [expert(f) for expert in self.experts]
         policies = torch.stack([F.softmax(head(h), -1) for head, h in zip(self.expert_policy, hidden)], 1)
         values = torch.stack([head(h).squeeze(-1) for head, h in zip(self.expert_value, hidden)], 1)
-        weights = F.softmax(self.attention(f), -1)
+        room_logits = None
+        if self.gate == "rc":
+            room_logits = self.room_classifier(f)
+            weights = F.softmax(room_logits, -1).detach()
+        else:
+            logits = self.attention(f)
+            weights = F.softmax(logits, -1)
         out = {"policy": (weights.unsqueeze(-1) * policies).sum(1), "value": (weights * values).sum(1),
                "weights": weights}
         if act_only:
             return out
-        out["room_logits"] = self.room_classifier(f)
+        out["room_logits"] = self.room_classifier(f) if room_logits is None else room_logits
+        if self.gate == "supervised":
+            out["gate_log_weights"] = F.log_softmax(logits, -1)
         if hasattr(self, "action_predictor"):
             out["action_logits"] = self.action_predictor(f)
         return out
@@ -193,7 +211,8 @@ def build_model(config, n_envs: int) -> torch.nn.Module:
     aux = config.aux_actions > 0
     if config.model == "merlin":
         return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
-                      feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux)
+                      feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux,
+                      gate=getattr(config, "gate", "learned"))
     return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
                    feature_dim=config.feature_dim, aux_actions=aux, width=config.zhu_width, norm=config.zhu_norm,
                    n_rooms=n_envs if config.zhu_room_classifier else 0)

@@ -205,8 +205,8 @@ def test_experiment_ablation_rows_are_named_by_key(tmp_path):
     assert result.exit_code == 2 and "joint-expert: not a row of the ablation" in result.output
     assert "Traceback" not in result.output and not (tmp_path / "out").exists()
     assert len(set(ROW_KEYS)) == len(ROWS)
-    help_text = " ".join(CliRunner().invoke(main, ["experiment", "ablation", "--help"]).output.split())
-    assert all(key in help_text for key in ROW_KEYS)  # the help lists every row
+    help_text = "".join(CliRunner().invoke(main, ["experiment", "ablation", "--help"]).output.split())
+    assert all(key in help_text for key in ROW_KEYS)  # the help lists every row (wrapped anywhere)
 
 
 def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_the_same(tmp_path, monkeypatch):

@@ -360,7 +360,8 @@ def test_workers_stop_when_the_main_process_is_killed(tmp_path, corridor):
 def _gradients(model, loss):
     model.zero_grad(set_to_none=False)
     loss.backward()
-    return {name: p.grad.clone() for name, p in model.named_parameters()}
+    return {name: p.grad.clone() if p.grad is not None else torch.zeros_like(p)  # none: not in the graph
+            for name, p in model.named_parameters()}
 
 
 @pytest.mark.parametrize("kind, reduction", [("paper", "sum"), ("cross_entropy", "sum"), ("paper", "mean")])
@@ -894,3 +895,50 @@ def test_the_distance_curriculum_grows_from_one_action_to_the_whole_room(tmp_pat
     assert tracker.converged["step"] == 1020
     restored = _Tracker(["room"], window=3, threshold=0.5, history=tracker.history(), from_step=1000)
     assert restored.counted == [3]
+
+
+def test_the_gate_options_give_expert_i_to_room_i_as_they_say(tmp_path):
+    """gate rc: the weights are RC's posterior, and the RL loss still never reaches RC (nor the
+    unused attention); gate supervised: its loss is -log W[room], by hand, and reaches the
+    attention and the extractor only; both need one expert per room."""
+    from dataclasses import replace
+
+    from merlin.learner import actor_critic_loss
+    from merlin.models import Merlin
+
+    g = torch.Generator().manual_seed(1)
+    current, target = torch.rand(6, 3, 40, 40, generator=g), torch.rand(6, 3, 40, 40, generator=g)
+    actions, rooms = torch.tensor([0, 1, 2, 3, 0, 1]), torch.tensor([0, 1, 2, 0, 1, 2])
+    returns = torch.randn(6, generator=g)
+    batch = (current, target, actions, rooms, returns)
+    torch.manual_seed(0)
+    model = Merlin(n_experts=3, n_rooms=3, image_size=40, feature_dim=32, hidden=16, gate="rc")
+    out = model(current, target)
+    torch.testing.assert_close(out["weights"], torch.softmax(out["room_logits"], -1))
+    assert torch.equal(model(current, target, act_only=True)["weights"], out["weights"])
+    config = TrainConfig(room_weight=0.0, aux_actions=0.0, gate="rc")
+    rl = _gradients(model, actor_critic_loss(model, config, *batch)[0])
+    assert all(rl[n].abs().sum() == 0 for n in rl if n.startswith(("room_classifier", "attention")))
+    assert any(rl[n].abs().sum() > 0 for n in rl if n.startswith("experts"))
+    torch.manual_seed(0)
+    model = Merlin(n_experts=3, n_rooms=3, image_size=40, feature_dim=32, hidden=16, gate="supervised")
+    config = TrainConfig(room_weight=0.0, aux_actions=0.0, gate="supervised", gate_weight=0.5)
+    loss, terms = actor_critic_loss(model, config, *batch)
+    weights = model(current, target)["weights"]
+    torch.testing.assert_close(terms["gate_loss"], -weights.log()[torch.arange(6), rooms], rtol=1e-5, atol=1e-6)
+    without, _ = actor_critic_loss(model, replace(config, gate_weight=0.0), *batch)
+    torch.testing.assert_close(loss - without, 0.5 * terms["gate_loss"].sum(), rtol=1e-4, atol=1e-5)
+    out = model(current, target)
+    gate = _gradients(model, -out["gate_log_weights"][torch.arange(6), rooms].sum())
+    assert all(gate[n].abs().sum() == 0 for n in gate if n.startswith(("experts", "expert_", "room_classifier")))
+    assert any(gate[n].abs().sum() > 0 for n in gate if n.startswith("attention"))
+    assert any(gate[n].abs().sum() > 0 for n in gate if n.startswith("extractor"))
+    with pytest.raises(ValueError, match="one expert per room"):
+        Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=32, hidden=16, gate="rc")
+    two = [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]
+    for path in two:
+        write_grid(path, make_grid(views=1, size=40))
+    for bad in (dict(gate="rc", experts=1), dict(gate="supervised", model="zhu2017")):
+        with pytest.raises(GridnavError, match="one expert per environment"):
+            TrainConfig(data=two, **bad).check()
+    TrainConfig(data=two, gate="rc", experts=2).check()
