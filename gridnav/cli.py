@@ -734,8 +734,8 @@ def import_real(folder, output, size, poses, calibration, blocked, occupancy, ca
 @click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder for the rendered files.")
 @click.option("--scenes", multiple=True,
-              help="Bundled scene names, or MJCF files (an imported scene's NAME.xml) [default: the paper's four "
-                   "rooms].")
+              help="Bundled scene names, or MJCF files (an imported scene's NAME.xml): repeat the option or "
+                   "separate them with commas [default: the paper's four rooms].")
 @click.option("--size", type=click.IntRange(8, 1024), default=64, show_default=True, help="View size in pixels.")
 @click.option("--samples", type=click.IntRange(1, 1000), default=5, show_default=True, help="Views per state.")
 @click.option("--workers", type=click.IntRange(1, 64), default=2, show_default=True, help="Rendering processes.")
@@ -744,7 +744,9 @@ def data(out, scenes, size, samples, workers, seed):
     """Render the bundled scenes at their defaults (skipped when up to date)."""
     from gridnav.sim.bundled import PAPER_SCENES, render_bundled
 
-    render_bundled(out, scenes or PAPER_SCENES, size=size, samples=samples, workers=workers, seed=seed,
+    # --scenes a,b as --scenes a --scenes b (a file whose own name has a comma stays whole)
+    names = [part for value in scenes for part in ([value] if Path(value).exists() else value.split(",")) if part]
+    render_bundled(out, names or PAPER_SCENES, size=size, samples=samples, workers=workers, seed=seed,
                    echo=click.echo)
 
 

@@ -47,6 +47,12 @@ def test_data_command_and_unknown_scene(tmp_path):
     assert validate(tmp_path / "tiny_bathroom.h5") == []
     result = CliRunner().invoke(main, ["data", "-o", str(tmp_path), "--scenes", "attic"])
     assert result.exit_code == 1 and "no bundled scene 'attic'" in result.output
+    # several scenes: the option repeated or one comma-separated value, every name checked before any render
+    small = ["--size", "16", "--samples", "1", "--workers", "1"]
+    result = CliRunner().invoke(main, ["data", "-o", str(tmp_path / "two"), "--scenes", "tiny_bathroom,attic", *small])
+    assert result.exit_code == 1 and "no bundled scene 'attic'" in result.output and not (tmp_path / "two").exists()
+    result = CliRunner().invoke(main, ["data", "-o", str(tmp_path), "--scenes", "tiny_bathroom,tiny_bathroom", *small])
+    assert result.exit_code == 0 and result.output.count("tiny_bathroom.h5: up to date") == 2
 
 
 def test_demo_refuses_unknown_targets_before_any_work(tmp_path):

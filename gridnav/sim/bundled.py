@@ -37,18 +37,20 @@ def render_bundled(out, names=PAPER_SCENES, *, size: int = 64, samples: int = 5,
     the same way, into ``out/STEM.h5``."""
     from gridnav.sim.render_scene import RenderConfig  # numpy, h5py: not at `gridnav --help` (see the top)
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name in names:
+    scenes = []
+    for name in names:  # every name checked before anything renders
         scene = Path(name) if str(name).endswith(".xml") else SCENES / f"{name}.xml"
         if str(name).endswith(".xml") and not scene.is_file():
             raise GridnavError(f"{scene}: no such scene file")
-        name = scene.stem
         if not scene.is_file():
             known = ", ".join(sorted(p.stem for p in SCENES.glob("*.xml"))) or "none (not a source checkout?)"
-            raise GridnavError(f"{scene}: no bundled scene {name!r} (bundled: {known})")
-        path = out / f"{name}.h5"
+            raise GridnavError(f"{scene}: no bundled scene {scene.stem!r} (bundled: {known})")
+        scenes.append(scene)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for scene in scenes:
+        path = out / f"{scene.stem}.h5"
         paths.append(rendered(RenderConfig(scene=str(scene), output=str(path), width=size, height=size,
                                            samples=samples, workers=workers, seed=seed), echo=echo))
     return paths
