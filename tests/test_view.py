@@ -231,7 +231,11 @@ def test_the_page_in_a_real_browser_shows_views_paths_and_the_card(tmp_path, ric
             # a depth layer, then validate's verdict
             browser.execute_script("const l = document.getElementById('layer'); l.value = 'depth';"
                                    "l.dispatchEvent(new Event('change'))")
-            wait.until(lambda b: "layer=depth" in b.find_element(By.CSS_SELECTOR, "#views img").get_attribute("src"))
+            over = "#views img.over"
+            wait.until(lambda b: "layer=depth" in b.find_element(By.CSS_SELECTOR, over).get_attribute("src"))
+            assert "layer=rgb" in browser.find_element(By.CSS_SELECTOR, "#views img.under").get_attribute("src")
+            browser.find_element(By.ID, "overlay").click()  # the layer alone
+            wait.until(lambda b: not b.find_elements(By.CSS_SELECTOR, "#views img.under"))
             browser.find_element(By.ID, "validate").click()
             wait.until(lambda b: b.find_element(By.ID, "verdict").text.startswith("valid"))
             assert browser.find_element(By.ID, "error").get_attribute("hidden") is not None  # no error shown

@@ -112,19 +112,32 @@ function shade() {
 }
 
 // -- a state's panel -------------------------------------------------------------------------
-function image(src, caption) {
+function image(src, caption, under) {
+  // under: an image drawn beneath (the RGB view, when a layer is overlaid on it)
   const figure = document.createElement("figure");
-  const img = document.createElement("img");
-  img.src = src;
-  img.alt = caption;
-  img.loading = "lazy";
+  const stack = document.createElement("div");
+  stack.className = "stack";
+  for (const [url, name] of (under ? [[under, "under"], [src, "over"]] : [[src, ""]])) {
+    const img = document.createElement("img");
+    img.src = url;
+    img.alt = caption;
+    if (name) img.className = name;
+    stack.appendChild(img);
+  }
   const text = document.createElement("figcaption");
   text.textContent = caption;
-  figure.append(img, text);
+  figure.append(stack, text);
   return figure;
 }
 
-function viewUrl(s, k) { return `${base()}/states/${s}/views/${k}.png?layer=${$("layer").value}`; }
+function viewUrl(s, k, layer) {
+  return `${base()}/states/${s}/views/${k}.png?layer=${layer || $("layer").value}`;
+}
+
+function view(s, k, caption) {
+  const overlaid = $("overlay").checked && $("layer").value !== "rgb";
+  return image(viewUrl(s, k), caption, overlaid ? viewUrl(s, k, "rgb") : null);
+}
 
 async function select(s) {
   page.selected = s;
@@ -146,9 +159,9 @@ function drawViews() {
   const state = page.state;
   if (!state) return;
   const views = clear("views"), headings = clear("headings");
-  state.valid.forEach((ok, k) => { if (ok) views.appendChild(image(viewUrl(state.state, k), `view ${k}`)); });
+  state.valid.forEach((ok, k) => { if (ok) views.appendChild(view(state.state, k, `view ${k}`)); });
   state.headings.forEach((s, r) => {
-    if (s !== null) headings.appendChild(image(viewUrl(s, 0), `heading ${r}: state ${s}`));
+    if (s !== null) headings.appendChild(view(s, 0, `heading ${r}: state ${s}`));
   });
   if (page.target !== null) {
     clear("target-view").appendChild(image(viewUrl(page.target, 0), `target ${page.target}, view 0`));
@@ -314,6 +327,7 @@ function wire() {
   $("fit").onclick = fit;
   $("shade").onchange = shade;
   $("layer").onchange = drawViews;
+  $("overlay").onchange = drawViews;
   $("set-target").onclick = () => setTarget(page.selected).catch(showError);
   $("show-policy").onclick = () => showPolicy().catch(showError);
   $("validate").onclick = async () => {
