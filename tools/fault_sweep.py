@@ -192,6 +192,13 @@ def cases():
         "--occupancy", occupancy_yaml(d, "0.05").with_name("map.png"), "--occupancy-resolution", "1e-9",
         "--occupancy-origin", "0 0"]), {2}
     yield "validate a URL nobody serves", lambda d: ["validate", "http://127.0.0.1:9/none.h5"], {1}
+    # the viewer (issue 28): a damaged file, a URL nobody serves, a port out of range, a bad --run (a port
+    # in use: tests/test_view.py)
+    yield "view a truncated file", lambda d: ["view", damaged(d, "truncate")], {1}
+    yield "view a URL nobody serves", lambda d: ["view", "http://127.0.0.1:9/none.h5"], {1}
+    yield "view on port 70000", lambda d: ["view", grid(d), "--port", "70000"], {2}
+    yield "view --run of a folder that is no run", lambda d: (d / "norun").mkdir() or [
+        "view", grid(d), "--run", d / "norun"], {1}
     yield "info of a malformed URL", lambda d: ["info", "http://[::1"], {2}
 
 
