@@ -36,9 +36,8 @@ def welch(a, b) -> dict | None:
     if len(a) < 2 or len(b) < 2:
         return None
     difference = float(a.mean() - b.mean())
-    if np.ptp(a) == 0 and np.ptp(b) == 0:  # every run alike on both sides: no spread to test against
-        return {"difference": difference, "ci95": [difference, difference], "t": None, "df": None,
-                "p": 1.0 if difference == 0 else 0.0}
+    if _alike(a) and _alike(b):  # every run alike on both sides (to rounding): no spread to test against
+        return {"difference": difference, "ci95": None, "t": None, "df": None, "p": None}
     with warnings.catch_warnings():  # one side's runs all alike: scipy warns of its (exactly zero) variance
         warnings.simplefilter("ignore", RuntimeWarning)
         test = stats.ttest_ind(a, b, equal_var=False)
@@ -77,8 +76,8 @@ def paired(a, b) -> dict | None:
     mean = float(d.mean())
     flips = np.array(list(itertools.product((1, -1), repeat=len(d))))
     sign_p = float(np.mean(np.abs((flips * d).mean(axis=1)) >= abs(mean) - 1e-12 * max(1.0, abs(mean))))
-    if np.ptp(d) == 0:
-        return {"difference": mean, "ci95": [mean, mean], "p": 1.0 if mean == 0 else 0.0, "sign_flip_p": sign_p}
+    if _alike(d):
+        return {"difference": mean, "ci95": None, "p": None, "sign_flip_p": sign_p}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         test = stats.ttest_rel(a, b)
@@ -103,9 +102,10 @@ def compare(a, b, seeds_a=None, seeds_b=None) -> dict:
 
 def verdict(comparison: dict, alpha: float = ALPHA) -> str:
     """'separated' (Welch's p < alpha), '... and confirmed by the permutation test' where
-    its p is below alpha too, 'not separated', or 'not tested' (fewer than two runs a side)."""
+    its p is below alpha too, 'not separated', or 'not tested' (fewer than two runs a side, or
+    no spread within either side: the t-test is undefined there, not significant)."""
     w, perm = comparison.get("welch"), comparison.get("permutation")
-    if w is None:
+    if w is None or w["p"] is None:
         return "not tested"
     if w["p"] >= alpha:
         return "not separated"
@@ -117,10 +117,15 @@ def comparison_text(comparison: dict, digits: int = 1) -> str:
     w, perm, pair = comparison["welch"], comparison["permutation"], comparison["paired"]
     if w is None:
         return "not tested (fewer than two runs a side)"
+    if w["p"] is None:
+        return (f"Δ {w['difference']:+.{digits}f}, no spread within either side (Welch's t is undefined), "
+                f"permutation p = {_p(perm['p'])} (smallest possible {_p(perm['smallest_p'])}): not tested")
     low, high = w["ci95"]
     text = (f"Δ {w['difference']:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}], Welch p = {_p(w['p'])}, "
             f"permutation p = {_p(perm['p'])} (smallest possible {_p(perm['smallest_p'])})")
-    if pair:
+    if pair and pair["p"] is None:
+        text += f", the paired differences all alike, sign-flip p = {_p(pair['sign_flip_p'])}"
+    elif pair:
         text += f", paired p = {_p(pair['p'])}, sign-flip p = {_p(pair['sign_flip_p'])}"
     return f"{text}: {comparison['verdict']}"
 
@@ -134,6 +139,11 @@ def area_under_curve(steps, values) -> float | None:
     if len(steps) < 2 or steps[-1] <= steps[0]:
         return None
     return float(np.sum((values[1:] + values[:-1]) / 2 * np.diff(steps)) / (steps[-1] - steps[0]))
+
+
+def _alike(x: np.ndarray) -> bool:
+    """Whether the values are equal up to floating-point rounding (a t-test has no spread to use)."""
+    return bool(np.ptp(x) <= 1e-9 * max(1.0, float(np.abs(x).max())))
 
 
 def _values(x) -> np.ndarray:

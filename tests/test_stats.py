@@ -21,7 +21,11 @@ def test_welch_against_the_welch_satterthwaite_formulas():
     assert w["p"] == pytest.approx(2 * scipy_stats.t.sf(abs(t), df))
     assert w["ci95"] == pytest.approx([ma - mb - half, ma - mb + half])
     assert welch([1.0], [2.0, 3.0]) is None
-    assert welch([1.0, 1.0], [1.0, 1.0])["p"] == 1.0 and welch([1.0, 1.0], [2.0, 2.0])["p"] == 0.0
+    # no spread on either side (to rounding): the t-test is undefined, so no p-value, not "separated"
+    for same in (([1.0, 1.0], [1.0, 1.0]), ([1.0, 1.0], [2.0, 2.0]), ([100.0, 100.0], [30.1, 30.1 + 1e-13])):
+        assert welch(*same)["p"] is None and compare(*same)["verdict"] == "not tested"
+    assert "no spread within either side" in comparison_text(compare([1.0, 1.0], [2.0, 2.0]))
+    assert paired([3.0, 4.0], [2.0, 3.0])["p"] is None  # differences 1, 1
 
 
 def test_the_exact_permutation_test_counts_every_split():

@@ -3,22 +3,21 @@ a real headless browser (Debian's chromium with chromedriver, driven by Selenium
 
 import json
 import shutil
-import threading
 import urllib.error
 import urllib.request
 import warnings
-from contextlib import contextmanager
 
 import cv2
 import numpy as np
 import pytest
+from browser import chromium, click_state, wait_views
 from conftest import make_grid
 from http_server import serving
 
 from gridnav.data.card import Card
 from gridnav.data.dataset import GridFile, write_grid
 from gridnav.data.layout import Labels, Occupancy
-from gridnav.view import Viewer, distances_to, make_server
+from gridnav.view import Viewer, distances_to, running
 
 LABELS = Labels(["background", "wall_0", "chair_0"], [0, 1, 2], ["background", "wall", "chair"])
 
@@ -106,18 +105,6 @@ def test_distances_to_a_target_by_breadth_first_search_match_the_stored_table(ri
             assert distances_to(grid.next_state.astype(np.int64), goal).tolist() == table[:, goal].tolist()
 
 
-@contextmanager
-def served(viewer):
-    server = make_server(viewer, "127.0.0.1", 0)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    try:
-        yield f"http://127.0.0.1:{server.server_address[1]}"
-    finally:
-        server.shutdown()
-        server.server_close()
-
-
 def test_over_a_socket_and_over_http_a_remote_file_opens_after_a_small_share_of_it(tmp_path, rich_file):
     with serving(tmp_path / "site") as site:
         (tmp_path / "site").mkdir(exist_ok=True)
@@ -125,7 +112,7 @@ def test_over_a_socket_and_over_http_a_remote_file_opens_after_a_small_share_of_
         url = f"{site.url}/room.h5"
         viewer = Viewer([rich_file, url])
         try:
-            with served(viewer) as base:
+            with running(viewer) as base:
                 files = json.load(urllib.request.urlopen(f"{base}/api/files"))["files"]
                 remote = files[1]
                 assert remote["remote"] and remote["states"] == files[0]["states"]
@@ -155,7 +142,7 @@ def test_the_command_refuses_a_bad_file_and_a_taken_port(tmp_path, rich_file):
     assert result.exit_code != 0 and "bad.h5" in result.output and "Traceback" not in result.output
     viewer = Viewer([rich_file])
     try:
-        with served(viewer) as base:
+        with running(viewer) as base:
             port = base.rsplit(":", 1)[1]
             result = CliRunner().invoke(main, ["view", str(rich_file), "--port", port])
             assert result.exit_code == 1 and f"cannot serve on 127.0.0.1:{port}" in result.output
@@ -165,25 +152,13 @@ def test_the_command_refuses_a_bad_file_and_a_taken_port(tmp_path, rich_file):
 
 
 def _browser():
-    """A headless Chromium under Selenium, or None (with a printed warning) where it cannot run."""
-    try:
-        from selenium import webdriver
-        from selenium.webdriver.chrome.service import Service
-    except ImportError:
-        reason = "selenium is not installed (pip install selenium)"
-    else:
-        chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
-        if chromium and driver:
-            options = webdriver.ChromeOptions()
-            options.binary_location = chromium
-            for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,900"):
-                options.add_argument(flag)
-            return webdriver.Chrome(service=Service(driver), options=options)
-        reason = "Debian's chromium and chromium-driver are not installed (.ci/run installs them)"
-    message = f"gridnav view's browser test skipped: {reason}"
-    print(message)
-    warnings.warn(message, stacklevel=2)
-    return None
+    """A headless Chromium, or None (with a printed warning) where it cannot run."""
+    driver, reason = chromium()
+    if driver is None:
+        message = f"gridnav view's browser test skipped: {reason}"
+        print(message)
+        warnings.warn(message, stacklevel=2)
+    return driver
 
 
 @pytest.mark.slow
@@ -196,7 +171,7 @@ def test_the_page_in_a_real_browser_shows_views_paths_and_the_card(tmp_path, ric
         pytest.skip("no headless browser here (see the printed warning)")
     viewer = Viewer([rich_file])
     try:
-        with served(viewer) as base, GridFile(rich_file) as grid:
+        with running(viewer) as base, GridFile(rich_file) as grid:
             browser.get(base + "/")
             wait = WebDriverWait(browser, 20)
             wait.until(lambda b: b.execute_script("return window.gridnavFirstPaint !== undefined"))
@@ -207,22 +182,14 @@ def test_the_page_in_a_real_browser_shows_views_paths_and_the_card(tmp_path, ric
             # a click on a state shows its views, loaded
             start, goal = 2, grid.num_states - 3
 
-            def click(state):
-                browser.execute_script(
-                    "arguments[0].dispatchEvent(new MouseEvent('click', {bubbles: true}))",
-                    browser.find_element(By.CSS_SELECTOR, f'#states polygon[data-state="{state}"]'))
-
-            click(goal)
+            click_state(browser, goal)
             wait.until(lambda b: b.find_element(By.ID, "state-id").text == str(goal))
-            valid = int(grid.valid()[goal].sum())
-            wait.until(lambda b: len(b.find_elements(By.CSS_SELECTOR, "#views img")) == valid and all(
-                b.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", img)
-                for img in b.find_elements(By.CSS_SELECTOR, "#views img")))
+            wait_views(browser, int(grid.valid()[goal].sum()))
             assert len(browser.find_elements(By.CSS_SELECTOR, "#headings img")) == 4
             # the target, then a path from another state whose length is graph/shortest_path's
             browser.find_element(By.ID, "set-target").click()
             wait.until(lambda b: b.find_element(By.ID, "target-id").text == str(goal))
-            click(start)
+            click_state(browser, start)
             distance = int(grid.distances()[start, goal])
             wait.until(lambda b: b.find_element(By.ID, "path-length").text == str(distance))
             assert browser.find_element(By.ID, "file-distance").text == str(distance)

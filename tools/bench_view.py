@@ -18,65 +18,23 @@ import shutil
 import statistics
 import sys
 import tempfile
-import threading
-from contextlib import contextmanager
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
+from browser import chromium, click_state, wait_views  # noqa: E402  (the tests' headless Chromium)
 from http_server import serving  # noqa: E402  (the tests' loopback server)
 
 
-@contextmanager
-def served(viewer):
-    from gridnav.view import make_server
-
-    server = make_server(viewer, "127.0.0.1", 0)
-    threading.Thread(target=server.serve_forever, daemon=True).start()
-    try:
-        yield f"http://127.0.0.1:{server.server_address[1]}"
-    finally:
-        server.shutdown()
-        server.server_close()
-
-
-def browser():
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    chromium, driver = shutil.which("chromium"), shutil.which("chromedriver")
-    if not (chromium and driver):
-        sys.exit("needs Debian's chromium and chromium-driver (apt-get install chromium chromium-driver)")
-    options = webdriver.ChromeOptions()
-    options.binary_location = chromium
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,860"):
-        options.add_argument(flag)
-    return webdriver.Chrome(service=Service(driver), options=options)
-
-
 def first_paint(driver, url) -> float:
+    """Milliseconds from navigation to the drawn map (the page's own mark)."""
     from selenium.webdriver.support.ui import WebDriverWait
 
     driver.get(url)
     WebDriverWait(driver, 30).until(lambda d: d.execute_script("return window.gridnavFirstPaint !== undefined"))
     return float(driver.execute_script("return window.gridnavFirstPaint"))
 
-
-def click_state(driver, state):
-    from selenium.webdriver.common.by import By
-
-    driver.execute_script("arguments[0].dispatchEvent(new MouseEvent('click', {bubbles: true}))",
-                          driver.find_element(By.CSS_SELECTOR, f'#states polygon[data-state="{state}"]'))
-
-
-def wait_views(driver, count):
-    from selenium.webdriver.common.by import By
-    from selenium.webdriver.support.ui import WebDriverWait
-
-    WebDriverWait(driver, 30).until(lambda d: len(d.find_elements(By.CSS_SELECTOR, "#views img")) == count and all(
-        d.execute_script("return arguments[0].complete && arguments[0].naturalWidth > 0", img)
-        for img in d.find_elements(By.CSS_SELECTOR, "#views img")))
 
 
 def main():
@@ -85,6 +43,7 @@ def main():
 
     from gridnav.data.dataset import GridFile
     from gridnav.view import Viewer
+    from gridnav.view import running as served
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("file", nargs="?", type=Path, default=ROOT / "data" / "kitchen.h5")
@@ -96,7 +55,9 @@ def main():
     with GridFile(args.file) as grid:
         state, valid = grid.num_states // 2, int(grid.valid()[grid.num_states // 2].sum())
         target = int(grid.distances()[state].argmax())
-    driver = browser()
+    driver, reason = chromium()
+    if driver is None:
+        sys.exit(f"needs a headless browser: {reason}")
     try:
         viewer = Viewer([args.file])
         with served(viewer) as base:

@@ -45,7 +45,7 @@ def _test_cell(a, b) -> str:
     from merlin.stats import compare
 
     result = compare(a, b)
-    if result["welch"] is None:
+    if result["welch"] is None or result["welch"]["p"] is None:  # one run, or no spread: untested
         return "–"
     w, perm = result["welch"], result["permutation"]
     mark = " sep." if result["verdict"].startswith("separated") else ""

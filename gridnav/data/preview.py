@@ -144,8 +144,7 @@ class MapFrame:
     @classmethod
     def of(cls, grid: GridFile, px: int) -> "MapFrame":
         cell = grid.cell.astype(np.int64)
-        origin = (grid.pose[:, :2] - grid.cell * grid.grid_step_m).mean(axis=0)
-        return cls(cell.min(axis=0) - 1, cell.max(axis=0) + 1, int(px), origin, float(grid.grid_step_m))
+        return cls(cell.min(axis=0) - 1, cell.max(axis=0) + 1, int(px), cell_origin(grid), float(grid.grid_step_m))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -161,6 +160,27 @@ class MapFrame:
         """(column, row) of the world point (x, y), in metres."""
         cx, cy = (x - self.origin[0]) / self.step, (y - self.origin[1]) / self.step
         return round((cx - self.lo[0] + 0.5) * self.px), round((self.hi[1] - cy + 0.5) * self.px)
+
+
+def cell_origin(grid) -> np.ndarray:
+    """World (x, y) of cell (0, 0)'s centre, from the nominal poses (``grid``: anything with
+    ``pose``, ``cell`` and ``grid_step_m``)."""
+    return (np.asarray(grid.pose)[:, :2] - np.asarray(grid.cell) * grid.grid_step_m).mean(axis=0)
+
+
+def moves_and_walls(cell: np.ndarray, next_state: np.ndarray) -> tuple[set, list]:
+    """(joined, walls) of a grid's cells: the pairs of cells that a forward or backward move
+    joins, and the pairs of neighbouring cells (i+1 or j+1) that no move joins."""
+    joined = set()
+    for action in (FORWARD, BACKWARD):
+        target = next_state[:, action]
+        ok = target >= 0
+        for a, b in zip(cell[ok].tolist(), cell[target[ok]].tolist()):
+            joined.add((min(tuple(a), tuple(b)), max(tuple(a), tuple(b))))
+    kept = {tuple(c) for c in cell.tolist()}
+    walls = [(a, (a[0] + d[0], a[1] + d[1])) for a in sorted(kept) for d in ((1, 0), (0, 1))
+             if (a[0] + d[0], a[1] + d[1]) in kept and (a, (a[0] + d[0], a[1] + d[1])) not in joined]
+    return joined, walls
 
 
 def top_down_map(grid: GridFile, px: int) -> np.ndarray:
@@ -183,24 +203,15 @@ def top_down_map(grid: GridFile, px: int) -> np.ndarray:
     for c in np.unique(cell, axis=0):
         u, v = centre(c)
         cv2.rectangle(image, (u - px // 2 + 1, v - px // 2 + 1), (u + px // 2 - 1, v + px // 2 - 1), FREE, -1)
-    kept = {tuple(c) for c in cell.tolist()}
-    joined = set()
-    for action in (FORWARD, BACKWARD):
-        target = grid.next_state[:, action]
-        ok = target >= 0
-        for a, b in zip(cell[ok].tolist(), cell[target[ok]].tolist()):
-            joined.add((min(tuple(a), tuple(b)), max(tuple(a), tuple(b))))
+    joined, walls = moves_and_walls(cell, grid.next_state)
     for a, b in joined:
         cv2.line(image, centre(a), centre(b), MOVE, max(1, px // 10), cv2.LINE_AA)
-    for a in kept:  # walls between kept neighbours that no move joins
-        for d in ((1, 0), (0, 1)):
-            b = (a[0] + d[0], a[1] + d[1])
-            if b in kept and (a, b) not in joined:
-                (ua, va), (ub, vb) = centre(a), centre(b)
-                mu, mv = (ua + ub) // 2, (va + vb) // 2
-                half = px // 2
-                end = ((mu, mv - half), (mu, mv + half)) if d == (1, 0) else ((mu - half, mv), (mu + half, mv))
-                cv2.line(image, end[0], end[1], WALL, max(2, px // 8))
+    for a, b in walls:  # between kept neighbours that no move joins
+        (ua, va), (ub, vb) = centre(a), centre(b)
+        mu, mv = (ua + ub) // 2, (va + vb) // 2
+        half = px // 2
+        end = ((mu, mv - half), (mu, mv + half)) if b[0] != a[0] else ((mu - half, mv), (mu + half, mv))
+        cv2.line(image, end[0], end[1], WALL, max(2, px // 8))
     forward_ok = grid.next_state[:, FORWARD] >= 0
     for c, r in zip(cell[forward_ok].tolist(), grid.rotation[forward_ok].tolist()):
         u, v = centre(c)

@@ -31,6 +31,7 @@ import re
 import threading
 import urllib.parse
 from collections import deque
+from contextlib import contextmanager
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
@@ -39,6 +40,7 @@ import cv2
 import numpy as np
 
 from gridnav.data.dataset import GridFile
+from gridnav.data.preview import cell_origin, moves_and_walls
 from gridnav.data.schema import ACTION_NAMES, BACKWARD, FORWARD
 from gridnav.data.transport import is_url
 from gridnav.errors import GridnavError, one_line
@@ -71,6 +73,7 @@ class Dataset:
         self.name = grid.env_name
         self.cell, self.rotation = grid.cell.astype(np.int64), grid.rotation.astype(np.int64)
         self.pose, self.next_state = grid.pose.astype(np.float64), grid.next_state.astype(np.int64)
+        self.origin = cell_origin(grid)  # world (x, y) of cell (0, 0)'s centre
         with self.lock:
             self.valid = grid.valid()
             self.view_pose = grid.view_poses()
@@ -98,21 +101,13 @@ class Dataset:
         """The map in world metres: each state's nominal pose, each cell's centre, the moves
         that join cells and the walls between neighbouring cells that no move joins."""
         step = float(self.grid.grid_step_m)
-        origin = (self.pose[:, :2] - self.cell * step).mean(axis=0)
-        centres = {c: (origin + np.array(c) * step).tolist() for c in self._states_of_cell}
-        joined = set()
-        for action in (FORWARD, BACKWARD):
-            target = self.next_state[:, action]
-            for a, b in zip(self.cell[target >= 0].tolist(), self.cell[target[target >= 0]].tolist()):
-                joined.add((min(tuple(a), tuple(b)), max(tuple(a), tuple(b))))
+        centres = {c: self.centre(c).tolist() for c in self._states_of_cell}
+        joined, between = moves_and_walls(self.cell, self.next_state)
         walls = []
-        for a in self._states_of_cell:
-            for d in ((1, 0), (0, 1)):
-                b = (a[0] + d[0], a[1] + d[1])
-                if b in self._states_of_cell and (a, b) not in joined:
-                    mid = (np.array(centres[a]) + np.array(centres[b])) / 2
-                    half = np.array([0.0, step / 2]) if d == (1, 0) else np.array([step / 2, 0.0])
-                    walls.append([*(mid - half).tolist(), *(mid + half).tolist()])
+        for a, b in between:  # the wall is the cells' shared side
+            mid = (np.array(centres[a]) + np.array(centres[b])) / 2
+            half = np.array([0.0, step / 2]) if b[0] != a[0] else np.array([step / 2, 0.0])
+            walls.append([*(mid - half).tolist(), *(mid + half).tolist()])
         occupancy = self.grid.occupancy
         return {"grid_step_m": step, "states": [[*p[:2], int(r)] for p, r in zip(self.pose.tolist(), self.rotation)],
                 "state_cell": [list(c) for c in self.cell.tolist()],
@@ -122,6 +117,10 @@ class Dataset:
                 "occupancy": None if occupancy is None else {
                     "origin": list(occupancy.origin), "resolution": occupancy.resolution,
                     "rows": int(occupancy.raster.shape[0]), "cols": int(occupancy.raster.shape[1])}}
+
+    def centre(self, cell) -> np.ndarray:
+        """World (x, y) of a cell's centre."""
+        return self.origin + np.asarray(cell, np.float64) * float(self.grid.grid_step_m)
 
     # -- one state ---------------------------------------------------------------------------
     def state_index(self, text: str) -> int:
@@ -189,12 +188,12 @@ class Dataset:
 
     # -- the card and the checks -------------------------------------------------------------
     def card(self) -> dict:
+        from gridnav.data.card import card_problems
+        from gridnav.data.checksums import ATTR, datasets
+
         grid = self.grid
         with self.lock, grid.reading():
-            recorded = []
-            grid._file.visititems(lambda name, item: recorded.append((name, "sha256" in item.attrs))
-                                  if hasattr(item, "shape") else None)
-        from gridnav.data.card import card_problems
+            recorded = [(d.name.lstrip("/"), ATTR in d.attrs) for d in datasets(grid._file)]
 
         return {"name": self.name, "source": str(grid.path), "card": grid.card.as_dict(),
                 "card_problems": card_problems(grid._file.attrs), "provenance": _jsonable(grid.provenance),
@@ -297,8 +296,7 @@ class Policy:
                 self._envs[dataset.index] = GridNavEnv([dataset.source], image_size=config.image_size,
                                                        max_steps=config.max_steps, rewards=config.rewards(shaped=False))
             env = self._envs[dataset.index]
-            source = dataset.source if is_url(str(dataset.source)) else str(dataset.source)
-            _, env_index, _ = resolve_target(self.run, config, source, target)
+            _, env_index, _ = resolve_target(self.run, config, str(dataset.source), target)
             room = torch.tensor([env_index])
             grid = env.environments[0]
             with torch.no_grad():
@@ -308,9 +306,8 @@ class Policy:
             if start is not None and start != target and grid.shortest_path[start, target] > 0:
                 path, _, reached = _episode(env, model, code, room, "cpu", target, start, 0, True)
         step = float(dataset.grid.grid_step_m)
-        origin = (dataset.pose[:, :2] - dataset.cell * step).mean(axis=0)
         return {"run": str(self.run), "env_index": env_index, "target": target,
-                "arrows": [[*(origin + np.array(c) * step).tolist(), *(v * step).tolist()] for c, v in vectors],
+                "arrows": [[*dataset.centre(c).tolist(), *(v * step).tolist()] for c, v in vectors],
                 "episode": [int(s) for s in path], "reached": None if reached is None else bool(reached)}
 
 
@@ -418,6 +415,19 @@ class _Handler(BaseHTTPRequestHandler):
         self.send_header("Cache-Control", "no-store" if kind == "application/json" else "max-age=3600")
         self.end_headers()
         self.wfile.write(body)
+
+
+@contextmanager
+def running(viewer: Viewer, host: str = "127.0.0.1", port: int = 0):
+    """Serve ``viewer`` from a background thread while the block runs; yields the base URL
+    (the tests and ``tools/bench_view.py`` use it; the command serves in its own thread)."""
+    server = make_server(viewer, host, port)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        yield f"http://{host}:{server.server_address[1]}"
+    finally:
+        server.shutdown()
+        server.server_close()
 
 
 def make_server(viewer: Viewer, host: str = "127.0.0.1", port: int = 8765) -> ThreadingHTTPServer:
