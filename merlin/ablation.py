@@ -5,7 +5,10 @@ Every row trains on all the grid files with the same options, budget, schedule a
 MERLIN; without the room-classifier loss; with one expert; with one expert and no RC loss;
 the Joint Expert (Zhu2017, one head); Zhu2017 with MERLIN's normalisation; Zhu2017 with
 per-environment heads (an oracle told the room); Zhu2017 with MERLIN's room classifier; and
-a Joint Expert as wide as it takes to have MERLIN's parameter count. Each run is evaluated
+a Joint Expert as wide as it takes to have MERLIN's parameter count; MERLIN's gate supervised
+by the room, or set to the room classifier's posterior; MERLIN without its LayerNorm; and
+Zhu2017 + LayerNorm with its next-best-action predictor on the two branches (the level of
+MERLIN's F(s)) instead of the fused layer. Each run is evaluated
 on every environment with sampled and with greedy actions; the table gives mean ± 95%
 confidence interval over the seeds (Student's t), the share of runs that converged and,
 over those, the env steps and optimiser updates to convergence.
@@ -18,6 +21,7 @@ unchanged. ``--rows`` picks rows by key (:data:`ROW_KEYS`), e.g. the headline ro
 setting too large for the whole table.
 """
 
+import json
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -44,10 +48,14 @@ ROWS = (
     ("joint-wide", "Joint Expert, MERLIN's size", {"model": "zhu2017", "zhu_width": "match"}),
     ("gate-supervised", "MERLIN, gate supervised by the room", {"model": "merlin", "gate": "supervised"}),
     ("gate-rc", "MERLIN, gate = RC's posterior", {"model": "merlin", "gate": "rc"}),
+    ("no-norm", "MERLIN, no LayerNorm", {"model": "merlin", "merlin_norm": False}),
+    ("zhu-norm-aux-siamese", "Zhu2017 + LayerNorm, predictor on the branches",
+     {"model": "zhu2017", "zhu_norm": True, "zhu_aux_input": "siamese"}),
 )
 ROW_KEYS = tuple(key for key, _, _ in ROWS)
 #: The model options a row sets; every other option is the base configuration's.
-MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier", "gate")
+MODEL_OPTIONS = ("model", "experts", "zhu_heads", "zhu_width", "zhu_norm", "zhu_room_classifier", "gate",
+                 "merlin_norm", "zhu_aux_input")
 
 def row_configs(base: TrainConfig, n_envs: int, keys=None) -> list[tuple[str, TrainConfig]]:
     """(label, configuration) of every row (of the rows ``keys`` name, in table order): the
@@ -129,6 +137,9 @@ def _tabulate(results, base: TrainConfig, episodes: int) -> dict:
             "converged_runs": len(converged),
             "converge_step": mean_ci(c["step"] for c in converged),
             "converge_updates": mean_ci(c.get("updates") for c in converged),
+            # every run, one that did not converge counted at its last step: a lower bound of the mean
+            "converge_step_all": mean_ci((r["summary"]["converged"] or {}).get("step", r["summary"]["steps"])
+                                         for r in mine),
             "steps": mean_ci(r["summary"]["steps"] for r in mine),
             "updates": mean_ci(r["summary"]["updates"] for r in mine),
             "seconds": mean_ci(r["summary"].get("training_seconds") or r["summary"]["seconds"] for r in mine),
@@ -150,7 +161,7 @@ def _write(out: Path, table: dict, results):
         cells = [row["model"], f"{row['parameters'] / 1e6:.2f}M", text(row["success_pct"]),
                  text(row["greedy_success_pct"]), text(row["spl"], 3), text(row["greedy_spl"], 3),
                  text(row["episode_length"]), text(row["rc_accuracy_pct"]), f"{row['converged_runs']}/{row['seeds']}",
-                 text(row["converge_step"], 0), text(row["converge_updates"], 0), text(row["updates"], 0),
+                 _converge_text(row), text(row["converge_updates"], 0), text(row["updates"], 0),
                  text(minutes)]
         rows.append(dict(zip(HEADER, cells)))
     base = table["base"]
@@ -160,11 +171,80 @@ def _write(out: Path, table: dict, results):
             f"{base['lr_schedule']} schedule); mean ± 95% confidence interval over the seeds (Student's t). "
             f"Evaluated on {table['episodes']} episodes per run, sampled and greedy actions. Converge step and "
             f"updates: the first step at which every environment's rolling success over {base['window']} episodes "
-            f"reached {base['converged_at']:.0%}, over the runs that converged.")
+            f"reached {base['converged_at']:.0%}, over the runs that converged; where some did not, the converge "
+            f"step is '≥' the mean over every run with those counted at their last step (a lower bound), the "
+            f"converged runs' own mean in brackets.")
     runs = [{k: r[k] for k in ("label", "seed", "run", "parameters", "summary", "sampled", "greedy")} for r in results]
     tests, tests_text = ablation_tests(results)
-    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs, "tests": tests},
-                 more=_runs_table(results) + (tests_text and "\n" + tests_text))
+    end, end_text = end_of_training(results)
+    write_tables(out / "ablation", note, HEADER, rows, table | {"runs": runs, "tests": tests, "end_of_training": end},
+                 more=_runs_table(results) + "\n" + end_text + (tests_text and "\n" + tests_text))
+
+
+def _converge_text(row) -> str:
+    if row["converged_runs"] == row["seeds"] or not row.get("converge_step_all"):
+        return mean_ci_text(row["converge_step"], 0)
+    own = f" ({mean_ci_text(row['converge_step'], 0)})" if row["converge_step"] else ""
+    return f"≥ {row['converge_step_all']['mean']:,.0f}{own}"
+
+
+#: The options that decide how a run's training ends (its budget, learner, schedule and
+#: finishing phase): a fair comparison has one value of each for every run.
+END_OPTIONS = ("steps", "algo", "workers", "envs_per_worker", "t_max", "optimizer", "lr", "lr_schedule",
+               "loss_reduction", "grad_clip", "rmsprop_eps", "finish_steps", "finish_lr_factor", "stop_at_convergence")
+
+
+def end_of_training(results) -> tuple[dict, str]:
+    """How each run's training ended, read from its own ``config.json`` and ``summary.json``
+    (not from the command's options: a reused run may be older): per option of
+    :data:`END_OPTIONS`, its value in every run or the runs of each value; the env steps and
+    updates trained; which runs had a finishing phase and which stopped before their budget.
+    (dict for the JSON, markdown)."""
+    from .config import saved_config
+
+    runs = []
+    for r in results:
+        folder = Path(r["run"])
+        config = saved_config(json.loads((folder / "config.json").read_text()), str(folder / "config.json"))
+        summary = r["summary"]
+        runs.append({"run": folder.name, "options": {k: getattr(config, k) for k in END_OPTIONS},
+                     "steps": summary["steps"], "updates": summary["updates"],
+                     "finishing_phase": bool(summary.get("finish")),
+                     "stopped_early": summary["steps"] < config.steps})
+    options = {}
+    for key in END_OPTIONS:
+        values = {}
+        for run in runs:
+            values.setdefault(json.dumps(run["options"][key]), []).append(run["run"])
+        options[key] = {"same": len(values) == 1, "values": {v: names for v, names in values.items()}}
+    same = [k for k in END_OPTIONS if options[k]["same"]]
+    differ = [k for k in END_OPTIONS if not options[k]["same"]]
+    finished = [r["run"] for r in runs if r["finishing_phase"]]
+    early = [r["run"] for r in runs if r["stopped_early"]]
+    steps, updates = [r["steps"] for r in runs], [r["updates"] for r in runs]
+    lines = [f"End of training, from each run's own config.json and summary.json ({len(runs)} runs):", "",
+             "- the same in every run: " + ", ".join(f"{k} {json.loads(next(iter(options[k]['values'])))}"
+                                                     for k in same)]
+    for key in differ:
+        lines.append(f"- **{key} differs**: " + "; ".join(f"{json.loads(v)} in {', '.join(names)}"
+                                                         for v, names in options[key]["values"].items()))
+    lines += [f"- env steps trained {min(steps):,}–{max(steps):,}, updates {min(updates):,}–{max(updates):,}",
+              "- a finishing phase: " + (", ".join(finished) if finished else "none"),
+              "- stopped before the budget: " + (", ".join(early) if early else "none"), ""]
+    # stop_at_convergence may differ where no run stopped early: it did not act
+    acted = [k for k in differ if k != "stop_at_convergence" or early]
+    if 0 < len(finished) < len(runs):
+        acted.append("the finishing phase")
+    same_end = not acted
+    if not same_end:
+        verdict = f"**Not the same end for every run** ({', '.join(acted)}): compare the rows with care."
+    elif early:
+        verdict = (f"The same rule for every run: the {len(early)} listed stopped at convergence, the others at the "
+                   "budget" + (", each after a finishing phase." if finished else "."))
+    else:
+        verdict = "The same end for every run" + (", each with a finishing phase." if finished else ".")
+    lines.append(verdict)
+    return {"runs": runs, "options": options, "same_end": same_end}, "\n".join(lines) + "\n"
 
 
 #: The primary metrics the tests compare, fixed before the runs: (key, name, digits).

@@ -262,7 +262,7 @@ def _experiment_base(data, more_data, config_file, options):
 @click.option("--rows", callback=lambda ctx, param, value: _ablation_rows(value),
               help="Only these rows, by key, comma-separated (e.g. merlin,joint,zhu-norm) [default: all]: "
                    "merlin, no-rc, one-expert, one-expert-no-rc, joint, zhu-norm, oracle, zhu-rc, joint-wide, "
-                   "gate-supervised, gate-rc.")
+                   "gate-supervised, gate-rc, no-norm, zhu-norm-aux-siamese.")
 def experiment_ablation(more_data, data, out, config_file, runs_dir, device, seeds, episodes, rows, **options):
     """MERLIN's parts and Zhu2017's variants on the same footing: mean ± 95% CI over seeds."""
     from .ablation import run_ablation

@@ -20,7 +20,8 @@ MIN_IMAGE_SIZE = 36
 CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("paper", "cross_entropy"),
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
            "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation"),
-           "algo": ("a3c", "a2c", "ppo"), "gate": ("learned", "supervised", "rc")}
+           "algo": ("a3c", "a2c", "ppo"), "gate": ("learned", "supervised", "rc"),
+           "zhu_aux_input": ("fused", "siamese")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -45,7 +46,7 @@ LIMITS = {
     "curriculum_steps": (int, 0, 10**12, False), "gate_weight": (float, 0.0, 1e3, False),
 }
 #: The on/off options.
-SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier")
+SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier", "merlin_norm")
 
 #: Each option's meaning, as ``gridnav train --help`` shows it (the fields below carry a comment only
 #: where they add to it).
@@ -86,6 +87,11 @@ HELP = {
             "supervised and rc need one expert per environment.",
     "gate_weight": "gate supervised: the weight of its loss, -log of the attention weight of the room's expert.",
     "room_loss": "The room classifier's loss.",
+    "merlin_norm": "MERLIN's LayerNorm on each branch of F(s), as in the paper; --no-merlin-norm: without it "
+                   "(an ablation).",
+    "zhu_aux_input": "zhu2017 with --aux-actions: the action predictor reads the fused layer (fused), or the two "
+                     "siamese branches side by side (siamese: the level of MERLIN's F(s), which MERLIN's predictor "
+                     "reads; an ablation).",
     "zhu_heads": "zhu2017 heads: shared, or one per environment (an oracle).",
     "targets": 'Fixed target states per environment, e.g. "0,5,9;3" (";" between environments, "*" for any) '
                "[default: a random target every episode, the paper's task].",
@@ -136,12 +142,14 @@ class TrainConfig:
     experts: int = 0
     gate: str = "learned"              # learned: the paper's attention network
     gate_weight: float = 1.0
+    merlin_norm: bool = True           # False: MERLIN without its LayerNorm on F(s)
     room_loss: str = "paper"           # paper: 1 − RC·M
     room_weight: float = 1.0
     zhu_heads: str = "shared"          # shared: the Joint Expert and Expert_i; per-env: an oracle
     zhu_width: int = 512               # zhu2017's layer width (Zhu et al.: 512)
     zhu_norm: bool = False             # zhu2017 + a LayerNorm per siamese branch, as MERLIN normalises F(s)
     zhu_room_classifier: bool = False  # zhu2017 + MERLIN's room classifier and its loss (room_loss, room_weight)
+    zhu_aux_input: str = "fused"       # siamese: zhu2017's action predictor at MERLIN's F(s) level
     p_stp: float = Rewards.p_stp       # the reward's terms: gridnav.env.rewards.Rewards says why these values
     p_cr: float = Rewards.p_cr
     r_ter: float = Rewards.r_ter
@@ -259,7 +267,7 @@ def config_from_dict(values: dict, source: str) -> TrainConfig:
 #: meant: the behaviour before the option existed, which is not always today's default.
 BEFORE_OPTION = {"algo": "a3c", "lr_schedule": "linear", "loss_reduction": "sum", "grad_clip": 40.0, "rmsprop_eps": 0.1,
                  "shaping": 0.0, "aux_actions": 0.0, "imitation": 0.0, "zhu_width": 512, "zhu_norm": False,
-                 "zhu_room_classifier": False}
+                 "zhu_room_classifier": False, "merlin_norm": True, "zhu_aux_input": "fused"}
 
 
 def saved_config(values: dict, source: str) -> TrainConfig:

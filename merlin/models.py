@@ -54,11 +54,13 @@ class Merlin(nn.Module):
     ``gate`` (not in the paper, beyond ``learned``): ``supervised`` adds ``gate_log_weights``
     to the output, for a loss that asks the attention for expert i in room i; ``rc`` makes W
     the room classifier's posterior, detached (the RL loss still never reaches RC), so that
-    expert i serves room i as far as RC tells the rooms apart.
+    expert i serves room i as far as RC tells the rooms apart. ``norm=False`` (an ablation):
+    no LayerNorm on F(s).
     """
 
     def __init__(self, n_experts: int, n_rooms: int, image_size: int = 64, feature_dim: int = 512,
-                 hidden: int = 512, n_actions: int = 4, aux_actions: bool = False, gate: str = "learned"):
+                 hidden: int = 512, n_actions: int = 4, aux_actions: bool = False, gate: str = "learned",
+                 norm: bool = True):
         super().__init__()
         if gate not in ("learned", "supervised", "rc"):
             raise ValueError(f"gate must be learned, supervised or rc, got {gate!r}")
@@ -66,8 +68,9 @@ class Merlin(nn.Module):
             raise ValueError(f"gate {gate} needs one expert per room ({n_rooms}), got {n_experts}")
         self.gate = gate
         self.extractor = FeatureExtractor(image_size, feature_dim)
-        self.norm_current = nn.LayerNorm(feature_dim)
-        self.norm_target = nn.LayerNorm(feature_dim)
+        # norm False (an ablation, not the paper): F(s) is the extractor's two outputs as they are
+        self.norm_current = nn.LayerNorm(feature_dim) if norm else nn.Identity()
+        self.norm_target = nn.LayerNorm(feature_dim) if norm else nn.Identity()
         joint = 2 * feature_dim
         self.experts = nn.ModuleList(nn.Sequential(nn.Linear(joint, hidden), nn.ReLU()) for _ in range(n_experts))
         self.expert_policy = nn.ModuleList(nn.Linear(hidden, n_actions) for _ in range(n_experts))
@@ -147,12 +150,18 @@ class Zhu2017(nn.Module):
     where it is). For the ablations, not in Zhu et al.: ``norm`` puts a LayerNorm on each
     siamese branch (MERLIN's normalisation of F(s)); ``n_rooms > 0`` adds a room classifier
     on the two branches (MERLIN's RC: its loss reaches only itself, the siamese layer and the
-    extractor); ``aux_actions`` an action predictor on the fused layer.
+    extractor); ``aux_actions`` an action predictor on the fused layer, or with ``aux_input =
+    "siamese"`` on the two branches side by side (the level of MERLIN's F(s), where MERLIN's
+    predictor reads: its loss then reaches the siamese layer and the extractor, not the fusion).
     """
 
     def __init__(self, heads: int = 1, image_size: int = 64, feature_dim: int = 512, n_actions: int = 4,
-                 aux_actions: bool = False, width: int = 512, norm: bool = False, n_rooms: int = 0):
+                 aux_actions: bool = False, width: int = 512, norm: bool = False, n_rooms: int = 0,
+                 aux_input: str = "fused"):
         super().__init__()
+        if aux_input not in ("fused", "siamese"):
+            raise ValueError(f"aux_input must be fused or siamese, got {aux_input!r}")
+        self.aux_input = aux_input
         self.extractor = FeatureExtractor(image_size, feature_dim)
         self.siamese = nn.Sequential(nn.Linear(feature_dim, width), nn.ReLU())
         if norm:
@@ -163,8 +172,9 @@ class Zhu2017(nn.Module):
         self.value_head = nn.ModuleList(nn.Linear(width, 1) for _ in range(heads))
         if n_rooms:
             self.room_classifier = nn.Sequential(nn.Linear(2 * width, width), nn.ReLU(), nn.Linear(width, n_rooms))
-        if aux_actions:  # not in Zhu et al.: predicts the next-best actions from the fused layer
-            self.action_predictor = nn.Sequential(nn.Linear(width, width), nn.ReLU(), nn.Linear(width, n_actions))
+        if aux_actions:  # not in Zhu et al.: predicts the next-best actions from the fused layer (or the branches)
+            inputs = width if aux_input == "fused" else 2 * width
+            self.action_predictor = nn.Sequential(nn.Linear(inputs, width), nn.ReLU(), nn.Linear(width, n_actions))
 
     def _branch(self, image: torch.Tensor, norm: str) -> torch.Tensor:
         code = self.siamese(self.extractor(image))
@@ -184,7 +194,7 @@ class Zhu2017(nn.Module):
         fused = self.fusion(both)
         extra = {}
         if hasattr(self, "action_predictor") and not act_only:
-            extra["action_logits"] = self.action_predictor(fused)
+            extra["action_logits"] = self.action_predictor(fused if self.aux_input == "fused" else both)
         if hasattr(self, "room_classifier") and not act_only:
             extra["room_logits"] = self.room_classifier(both)
         if len(self.hidden) == 1:
@@ -212,10 +222,11 @@ def build_model(config, n_envs: int) -> torch.nn.Module:
     if config.model == "merlin":
         return Merlin(n_experts=config.experts or n_envs, n_rooms=n_envs, image_size=config.image_size,
                       feature_dim=config.feature_dim, hidden=config.hidden, aux_actions=aux,
-                      gate=getattr(config, "gate", "learned"))
+                      gate=getattr(config, "gate", "learned"), norm=getattr(config, "merlin_norm", True))
     return Zhu2017(heads=n_envs if config.zhu_heads == "per-env" else 1, image_size=config.image_size,
                    feature_dim=config.feature_dim, aux_actions=aux, width=config.zhu_width, norm=config.zhu_norm,
-                   n_rooms=n_envs if config.zhu_room_classifier else 0)
+                   n_rooms=n_envs if config.zhu_room_classifier else 0,
+                   aux_input=getattr(config, "zhu_aux_input", "fused"))
 
 
 def images(batch) -> torch.Tensor:

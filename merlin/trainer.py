@@ -216,8 +216,9 @@ def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
     if len(config.data) != len(saved.data):
         raise GridnavError(f"{run}: the run was trained on {len(saved.data)} environments but {len(config.data)} "
                            f"--data files were given; resume with the same files, in the same order")
-    changed = [name for name in ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads", "zhu_width",
-                                 "zhu_norm", "zhu_room_classifier") if getattr(config, name) != getattr(saved, name)]
+    shaped = ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads", "zhu_width", "zhu_norm",
+              "zhu_room_classifier", "merlin_norm", "zhu_aux_input")
+    changed = [name for name in shaped if getattr(config, name) != getattr(saved, name)]
     if (config.aux_actions > 0) != (saved.aux_actions > 0):  # the action predictor's weights exist or not
         changed.append("aux_actions between 0 and more")
     if changed:

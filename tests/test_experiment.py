@@ -279,6 +279,10 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
     assert {(c.steps, c.lr_schedule, c.image_size) for c in configs.values()} == {(300, "constant", 40)}
     assert configs["MERLIN, one expert, no RC loss"].experts == 1 and configs["MERLIN, no RC loss"].room_weight == 0
     assert configs["Joint Expert"].zhu_heads == "shared" and configs["Zhu2017 + RC"].zhu_room_classifier
+    assert not configs["MERLIN, no LayerNorm"].merlin_norm and configs["MERLIN"].merlin_norm
+    branches = configs["Zhu2017 + LayerNorm, predictor on the branches"]
+    assert branches.zhu_norm and branches.zhu_aux_input == "siamese"
+    assert configs["Joint Expert"].zhu_aux_input == "fused"
     size = {label: parameter_count(build_model(c, 2)) for label, c in configs.items()}
     assert abs(size["Joint Expert, MERLIN's size"] - size["MERLIN"]) < 0.01 * size["MERLIN"]
     assert size["Joint Expert"] < 0.6 * size["MERLIN"]  # two rooms: two experts
@@ -553,3 +557,32 @@ def test_attention_table_reads_reports_and_kept_evaluations(tmp_path):
     assert out.read_text().endswith(result.stdout) and out.read_text().startswith("Written by `python tools/")
     bad = subprocess.run([sys.executable, str(tool), str(tmp_path / "missing.json")], capture_output=True, text=True)
     assert bad.returncode != 0 and "missing.json: not a JSON report" in bad.stderr
+
+
+def test_end_of_training_reads_each_run_and_says_where_the_ends_differ(tmp_path):
+    from merlin.ablation import _converge_text, end_of_training
+    from merlin.config import TrainConfig
+    from merlin.report import mean_ci, mean_ci_text
+
+    def run(name, steps_done, **options):
+        folder = tmp_path / name
+        folder.mkdir()
+        config = TrainConfig(steps=1000, **options)
+        (folder / "config.json").write_text(json.dumps(config.to_dict()))
+        return {"run": str(folder), "summary": {"steps": steps_done, "updates": steps_done // 80, "finish": None}}
+
+    same = [run("a", 1000), run("b", 1040, stop_at_convergence=True)]
+    end, text = end_of_training(same)
+    # stop_at_convergence differs, but no run stopped early, so it did not act
+    assert end["same_end"] and "stop_at_convergence differs" in text and "The same end for every run." in text
+    unfair = same + [run("c", 1000, lr=7e-5), run("d", 600, stop_at_convergence=True)]
+    unfair[-1]["summary"]["finish"] = {"from_step": 400, "steps": 200}
+    end, text = end_of_training(unfair)
+    assert not end["same_end"] and end["options"]["lr"]["values"] == {"0.0007": ["a", "b", "d"], "7e-05": ["c"]}
+    assert "Not the same end" in text and "lr, stop_at_convergence, the finishing phase" in text
+    assert "stopped before the budget: d" in text and "a finishing phase: d" in text
+    # a converge step over some runs only is shown as a lower bound over all of them
+    row = {"converged_runs": 2, "seeds": 3, "converge_step": mean_ci([100, 200]),
+           "converge_step_all": mean_ci([100, 200, 900])}
+    assert _converge_text(row).startswith("≥ 400 (150 ± ")
+    assert _converge_text(row | {"converged_runs": 3}) == mean_ci_text(mean_ci([100, 200]), 0)  # all converged

@@ -108,3 +108,39 @@ def test_zhu2017_ablation_variants_keep_the_default_layout_and_route_the_room_lo
     room_loss(variant(current, target)["room_logits"], rooms).backward()
     assert _touched(variant.room_classifier) and _touched(variant.siamese) and _touched(variant.extractor)
     assert not any(_touched(m) for m in (variant.fusion, variant.hidden, variant.policy_head, variant.value_head))
+
+
+def test_merlin_without_layernorm_feeds_the_extractor_outputs_as_they_are():
+    torch.manual_seed(0)
+    model = Merlin(n_experts=2, n_rooms=2, image_size=40, feature_dim=64, hidden=32, norm=False)
+    current, target = batch()
+    f = model.features(current, target)
+    torch.testing.assert_close(f, torch.cat([model.extractor(current), model.extractor(target)], 1))
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in model.modules())
+    normed = Merlin(n_experts=2, n_rooms=2, image_size=40, feature_dim=64, hidden=32)
+    half = normed.features(current, target)[:, :64]  # the paper's: each branch standardised over its units
+    torch.testing.assert_close(half.mean(1), torch.zeros(6), atol=1e-5, rtol=0)
+    # the state dict keeps its keys but for the norms' weights, so a checkpoint is refused rather than misread
+    assert {k for k in normed.state_dict()} - {k for k in model.state_dict()} == {
+        "norm_current.weight", "norm_current.bias", "norm_target.weight", "norm_target.bias"}
+
+
+def test_zhu2017_predictor_on_the_branches_is_trained_by_its_loss_below_the_fusion():
+    from merlin.models import action_loss
+
+    torch.manual_seed(0)
+    model = Zhu2017(heads=1, image_size=40, feature_dim=64, width=48, norm=True, aux_actions=True,
+                    aux_input="siamese")
+    assert model.action_predictor[0].in_features == 96  # both branches, 48 units each
+    current, target = batch()
+    optimal = torch.zeros(6, 4, dtype=torch.bool)
+    optimal[:, 1] = True
+    action_loss(model(current, target)["action_logits"], optimal).sum().backward()
+    assert _touched(model.action_predictor) and _touched(model.siamese) and _touched(model.extractor)
+    assert not any(_touched(m) for m in (model.fusion, model.hidden, model.policy_head, model.value_head))
+    fused = Zhu2017(heads=1, image_size=40, feature_dim=64, width=48, aux_actions=True)
+    assert fused.action_predictor[0].in_features == 48
+    action_loss(fused(current, target)["action_logits"], optimal).sum().backward()
+    assert _touched(fused.fusion)  # the default reads the fused layer
+    with pytest.raises(ValueError, match="aux_input"):
+        Zhu2017(aux_input="both")

@@ -130,6 +130,9 @@ def test_resume_continues_steps_and_optimiser_state(tmp_path, corridor):
         assert loaded["square_avg"].is_shared()
     with pytest.raises(GridnavError, match="--resume"):
         train(small([corridor], steps=2000), run, progress=False, echo=lambda *_: None)
+    with pytest.raises(GridnavError, match="cannot change zhu_aux_input"):  # the predictor's input has its shape
+        train(small([corridor], steps=4000, model="zhu2017", zhu_aux_input="siamese"), run, resume=True,
+              progress=False, echo=lambda *_: None)
     result = CliRunner().invoke(main, ["train", "--resume", str(run), "--steps", "4000", "--no-progress"])
     assert result.exit_code == 0, result.output
     summary = json.loads((run / "summary.json").read_text())
