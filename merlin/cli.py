@@ -133,7 +133,8 @@ def _cache(ctx, param, value):
 @training_options("model", "algo", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max",
                   "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
-                  "imitation", "curriculum_steps", "experts", "gate", "gate_weight", "room_loss", "zhu_heads",
+                  "imitation", "curriculum_steps", "pretrain_samples", "pretrain_lr", "experts", "gate", "gate_weight",
+                  "room_loss", "zhu_heads",
                   "targets", "stop_at_convergence", "log_every",
                   "checkpoint_every", "eval_every", "eval_episodes", "converge_on", "finish_steps",
                   "finish_lr_factor", "ppo_epochs", "ppo_minibatches", "ppo_clip", "gae_lambda")

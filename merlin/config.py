@@ -44,6 +44,7 @@ LIMITS = {
     "ppo_epochs": (int, 1, 1000, False), "ppo_minibatches": (int, 1, 10**6, False),
     "ppo_clip": (float, 0.0, 10.0, True), "gae_lambda": (float, 0.0, 1.0, False),
     "curriculum_steps": (int, 0, 10**12, False), "gate_weight": (float, 0.0, 1e3, False),
+    "pretrain_samples": (int, 0, 10**12, False), "pretrain_lr": (float, 0.0, 1.0, True),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier", "merlin_norm")
@@ -80,6 +81,11 @@ HELP = {
                         "episode starts at most a growing share of its room's largest distance from its target "
                         "(1 action at first, the whole room at the end); convergence on the training episodes is "
                         "judged only on episodes that end after it; 0: none, as in the paper.",
+    "pretrain_samples": "Imitation pretraining: before the first env step, this many (start view, target view) "
+                        "pairs drawn as episodes start, each teaching the policy the shortest paths' next actions "
+                        "(supervised, batches of 256, its own Adam at --pretrain-lr; an oracle, as --imitation); its "
+                        "seconds count in the run's training time; 0: none, as in the paper.",
+    "pretrain_lr": "Adam's learning rate of the imitation pretraining (--pretrain-samples).",
     "experts": "MERLIN experts, 0 for one per environment.",
     "gate": "MERLIN's gate over the experts: learned (the paper's attention network, trained by the RL loss "
             "alone); supervised (the same, plus a loss that asks it to pick expert i in room i, weight "
@@ -158,6 +164,8 @@ class TrainConfig:
     aux_actions: float = 1.0           # the paper has no auxiliary loss (paper.toml: 0)
     imitation: float = 0.0             # not in the paper: the policy imitates the shortest paths (an oracle)
     curriculum_steps: int = 0          # not in the paper: near targets first
+    pretrain_samples: int = 0          # not in the paper: supervised imitation of the shortest paths first
+    pretrain_lr: float = 1e-3
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this

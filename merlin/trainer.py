@@ -50,6 +50,7 @@ from .learner import (  # noqa: F401  (the learner core's names are public here 
     restore_optimizer,
 )
 from .models import build_model
+from .pretrain import PRETRAIN, pretrain
 from .report import EVALUATION_COLUMNS, EVALUATIONS
 from .sync import Proximal, Synchronous, start_distributed, world
 
@@ -175,7 +176,7 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
             return _train(config, run, resume, progress, echo, device)
     except BaseException:
         if created and not (run / CHECKPOINT).exists():  # refused before any step: leave nothing behind
-            for name in (".lock", "config.json", "metrics.csv"):
+            for name in (".lock", "config.json", "metrics.csv", PRETRAIN):
                 (run / name).unlink(missing_ok=True)
             shutil.rmtree(run / "tensorboard", ignore_errors=True)
             with contextlib.suppress(OSError):
@@ -274,6 +275,16 @@ class _Start:
         if checkpoint:
             restore_optimizer(self.optimizer, checkpoint["optimizer"], run / CHECKPOINT)
 
+    def pretrain(self, config: TrainConfig, run: Path, device, echo) -> None:
+        """Imitation pretraining of a new run's weights in place (``pretrain_samples``; rank 0:
+        the other ranks start from its weights), recorded in ``RUN/pretrain.json``; its seconds
+        count in the run's training time."""
+        report = pretrain(self.model, self.environments, config.pretrain_samples, config.pretrain_lr, config.seed,
+                          next(self.model.parameters()).device, echo)
+        self.seconds += report["seconds"]
+        with atomic_output(run / PRETRAIN) as tmp:
+            tmp.write_text(json.dumps(report, indent=2))
+
     def engine(self, config: TrainConfig, device):
         """The engine that learns: A3C's worker processes or the synchronous learner."""
         if config.algo == "a3c":
@@ -366,7 +377,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     """Rank 0's training (see :func:`train`): restore or start, then read the engine's
     reports (episodes, loss sums) into the tracker, the metrics, the checkpoints, the frozen
     evaluations and the convergence, then write the summary."""
-    start, tracker, last_evaluation = _begin(config, run, resume, device)
+    start, tracker, last_evaluation = _begin(config, run, resume, device, echo)
     environments, model, optimizer, start_step = start.environments, start.model, start.optimizer, start.step
     names = [e.name for e in environments]
     engine = start.engine(config, device)
@@ -420,7 +431,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     training_seconds = so_far()
     _save_checkpoint(run, model, optimizer, config, step, tracker, updates, training_seconds)
     summary = _summary(config, device, names, tracker, convergence, step, updates, seconds, training_seconds,
-                       rate, first_seen, start_step if resume else None, evaluation)
+                       rate, first_seen, start_step if resume else None, evaluation,
+                       json.loads((run / PRETRAIN).read_text()) if (run / PRETRAIN).exists() else None)
     with atomic_output(run / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     metrics.close()
@@ -431,7 +443,7 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     return summary
 
 
-def _begin(config: TrainConfig, run: Path, resume: bool, device):
+def _begin(config: TrainConfig, run: Path, resume: bool, device, echo=print):
     """(start, tracker, last evaluation step) of rank 0: the run restored (its checks first)
     or started, its config written, and a resumed run's metrics cut back to its checkpoint."""
     checkpoint = load_checkpoint(run) if resume else None
@@ -449,6 +461,9 @@ def _begin(config: TrainConfig, run: Path, resume: bool, device):
                            f"--steps to continue it")
     with atomic_output(run / "config.json") as tmp:
         tmp.write_text(json.dumps(config.to_dict(), indent=2))
+    if not checkpoint and config.pretrain_samples:
+        start.pretrain(config, run, device, echo)
+        _save_checkpoint(run, start.model, start.optimizer, config, 0, tracker, 0, start.seconds)  # not again
     last_evaluation = start.step  # frozen evaluations fall on the multiples of eval_every, resumed or not
     if resume:
         _metrics_up_to(run / "metrics.csv", start.step)
@@ -457,8 +472,9 @@ def _begin(config: TrainConfig, run: Path, resume: bool, device):
 
 
 def _summary(config, device, names, tracker, convergence, step, updates, seconds, training_seconds, rate,
-             first_seen, resumed_from, evaluation) -> dict:
-    """``RUN/summary.json``: what the run did, as ``train`` returns it."""
+             first_seen, resumed_from, evaluation, pretrained=None) -> dict:
+    """``RUN/summary.json``: what the run did, as ``train`` returns it (``pretrain``: the
+    imitation pretraining's samples, updates and seconds, or None)."""
     return {"model": config.model, "algo": config.algo, "device": str(device), "world_size": world()[1],
             "environments": names, "steps": int(step), "updates": int(updates),
             "episodes": tracker.episodes,
@@ -468,7 +484,7 @@ def _summary(config, device, names, tracker, convergence, step, updates, seconds
             "steps_per_s": round(rate, 1),
             "steps_per_s_after_startup": None if first_seen is None else
             round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1),
-            "workers": config.workers, "resumed_from_step": resumed_from,
+            "workers": config.workers, "resumed_from_step": resumed_from, "pretrain": pretrained,
             "finish": None if not (config.finish_steps and tracker.converged) else {
                 "from_step": tracker.converged["step"], "steps": config.finish_steps,
                 "lr_factor": config.finish_lr_factor, "done": convergence.finished(step)},

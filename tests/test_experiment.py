@@ -586,3 +586,44 @@ def test_end_of_training_reads_each_run_and_says_where_the_ends_differ(tmp_path)
            "converge_step_all": mean_ci([100, 200, 900])}
     assert _converge_text(row).startswith("≥ 400 (150 ± ")
     assert _converge_text(row | {"converged_runs": 3}) == mean_ci_text(mean_ci([100, 200]), 0)  # all converged
+
+
+def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answers(tmp_path):
+    """tools/imitation_bound.py and pretrain_samples' pairs: each is a start that can reach its
+    target, a valid view of the start and view 0 of the target, labelled with the shortest
+    paths' next actions."""
+    import importlib.util
+
+    from gridnav.env import load_environments
+    from gridnav.env.environments import optimal_actions
+
+    spec = importlib.util.spec_from_file_location("imitation_bound", Path(__file__).resolve().parents[1] / "tools"
+                                                  / "imitation_bound.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    files = []
+    for seed, name in ((0, "left"), (1, "right")):
+        path = tmp_path / f"{name}.h5"
+        write_grid(path, make_grid(views=3, size=40, seed=seed, name=name))
+        files.append(str(path))
+    environments = load_environments(files, 40)
+    environments[0].valid[:, 1] = False  # view 1 of room 0 is never shown
+    from merlin.pretrain import pair_sampler
+
+    current, target, optimal, rooms = pair_sampler(environments, 200, np.random.default_rng(0))()
+    assert current.shape == target.shape == (200, 40, 40, 3) and set(rooms) == {0, 1}
+    assert optimal.any(axis=1).all()  # every pair has an answer: the start can reach the target and is not it
+    for i in range(200):
+        e = environments[rooms[i]]
+        start = [s for s in range(len(e.views)) for v in range(3) if e.valid[s, v]
+                 and np.array_equal(e.views[s, v], current[i])]
+        goal = [s for s in range(len(e.views)) if np.array_equal(e.views[s, 0], target[i])]
+        assert len(goal) == 1 and start and all(e.shortest_path[s, goal[0]] > 0 for s in start)
+        assert any(np.array_equal(optimal_actions(e, s, goal[0]), optimal[i]) for s in start)
+    run = tool.run_seed(files, 0, samples=256, batch=64, lr=1e-3, eval_every=128, options={"image_size": 40},
+                        episodes=(4, 4), echo=lambda *a, **k: None)
+    assert [p["samples"] for p in run["curve"]] == [128, 256] and run["updates"] == 4
+    assert run["final"]["rooms"].keys() == {"left", "right"} and run["options"] == {"image_size": 40}
+    tool.write_table(tmp_path, [run, run | {"seed": 1}])
+    text = (tmp_path / "imitation.md").read_text()
+    assert "--seeds 0,1 --samples 256 --batch 64 --lr 0.001 --set image_size=40`" in text and "| 128 | " in text

@@ -945,3 +945,28 @@ def test_the_gate_options_give_expert_i_to_room_i_as_they_say(tmp_path):
         with pytest.raises(GridnavError, match="one expert per environment"):
             TrainConfig(data=two, **bad).check()
     TrainConfig(data=two, gate="rc", experts=2).check()
+
+
+@pytest.mark.slow
+def test_imitation_pretraining_teaches_the_policy_before_any_env_step_and_is_not_repeated(tmp_path, two_corridors):
+    """pretrain_samples: the policy learns the shortest paths' next actions before the first
+    env step (a run of 16 env steps then finds its targets), its seconds count in the run's
+    training time, it is recorded and checkpointed, and a resumed run does not do it again."""
+    run = tmp_path / "run"
+    config = small(two_corridors, algo="a2c", workers=1, envs_per_worker=4, steps=16, pretrain_samples=80_000,
+                   lr=1e-9)  # the RL steps change nothing that matters
+    lines = []
+    summary = train(config, run, progress=False, echo=lines.append)
+    assert summary["pretrain"]["samples"] >= 80_000 and summary["pretrain"]["updates"] == -(-80_000 // 256)
+    assert json.loads((run / "pretrain.json").read_text()) == summary["pretrain"]
+    assert summary["training_seconds"] >= summary["pretrain"]["seconds"] > 0
+    assert any(line.startswith("pretraining: ") for line in lines)
+    pretrained = evaluate(run, episodes=100, seed=1)
+    assert pretrained["overall"]["success_pct"] >= 95, markdown_table(pretrained)  # 100 when written
+    untrained = tmp_path / "untrained"
+    train(dataclasses.replace(config, pretrain_samples=0), untrained, progress=False, echo=lambda *_: None)
+    assert evaluate(untrained, episodes=100, seed=1)["overall"]["success_pct"] < 80  # 56 when written
+    lines.clear()
+    more = train(dataclasses.replace(config, steps=32), run, resume=True, progress=False, echo=lines.append)
+    assert not any(line.startswith("pretraining: ") for line in lines) and more["pretrain"] == summary["pretrain"]
+    assert more["training_seconds"] >= summary["training_seconds"]

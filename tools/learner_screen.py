@@ -40,6 +40,8 @@ ROWS = {
                       {"imitation": 1.0}, 450_000),
     "a3c-curriculum": ("A3C as the recipe, + a start-target distance curriculum over the first 150,000 env steps",
                        {"curriculum_steps": 150_000}, 450_000),
+    "a3c-pretrain": ("A3C as the recipe, after imitation pretraining on 1,000,000 (start view, target view) pairs",
+                     {"pretrain_samples": 1_000_000}, 720_000),
     "recipe-15min": ("A3C, the recipe (the trainer's defaults), for about 15 minutes here: 720,000 env steps",
                      {}, 720_000),
 }

@@ -1,0 +1,207 @@
+"""How fast MERLIN's network can learn the paper's task when it is given the answers: a bound
+on what any learner of it can do on these cores.
+
+    python tools/imitation_bound.py [--out results/learners/imitation] [--seeds 0,1,2]
+                                    [--samples 1400000] [--batch 256] [--lr 1e-3] [--set hidden=256 ...]
+
+The network of ``configs/random-targets.toml`` (MERLIN at 48x48, one expert per room, the
+next-best-action head) on the four rooms as ``tools/bench_train.py`` renders them, trained
+by supervised learning alone: each batch draws ``--batch`` (room, start, target) triples
+uniformly (a room, a target among its states, a start that can reach it), the start's view
+at random among its valid views and the target's view 0, as an episode shows them; the loss
+is −log of the probability the policy gives the shortest paths' next actions
+(:func:`merlin.models.action_loss`, every next-best action counts), the batch mean, Adam at
+``--lr``: the trainer's ``pretrain_samples`` (:mod:`merlin.pretrain`), run alone. No
+environment is stepped, no reward, value or room loss: the policy is told the answer for
+every sample, which no reinforcement learner is. What it measures, fixed before the runs:
+frozen success over the four rooms (sampled actions, the trainer's frozen evaluation, 200
+episodes) every ``--eval-every`` samples against training seconds (evaluations not counted),
+and the last weights on 1,000 episodes.
+
+``--set OPTION=VALUE`` (repeatable) changes a training option of the network over the
+recipe's (``hidden``, ``feature_dim``, ``image_size``, ``experts``, ...): the same bound for
+another network, a fast screen of network changes before any reinforcement-learning run.
+
+If this stays below the goal (>= 95% overall, >= 90% in every room) in the goal's time, a
+reinforcement learner, told less than the answers and paying for acting too, is not
+expected to reach it on the same network and cores: the limit is then how fast the network
+fits the task here, and the levers are the network and its throughput (one optimiser and
+batch are measured: a bound on this way of fitting it, not a proof over every way).
+
+Writes ``OUT/seedS.json`` per seed (reused when finished with the same settings) and
+``OUT/imitation.md``.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+GOAL = (95.0, 90.0)
+
+
+def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: int, options=None,
+             episodes=(200, 1000), echo=print) -> dict:
+    import torch
+
+    from gridnav.env import load_environments
+    from merlin.config import config_with_options
+    from merlin.evaluate import evaluate_policy
+    from merlin.models import build_model, parameter_count
+    from merlin.pretrain import imitation_step, pair_sampler
+
+    torch.manual_seed(seed)
+    torch.set_num_threads(2)
+    config = config_with_options(ROOT / "configs" / "random-targets.toml",
+                                 {"data": files, "seed": seed} | (options or {}))
+    environments = load_environments(files, config.image_size)
+    model = build_model(config, len(files))
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    draw = pair_sampler(environments, batch, np.random.default_rng(seed))
+
+    def frozen(episodes):
+        model.eval()
+        report = evaluate_policy(model, files, image_size=config.image_size, max_steps=config.max_steps,
+                                 episodes=episodes, seed=seed, environments=environments)
+        model.train()
+        rooms = {e["env"]: round(e["success_pct"], 1) for e in report["environments"]}
+        return {"success_pct": round(report["overall"]["success_pct"], 1), "spl": round(report["overall"]["spl"], 3),
+                "rooms": rooms}
+
+    curve, seconds, updates, seen = [], 0.0, 0, 0
+    while seen < samples:
+        started = time.perf_counter()
+        loss, size = imitation_step(model, optimizer, draw, "cpu")
+        seconds += time.perf_counter() - started
+        updates, seen = updates + 1, seen + size
+        if seen // eval_every > (seen - size) // eval_every or seen >= samples:
+            point = {"samples": seen, "updates": updates, "seconds": round(seconds, 1), "loss": round(loss, 4),
+                     **frozen(episodes[0])}
+            curve.append(point)
+            echo(f"seed {seed}: {seen:,} samples, {updates:,} updates, {seconds:.0f} s: frozen {point['success_pct']}% "
+                 f"(rooms {', '.join(f'{v:g}' for v in point['rooms'].values())}), loss {point['loss']}", flush=True)
+    return {"seed": seed, "samples": samples, "batch": batch, "lr": lr, "eval_every": eval_every,
+            "options": options or {}, "parameters": parameter_count(model), "curve": curve,
+            "final": frozen(episodes[1]), "seconds": round(seconds, 1), "updates": updates}
+
+
+def flops_per_sample(options, n_envs: int) -> float:
+    """FLOPs of one training sample here: the policy's forward over both views and the backward
+    (``torch.utils.flop_counter``)."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from merlin.config import config_with_options
+    from merlin.models import action_loss, build_model
+
+    config = config_with_options(ROOT / "configs" / "random-targets.toml", options or {})
+    model, b, s = build_model(config, n_envs), 16, config.image_size
+    optimal = torch.zeros(b, 4, dtype=torch.bool)
+    optimal[:, 0] = True
+    with FlopCounterMode(display=False) as counter:
+        out = model(torch.rand(b, 3, s, s), torch.rand(b, 3, s, s), act_only=True)
+        action_loss(out["policy"].clamp_min(1e-8).log(), optimal).mean().backward()
+    return counter.get_total_flops() / b
+
+
+def first_at(curve, level: float):
+    return next((p for p in curve if p["success_pct"] >= level), None)
+
+
+def write_table(out: Path, runs: list[dict]):
+    from merlin.report import mean_ci, mean_ci_text
+
+    names = list(runs[0]["final"]["rooms"])
+    r0 = runs[0]
+    lines = ["# The paper's task with the answers given: supervised imitation of the shortest paths", "",
+             f"Written by `python tools/imitation_bound.py --seeds {','.join(str(r['seed']) for r in runs)} "
+             f"--samples {r0['samples']} --batch {r0['batch']} --lr {r0['lr']:g}"
+             + "".join(f" --set {k}={v}" for k, v in r0.get("options", {}).items())
+             + "`: MERLIN's network "
+             f"({r0['parameters']:,} parameters, configs/random-targets.toml) on the four rooms, trained only on the "
+             "next-best-action loss of its policy over uniformly drawn (start view, target view) pairs, Adam; frozen "
+             "evaluations (sampled actions) of 200 episodes during training, the last weights on 1,000. Seconds are "
+             "training seconds (evaluations not counted) on this machine's two cores.", "",
+             "| seeds | frozen success % (1,000 episodes) | SPL | " + " | ".join(f"{n} %" for n in names)
+             + " | samples | updates | training minutes | met the goal |", "|" + " --- |" * (7 + len(names))]
+    row = [", ".join(str(r["seed"]) for r in runs), mean_ci_text(mean_ci(r["final"]["success_pct"] for r in runs)),
+           mean_ci_text(mean_ci(r["final"]["spl"] for r in runs), 3),
+           *(mean_ci_text(mean_ci(r["final"]["rooms"][n] for r in runs)) for n in names), f"{r0['samples']:,}",
+           mean_ci_text(mean_ci(r["updates"] for r in runs), 0),
+           mean_ci_text(mean_ci(r["seconds"] / 60 for r in runs)),
+           f"{sum(r['final']['success_pct'] >= GOAL[0] and min(r['final']['rooms'].values()) >= GOAL[1] for r in runs)}"
+           f" of {len(runs)}"]
+    lines += ["| " + " | ".join(row) + " |", "", "Frozen success (200 episodes) during training, by seed:", "",
+              "| samples | " + " | ".join(f"seed {r['seed']}: minutes, success %" for r in runs) + " |",
+              "|" + " --- |" * (1 + len(runs))]
+    for i, point in enumerate(runs[0]["curve"]):
+        cells = []
+        for r in runs:
+            p = r["curve"][i] if i < len(r["curve"]) else None
+            cells.append(f"{p['seconds'] / 60:.1f}, {p['success_pct']:.1f}" if p else "")
+        lines.append(f"| {point['samples']:,} | " + " | ".join(cells) + " |")
+    from bench_train import matmul_rate
+
+    flops, peak = flops_per_sample(r0.get("options"), len(names)), matmul_rate()
+    rates = [r["samples"] / r["seconds"] for r in runs]
+    lines.append(f"\nThroughput: {min(rates):,.0f}–{max(rates):,.0f} samples/s over the seeds, at "
+                 f"{flops / 1e6:.1f} MFLOP a sample (forward over both views and backward): "
+                 f"{min(rates) * flops / 1e9:.0f}–{max(rates) * flops / 1e9:.0f} GFLOP/s, "
+                 f"{min(rates) * flops / peak:.0%}–{max(rates) * flops / peak:.0%} of the large-matmul rate "
+                 f"measured when this table was written ({peak / 1e9:.0f} GFLOP/s).")
+    for level in (50.0, 80.0, 90.0, 95.0):
+        reached = [first_at(r["curve"], level) for r in runs]
+        text = ", ".join("not reached" if p is None else f"{p['samples']:,} samples ({p['seconds'] / 60:.1f} min)"
+                         for p in reached)
+        lines.append(f"\nFirst evaluation at >= {level:g}%: {text}.")
+    (out / "imitation.md").write_text("\n".join(lines) + "\n")
+    print((out / "imitation.md").read_text())
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "learners" / "imitation")
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--samples", type=int, default=1_400_000)
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--eval-every", type=int, default=100_000)
+    parser.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
+                        help="a training option of the network over the recipe's, e.g. hidden=256 (repeatable)")
+    parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
+    args = parser.parse_args()
+    options = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if not value:
+            parser.error(f"--set {item}: expected OPTION=VALUE")
+        try:
+            options[key] = json.loads(value)  # numbers, true/false
+        except json.JSONDecodeError:
+            options[key] = value
+    from bench_train import four_rooms
+
+    files = four_rooms(args.data, echo=lambda *_: None)
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for seed in (int(s) for s in args.seeds.split(",")):
+        path = args.out / f"seed{seed}.json"
+        settings = {"samples": args.samples, "batch": args.batch, "lr": args.lr, "eval_every": args.eval_every,
+                    "options": options}
+        kept = json.loads(path.read_text()) if path.exists() else None
+        if kept is None or any(kept.get(k, {}) != v for k, v in settings.items()):
+            kept = run_seed(files, seed, args.samples, args.batch, args.lr, args.eval_every, options)
+            tmp = path.with_suffix(".partial")
+            tmp.write_text(json.dumps(kept, indent=1) + "\n")
+            tmp.replace(path)
+        runs.append(kept)
+    write_table(args.out, runs)
+
+
+if __name__ == "__main__":
+    main()
