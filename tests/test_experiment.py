@@ -620,8 +620,12 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
         goal = [s for s in range(len(e.views)) if np.array_equal(e.views[s, 0], target[i])]
         assert len(goal) == 1 and start and all(e.shortest_path[s, goal[0]] > 0 for s in start)
         assert any(np.array_equal(optimal_actions(e, s, goal[0]), optimal[i]) for s in start)
+    import torch
+
+    threads = torch.get_num_threads()
     run = tool.run_seed(files, 0, samples=256, batch=64, lr=1e-3, eval_every=128, options={"image_size": 40},
                         episodes=(4, 4), echo=lambda *a, **k: None)
+    assert torch.get_num_threads() == threads  # the frozen evaluations' one thread is not left to the training
     assert [p["samples"] for p in run["curve"]] == [128, 256] and run["updates"] == 4
     assert run["final"]["rooms"].keys() == {"left", "right"} and run["options"] == {"image_size": 40}
     tool.write_table(tmp_path, [run, run | {"seed": 1}])

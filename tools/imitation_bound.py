@@ -2,7 +2,7 @@
 on what any learner of it can do on these cores.
 
     python tools/imitation_bound.py [--out results/learners/imitation] [--seeds 0,1,2]
-                                    [--samples 1400000] [--batch 256] [--lr 1e-3] [--set hidden=256 ...]
+                                    [--samples 2600000] [--batch 256] [--lr 1e-3] [--set hidden=256 ...]
 
 The network of ``configs/random-targets.toml`` (MERLIN at 48x48, one expert per room, the
 next-best-action head) on the four rooms as ``tools/bench_train.py`` renders them, trained
@@ -43,6 +43,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 GOAL = (95.0, 90.0)
+#: Kept runs from before the evaluation's one thread was undone for training are not reused.
+THREADS_RESTORED = True
 
 
 def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: int, options=None,
@@ -56,7 +58,7 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
     from merlin.pretrain import imitation_step, pair_sampler
 
     torch.manual_seed(seed)
-    torch.set_num_threads(2)
+    threads = torch.get_num_threads()  # all the cores (torch's default), as the trainer's main process
     config = config_with_options(ROOT / "configs" / "random-targets.toml",
                                  {"data": files, "seed": seed} | (options or {}))
     environments = load_environments(files, config.image_size)
@@ -68,6 +70,7 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
         model.eval()
         report = evaluate_policy(model, files, image_size=config.image_size, max_steps=config.max_steps,
                                  episodes=episodes, seed=seed, environments=environments)
+        torch.set_num_threads(threads)  # the evaluation runs on one thread and leaves it so
         model.train()
         rooms = {e["env"]: round(e["success_pct"], 1) for e in report["environments"]}
         return {"success_pct": round(report["overall"]["success_pct"], 1), "spl": round(report["overall"]["spl"], 3),
@@ -86,6 +89,7 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
             echo(f"seed {seed}: {seen:,} samples, {updates:,} updates, {seconds:.0f} s: frozen {point['success_pct']}% "
                  f"(rooms {', '.join(f'{v:g}' for v in point['rooms'].values())}), loss {point['loss']}", flush=True)
     return {"seed": seed, "samples": samples, "batch": batch, "lr": lr, "eval_every": eval_every,
+            "threads": THREADS_RESTORED,
             "options": options or {}, "parameters": parameter_count(model), "curve": curve,
             "final": frozen(episodes[1]), "seconds": round(seconds, 1), "updates": updates}
 
@@ -167,10 +171,10 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "learners" / "imitation")
     parser.add_argument("--seeds", default="0,1,2")
-    parser.add_argument("--samples", type=int, default=1_400_000)
+    parser.add_argument("--samples", type=int, default=2_600_000)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--eval-every", type=int, default=100_000)
+    parser.add_argument("--eval-every", type=int, default=200_000)
     parser.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                         help="a training option of the network over the recipe's, e.g. hidden=256 (repeatable)")
     parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
@@ -192,7 +196,7 @@ def main():
     for seed in (int(s) for s in args.seeds.split(",")):
         path = args.out / f"seed{seed}.json"
         settings = {"samples": args.samples, "batch": args.batch, "lr": args.lr, "eval_every": args.eval_every,
-                    "options": options}
+                    "options": options, "threads": THREADS_RESTORED}
         kept = json.loads(path.read_text()) if path.exists() else None
         if kept is None or any(kept.get(k, {}) != v for k, v in settings.items()):
             kept = run_seed(files, seed, args.samples, args.batch, args.lr, args.eval_every, options)
