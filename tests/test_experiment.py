@@ -631,3 +631,25 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
     tool.write_table(tmp_path, [run, run | {"seed": 1}])
     text = (tmp_path / "imitation.md").read_text()
     assert "--seeds 0,1 --samples 256 --batch 64 --lr 0.001 --set image_size=40`" in text and "| 128 | " in text
+
+
+def test_the_learner_screen_tests_its_rows_against_a_final_table_written_before(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("learner_screen", Path(__file__).resolve().parents[1] / "tools"
+                                                  / "learner_screen.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+
+    def runs(values):
+        return [{"seed": s, "success_pct": v, "spl": v / 100, "curve_auc_pct": v - 5} for s, v in enumerate(values)]
+
+    (tmp_path / "final.json").write_text(json.dumps({"rows": {"old": {"runs": runs([50, 47, 55])}}}))
+    tool.write_final_tests(tmp_path, "final-new", {"new": {"runs": runs([83, 84, 81])}},
+                           f"{tmp_path}/final.json:old", "python tools/learner_screen.py --against X")
+    text = (tmp_path / "final-new-tests.md").read_text()
+    assert text.startswith("Written by `python tools/learner_screen.py --against X`")
+    assert "| old (final.json) − new | frozen success % (1,000 episodes) | Δ -32.0 [" in text and "separated" in text
+    tests = json.loads((tmp_path / "final-new-tests.json").read_text())["tests"]
+    assert [t["metric"] for t in tests] == ["success_pct", "spl", "curve_auc_pct"]
+    assert tests[0]["welch"]["p"] < 0.05

@@ -24,6 +24,7 @@ seeds, per room, and whether each run met the goal, >= 95% overall and >= 90% in
 import argparse
 import csv
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -108,11 +109,13 @@ def final_table(out: Path, keys, seeds, episodes: int, files) -> dict:
 GOAL = (95.0, 90.0)
 
 
-def write_final(out: Path, rows: dict, episodes: int):
+def write_final(out: Path, rows: dict, episodes: int, name: str = "final"):
     from merlin.report import mean_ci_text
 
     lines = ["# Learners on the paper's task, four rooms: frozen success at the end of each run", "",
-             f"Written by `python tools/learner_screen.py --final-episodes {episodes}`: each finished run's last "
+             f"Written by `python tools/learner_screen.py --rows {','.join(rows)} --seeds "
+             f"{','.join(sorted({str(r['seed']) for row in rows.values() for r in row['runs']}))} --final-episodes "
+             f"{episodes}" + ("" if name == "final" else f" --final-name {name}") + "`: each finished run's last "
              f"weights evaluated on {episodes} episodes (sampled actions, the run's seed), mean ± 95% interval over "
              f"the seeds (Student's t). The goal (issue 26): >= {GOAL[0]:g}% overall and >= {GOAL[1]:g}% in every "
              "room; curve AUC: the mean of the run's frozen-evaluation curve (200 episodes each) over its steps.", ""]
@@ -134,9 +137,33 @@ def write_final(out: Path, rows: dict, episodes: int):
             lines.append(f"| {key} | {r['seed']} | {r['success_pct']:.1f} | {r['spl']:.3f} | "
                          + " | ".join(f"{r['rooms'][n]:.1f}" for n in names)
                          + f" | {r['steps']:,} | {r['updates']:,} | {r['training_seconds'] / 60:.1f} |")
-    (out / "final.md").write_text("\n".join(lines) + "\n")
-    (out / "final.json").write_text(json.dumps({"episodes": episodes, "goal": GOAL, "rows": rows}, indent=1) + "\n")
-    print((out / "final.md").read_text())
+    (out / f"{name}.md").write_text("\n".join(lines) + "\n")
+    (out / f"{name}.json").write_text(json.dumps({"episodes": episodes, "goal": GOAL, "rows": rows}, indent=1) + "\n")
+    print((out / f"{name}.md").read_text())
+
+
+#: The metrics the final tables' tests compare, fixed before the runs: (key, name, digits).
+FINAL_METRICS = (("success_pct", "frozen success % (1,000 episodes)", 1), ("spl", "SPL", 3),
+                 ("curve_auc_pct", "frozen-curve AUC %", 1))
+
+
+def write_final_tests(out: Path, name: str, rows: dict, against: str, command: str):
+    """Each row of ``rows`` tested against ``against`` (FILE.json:ROW, a final table's row,
+    written before: its runs need not be evaluated again) on :data:`FINAL_METRICS`."""
+    from merlin.stats import tests_table
+
+    path, _, key = against.rpartition(":")
+    reference = json.loads(Path(path).read_text())["rows"][key]
+    label = f"{key} ({Path(path).name})"
+    groups = {label: reference["runs"]} | {k: row["runs"] for k, row in rows.items()}
+    tests, text = tests_table(groups, label, FINAL_METRICS)
+    source = Path(path).resolve()
+    shown = source.relative_to(ROOT) if source.is_relative_to(ROOT) else source
+    head = (f"Written by `{command}`: the rows' final evaluations against {key}'s in {shown}, as that file "
+            "holds them.\n\n")
+    (out / f"{name}-tests.md").write_text(head + (text or "Nothing to test (fewer than two runs a side).\n"))
+    (out / f"{name}-tests.json").write_text(json.dumps({"against": against, "tests": tests}, indent=1) + "\n")
+    print((out / f"{name}-tests.md").read_text())
 
 
 def main():
@@ -148,6 +175,11 @@ def main():
     parser.add_argument("--final-episodes", type=int, default=0,
                         help="then evaluate every finished run of the rows and seeds on this many episodes "
                              "(OUT/final.md, final.json); 0: not")
+    parser.add_argument("--against", metavar="FILE.json:ROW",
+                        help="with --final-episodes: test the rows against that row of a final table written before "
+                             "(OUT/NAME-tests.md, .json)")
+    parser.add_argument("--final-name", default="final",
+                        help="the final table's file name, OUT/NAME.md and .json (its rows are this invocation's)")
     parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
     args = parser.parse_args()
     from bench_train import four_rooms
@@ -195,7 +227,11 @@ def main():
     (args.out / "screen.md").write_text("\n".join(lines))
     print((args.out / "screen.md").read_text())
     if args.final_episodes:
-        write_final(args.out, final_table(args.out, keys, seeds, args.final_episodes, files), args.final_episodes)
+        rows = final_table(args.out, keys, seeds, args.final_episodes, files)
+        write_final(args.out, rows, args.final_episodes, args.final_name)
+        if args.against:
+            write_final_tests(args.out, args.final_name, rows, args.against,
+                              "python tools/learner_screen.py " + " ".join(sys.argv[1:]))
 
 
 if __name__ == "__main__":
