@@ -21,7 +21,8 @@ CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("pap
            "zhu_heads": ("shared", "per-env"), "lr_schedule": ("linear", "constant"),
            "loss_reduction": ("sum", "mean"), "converge_on": ("training", "evaluation"),
            "algo": ("a3c", "a2c", "ppo"), "gate": ("learned", "supervised", "rc"),
-           "zhu_aux_input": ("fused", "siamese")}
+           "zhu_aux_input": ("fused", "siamese"), "pretrain_rooms": ("uniform", "pairs"),
+           "pretrain_schedule": ("constant", "cosine")}
 #: (type, lowest, highest, whether the lowest is excluded) of every numeric option. The upper
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
@@ -45,6 +46,7 @@ LIMITS = {
     "ppo_clip": (float, 0.0, 10.0, True), "gae_lambda": (float, 0.0, 1.0, False),
     "curriculum_steps": (int, 0, 10**12, False), "gate_weight": (float, 0.0, 1e3, False),
     "pretrain_samples": (int, 0, 10**12, False), "pretrain_lr": (float, 0.0, 1.0, True),
+    "pretrain_share": (int, 1, 256, False),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier", "merlin_norm")
@@ -86,6 +88,14 @@ HELP = {
                         "(supervised, batches of 256, its own Adam at --pretrain-lr; an oracle, as --imitation); its "
                         "seconds count in the run's training time; 0: none, as in the paper.",
     "pretrain_lr": "Adam's learning rate of the imitation pretraining (--pretrain-samples).",
+    "pretrain_rooms": "The imitation pretraining's rooms: uniform (each as likely, as an episode's reset draws "
+                      "them) or pairs (in proportion to their (start, target) pairs, so a large room's many long "
+                      "paths get their share).",
+    "pretrain_share": "The imitation pretraining's pairs per view: 1, every pair its own start and target views; "
+                      "k > 1, each start view paired with k targets and each target with k starts, so the CNN "
+                      "runs on about 2 x 256 / k views a batch.",
+    "pretrain_schedule": "The imitation pretraining's learning rate: constant, or cosine (decayed to 0 over "
+                         "--pretrain-samples).",
     "experts": "MERLIN experts, 0 for one per environment.",
     "gate": "MERLIN's gate over the experts: learned (the paper's attention network, trained by the RL loss "
             "alone); supervised (the same, plus a loss that asks it to pick expert i in room i, weight "
@@ -166,6 +176,9 @@ class TrainConfig:
     curriculum_steps: int = 0          # not in the paper: near targets first
     pretrain_samples: int = 0          # not in the paper: supervised imitation of the shortest paths first
     pretrain_lr: float = 1e-3
+    pretrain_rooms: str = "uniform"
+    pretrain_schedule: str = "constant"
+    pretrain_share: int = 1
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this

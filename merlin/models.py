@@ -80,25 +80,27 @@ class Merlin(nn.Module):
         if aux_actions:  # not in the paper: predicts the next-best actions from F(s) (trainer option aux_actions)
             self.action_predictor = nn.Sequential(nn.Linear(joint, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
 
-    def encode_target(self, target: torch.Tensor) -> torch.Tensor:
+    def encode_target(self, target: torch.Tensor, extracted: bool = False) -> torch.Tensor:
         """The target branch of F(s), reusable while the target stays the same."""
-        return self.norm_target(self.extractor(target))
+        return self.norm_target(target if extracted else self.extractor(target))
 
     def features(self, current: torch.Tensor, target: torch.Tensor | None = None,
-                 target_code: torch.Tensor | None = None) -> torch.Tensor:
-        code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
-        return torch.cat([self.norm_current(self.extractor(current)), code], 1)
+                 target_code: torch.Tensor | None = None, extracted: bool = False) -> torch.Tensor:
+        code = self.encode_target(target, extracted) if target_code is None else target_code.expand(len(current), -1)
+        return torch.cat([self.norm_current(current if extracted else self.extractor(current)), code], 1)
 
     def forward(self, current: torch.Tensor, target: torch.Tensor | None = None, env_index=None,
-                target_code: torch.Tensor | None = None, act_only: bool = False) -> dict:
+                target_code: torch.Tensor | None = None, act_only: bool = False, extracted: bool = False) -> dict:
         """policy (B, A) probabilities, value (B,), weights (B, n), room_logits (B, rooms).
 
         ``target_code`` (from :meth:`encode_target`) may stand in for ``target``; ``env_index``
         is accepted for a uniform interface with :class:`Zhu2017` and not used. ``act_only``:
         policy, value and weights only (acting reads nothing else; the room classifier and
-        the action predictor are two of the seven 1024-input layers).
+        the action predictor are two of the seven 1024-input layers). ``extracted``: ``current``
+        and ``target`` are already the extractor's outputs (B, feature_dim), e.g. of views
+        several pairs share (:mod:`merlin.pretrain`).
         """
-        f = self.features(current, target, target_code)
+        f = self.features(current, target, target_code, extracted)
         hidden = [expert(f) for expert in self.experts]
         policies = torch.stack([F.softmax(head(h), -1) for head, h in zip(self.expert_policy, hidden)], 1)
         values = torch.stack([head(h).squeeze(-1) for head, h in zip(self.expert_value, hidden)], 1)
@@ -176,21 +178,21 @@ class Zhu2017(nn.Module):
             inputs = width if aux_input == "fused" else 2 * width
             self.action_predictor = nn.Sequential(nn.Linear(inputs, width), nn.ReLU(), nn.Linear(width, n_actions))
 
-    def _branch(self, image: torch.Tensor, norm: str) -> torch.Tensor:
-        code = self.siamese(self.extractor(image))
+    def _branch(self, image: torch.Tensor, norm: str, extracted: bool = False) -> torch.Tensor:
+        code = self.siamese(image if extracted else self.extractor(image))
         return getattr(self, norm)(code) if hasattr(self, norm) else code
 
-    def encode_target(self, target: torch.Tensor) -> torch.Tensor:
+    def encode_target(self, target: torch.Tensor, extracted: bool = False) -> torch.Tensor:
         """The target branch before fusion, reusable while the target stays the same."""
-        return self._branch(target, "norm_target")
+        return self._branch(target, "norm_target", extracted)
 
     def forward(self, current: torch.Tensor, target: torch.Tensor | None = None,
                 env_index: torch.Tensor | None = None, target_code: torch.Tensor | None = None,
-                act_only: bool = False) -> dict:
+                act_only: bool = False, extracted: bool = False) -> dict:
         """policy (B, A), value (B,), and the auxiliary outputs the model has (room_logits,
-        action_logits) unless ``act_only``."""
-        code = self.encode_target(target) if target_code is None else target_code.expand(len(current), -1)
-        both = torch.cat([self._branch(current, "norm_current"), code], 1)
+        action_logits) unless ``act_only``; ``extracted`` as :meth:`Merlin.forward`'s."""
+        code = self.encode_target(target, extracted) if target_code is None else target_code.expand(len(current), -1)
+        both = torch.cat([self._branch(current, "norm_current", extracted), code], 1)
         fused = self.fusion(both)
         extra = {}
         if hasattr(self, "action_predictor") and not act_only:

@@ -280,7 +280,8 @@ class _Start:
         the other ranks start from its weights), recorded in ``RUN/pretrain.json``; its seconds
         count in the run's training time."""
         report = pretrain(self.model, self.environments, config.pretrain_samples, config.pretrain_lr, config.seed,
-                          next(self.model.parameters()).device, echo)
+                          next(self.model.parameters()).device, echo, rooms=config.pretrain_rooms,
+                          schedule=config.pretrain_schedule, share=config.pretrain_share)
         self.seconds += report["seconds"]
         with atomic_output(run / PRETRAIN) as tmp:
             tmp.write_text(json.dumps(report, indent=2))

@@ -595,7 +595,6 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
     import importlib.util
 
     from gridnav.env import load_environments
-    from gridnav.env.environments import optimal_actions
 
     spec = importlib.util.spec_from_file_location("imitation_bound", Path(__file__).resolve().parents[1] / "tools"
                                                   / "imitation_bound.py")
@@ -610,16 +609,16 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
     environments[0].valid[:, 1] = False  # view 1 of room 0 is never shown
     from merlin.pretrain import pair_sampler
 
-    current, target, optimal, rooms = pair_sampler(environments, 200, np.random.default_rng(0))()
-    assert current.shape == target.shape == (200, 40, 40, 3) and set(rooms) == {0, 1}
-    assert optimal.any(axis=1).all()  # every pair has an answer: the start can reach the target and is not it
-    for i in range(200):
-        e = environments[rooms[i]]
-        start = [s for s in range(len(e.views)) for v in range(3) if e.valid[s, v]
-                 and np.array_equal(e.views[s, v], current[i])]
-        goal = [s for s in range(len(e.views)) if np.array_equal(e.views[s, 0], target[i])]
-        assert len(goal) == 1 and start and all(e.shortest_path[s, goal[0]] > 0 for s in start)
-        assert any(np.array_equal(optimal_actions(e, s, goal[0]), optimal[i]) for s in start)
+    for share in (1, 4):
+        pairs = pair_sampler(environments, 200, np.random.default_rng(0), share=share)()
+        current, target, optimal, rooms = pairs.views[pairs.current], pairs.views[pairs.target], pairs.optimal, \
+            pairs.rooms
+        assert current.shape == target.shape == (len(rooms), 40, 40, 3) and set(rooms) == {0, 1}
+        # share 4: about 2 x 200 / 4 views for (nearly) 200 pairs, none repeated
+        assert len(rooms) == 200 if share == 1 else 180 <= len(rooms) <= 200 and len(pairs.views) <= 2 * 200 / 4 + 4
+        assert len(set(zip(pairs.current, pairs.target))) == len(rooms)
+        assert optimal.any(axis=1).all()  # every pair has an answer: the start can reach the target and is not it
+        check_pairs(environments, current, target, optimal, rooms)
     import torch
 
     threads = torch.get_num_threads()
@@ -631,6 +630,56 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
     tool.write_table(tmp_path, [run, run | {"seed": 1}])
     text = (tmp_path / "imitation.md").read_text()
     assert "--seeds 0,1 --samples 256 --batch 64 --lr 0.001 --set image_size=40`" in text and "| 128 | " in text
+
+
+def check_pairs(environments, current, target, optimal, rooms):
+    """Each pair: a valid view of a start that can reach the target, view 0 of the target, the
+    shortest paths' next actions."""
+    from gridnav.env.environments import optimal_actions
+
+    for i in range(len(rooms)):
+        e = environments[rooms[i]]
+        start = [s for s in range(len(e.views)) for v in range(3) if e.valid[s, v]
+                 and np.array_equal(e.views[s, v], current[i])]
+        goal = [s for s in range(len(e.views)) if np.array_equal(e.views[s, 0], target[i])]
+        assert len(goal) == 1 and start and all(e.shortest_path[s, goal[0]] > 0 for s in start)
+        assert any(np.array_equal(optimal_actions(e, s, goal[0]), optimal[i]) for s in start)
+
+
+def test_pretraining_can_draw_rooms_by_their_pairs_and_decay_its_learning_rate(tmp_path):
+    """pretrain_rooms pairs: a room is drawn in proportion to its reachable (start, target)
+    pairs; pretrain_schedule cosine: the learning rate falls from pretrain_lr to 0."""
+    from gridnav.env import load_environments
+    from merlin.pretrain import cosine_lr, pair_sampler, room_shares
+
+    files = []
+    for name, free in (("small", np.ones((1, 2), dtype=bool)), ("large", np.ones((3, 4), dtype=bool))):
+        path = tmp_path / f"{name}.h5"
+        write_grid(path, make_grid(free, views=1, size=8, name=name))
+        files.append(str(path))
+    environments = load_environments(files, 8)
+    pairs = [(e.shortest_path[:, e.targets] > 0).sum() for e in environments]
+    assert pairs == [8 * 7, 48 * 47]  # every state reaches every other in an open rectangle
+    assert np.allclose(room_shares(environments, "uniform"), [0.5, 0.5])
+    assert np.allclose(room_shares(environments, "pairs"), np.array(pairs) / sum(pairs))
+    drawn = np.concatenate([pair_sampler(environments, 500, np.random.default_rng(s), "pairs")().rooms
+                            for s in range(4)])
+    assert abs((drawn == 0).mean() - pairs[0] / sum(pairs)) < 0.02  # 2.4% of 2,000 draws: +-0.7 points
+    uniform = pair_sampler(environments, 2000, np.random.default_rng(0))().rooms
+    assert abs((uniform == 0).mean() - 0.5) < 0.05
+    small = load_environments(files[:1], 8)[0]
+    small.views[:] = np.arange(len(small.views))[:, None, None, None, None]  # a view says its state
+    pairs = pair_sampler([small], 7000, np.random.default_rng(1))()
+    starts, goals = pairs.views[pairs.current, 0, 0, 0], pairs.views[pairs.target, 0, 0, 0]
+    counts = np.zeros((8, 8), int)
+    np.add.at(counts, (starts, goals), 1)
+    assert np.all(np.diag(counts) == 0) and counts.sum() == 7000
+    assert counts[~np.eye(8, dtype=bool)].min() > 70  # 7000 / 56 = 125 a pair: every start of a target is drawn
+    assert abs(counts.sum(axis=0) - 875).max() < 150  # targets uniform too
+    with pytest.raises(ValueError, match="uniform or pairs"):
+        room_shares(environments, "rooms")
+    assert cosine_lr(1e-3, 0, 100) == 1e-3 and cosine_lr(1e-3, 50, 100) == pytest.approx(5e-4)
+    assert cosine_lr(1e-3, 100, 100) == pytest.approx(0) and cosine_lr(1e-3, 130, 100) == pytest.approx(0)
 
 
 def test_the_learner_screen_tests_its_rows_against_a_final_table_written_before(tmp_path):

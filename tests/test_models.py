@@ -144,3 +144,24 @@ def test_zhu2017_predictor_on_the_branches_is_trained_by_its_loss_below_the_fusi
     assert _touched(fused.fusion)  # the default reads the fused layer
     with pytest.raises(ValueError, match="aux_input"):
         Zhu2017(aux_input="both")
+
+
+def test_both_models_take_the_extractors_outputs_in_place_of_the_views():
+    """extracted=True (the imitation loop runs the CNN once over a batch's distinct views):
+    the same outputs and the same gradients as the views themselves."""
+    torch.manual_seed(0)
+    for model in (Merlin(n_experts=2, n_rooms=3, image_size=40, feature_dim=64, hidden=32, aux_actions=True),
+                  Zhu2017(heads=1, image_size=40, feature_dim=64, width=48, norm=True, n_rooms=3)):
+        current, target = batch()
+        direct = model(current, target)
+        model.zero_grad()
+        direct["policy"][:, 0].sum().backward()
+        expected = [p.grad.clone() for p in model.extractor.parameters()]
+        model.zero_grad()
+        codes = model.extractor(torch.cat([current, target]))
+        via = model(codes[:len(current)], codes[len(current):], extracted=True)
+        for key in direct:
+            torch.testing.assert_close(via[key], direct[key])
+        via["policy"][:, 0].sum().backward()
+        for got, want in zip((p.grad for p in model.extractor.parameters()), expected):
+            torch.testing.assert_close(got, want)

@@ -947,6 +947,20 @@ def test_the_gate_options_give_expert_i_to_room_i_as_they_say(tmp_path):
     TrainConfig(data=two, gate="rc", experts=2).check()
 
 
+def test_the_pretraining_options_reach_the_pretraining_and_its_record(tmp_path, two_corridors):
+    """pretrain_rooms and pretrain_schedule are the trainer's options (config file and CLI) and
+    pretrain.json says which the run used."""
+    run = tmp_path / "run"
+    config = small(two_corridors, algo="a2c", workers=1, envs_per_worker=2, steps=4, pretrain_samples=512,
+                   pretrain_rooms="pairs", pretrain_schedule="cosine")
+    summary = train(config, run, progress=False, echo=lambda *_: None)
+    assert summary["pretrain"]["rooms"] == "pairs" and summary["pretrain"]["schedule"] == "cosine"
+    assert summary["pretrain"]["updates"] == 2
+    for bad in ({"pretrain_rooms": "kitchen"}, {"pretrain_schedule": "linear"}):
+        with pytest.raises(GridnavError, match=next(iter(bad))):
+            dataclasses.replace(config, **bad)
+
+
 @pytest.mark.slow
 def test_imitation_pretraining_teaches_the_policy_before_any_env_step_and_is_not_repeated(tmp_path, two_corridors):
     """pretrain_samples: the policy learns the shortest paths' next actions before the first

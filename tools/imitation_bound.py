@@ -3,6 +3,7 @@ on what any learner of it can do on these cores.
 
     python tools/imitation_bound.py [--out results/learners/imitation] [--seeds 0,1,2]
                                     [--samples 2600000] [--batch 256] [--lr 1e-3] [--set hidden=256 ...]
+                                    [--rooms uniform|pairs] [--schedule constant|cosine] [--share K]
 
 The network of ``configs/random-targets.toml`` (MERLIN at 48x48, one expert per room, the
 next-best-action head) on the four rooms as ``tools/bench_train.py`` renders them, trained
@@ -17,6 +18,12 @@ every sample, which no reinforcement learner is. What it measures, fixed before 
 frozen success over the four rooms (sampled actions, the trainer's frozen evaluation, 200
 episodes) every ``--eval-every`` samples against training seconds (evaluations not counted),
 and the last weights on 1,000 episodes.
+
+``--rooms pairs`` draws a pair's room in proportion to its reachable (start, target) pairs
+instead of uniformly, ``--schedule cosine`` decays Adam's learning rate to 0 over
+``--samples``, ``--share K`` pairs each drawn start view with K targets and each target with
+K starts, so that the CNN sees about 2 x batch / K views an update (the trainer's
+``pretrain_rooms``, ``pretrain_schedule`` and ``pretrain_share``).
 
 ``--set OPTION=VALUE`` (repeatable) changes a training option of the network over the
 recipe's (``hidden``, ``feature_dim``, ``image_size``, ``experts``, ...): the same bound for
@@ -43,19 +50,22 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
 GOAL = (95.0, 90.0)
+ROOMS = {"uniform": "uniformly", "pairs": "with each room in proportion to its (start, target) pairs"}
+SCHEDULES = {"constant": "constant learning rate", "cosine": "learning rate decayed to 0 by a cosine over the samples"}
 #: Kept runs from before the evaluation's one thread was undone for training are not reused.
 THREADS_RESTORED = True
 
 
 def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: int, options=None,
-             episodes=(200, 1000), echo=print) -> dict:
+             episodes=(200, 1000), echo=print, rooms: str = "uniform", schedule: str = "constant",
+             share: int = 1) -> dict:
     import torch
 
     from gridnav.env import load_environments
     from merlin.config import config_with_options
     from merlin.evaluate import evaluate_policy
     from merlin.models import build_model, parameter_count
-    from merlin.pretrain import imitation_step, pair_sampler
+    from merlin.pretrain import cosine_lr, imitation_optimizer, imitation_step, pair_sampler
 
     torch.manual_seed(seed)
     threads = torch.get_num_threads()  # all the cores (torch's default), as the trainer's main process
@@ -63,8 +73,8 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
                                  {"data": files, "seed": seed} | (options or {}))
     environments = load_environments(files, config.image_size)
     model = build_model(config, len(files))
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    draw = pair_sampler(environments, batch, np.random.default_rng(seed))
+    optimizer = imitation_optimizer(model, lr)
+    draw = pair_sampler(environments, batch, np.random.default_rng(seed), rooms, share)
 
     def frozen(episodes):
         model.eval()
@@ -79,6 +89,9 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
     curve, seconds, updates, seen = [], 0.0, 0, 0
     while seen < samples:
         started = time.perf_counter()
+        if schedule == "cosine":
+            for group in optimizer.param_groups:
+                group["lr"] = cosine_lr(lr, seen, samples)
         loss, size = imitation_step(model, optimizer, draw, "cpu")
         seconds += time.perf_counter() - started
         updates, seen = updates + 1, seen + size
@@ -89,8 +102,8 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
             echo(f"seed {seed}: {seen:,} samples, {updates:,} updates, {seconds:.0f} s: frozen {point['success_pct']}% "
                  f"(rooms {', '.join(f'{v:g}' for v in point['rooms'].values())}), loss {point['loss']}", flush=True)
     return {"seed": seed, "samples": samples, "batch": batch, "lr": lr, "eval_every": eval_every,
-            "threads": THREADS_RESTORED,
-            "options": options or {}, "parameters": parameter_count(model), "curve": curve,
+            "threads": THREADS_RESTORED, "rooms": rooms, "schedule": schedule,
+            "share": share, "options": options or {}, "parameters": parameter_count(model), "curve": curve,
             "final": frozen(episodes[1]), "seconds": round(seconds, 1), "updates": updates}
 
 
@@ -125,10 +138,14 @@ def write_table(out: Path, runs: list[dict]):
     lines = ["# The paper's task with the answers given: supervised imitation of the shortest paths", "",
              f"Written by `python tools/imitation_bound.py --seeds {','.join(str(r['seed']) for r in runs)} "
              f"--samples {r0['samples']} --batch {r0['batch']} --lr {r0['lr']:g}"
+             + "".join(f" --{k} {r0[k]}" for k, plain in (("rooms", "uniform"), ("schedule", "constant"), ("share", 1))
+                       if r0.get(k, plain) != plain)
              + "".join(f" --set {k}={v}" for k, v in r0.get("options", {}).items())
              + "`: MERLIN's network "
              f"({r0['parameters']:,} parameters, configs/random-targets.toml) on the four rooms, trained only on the "
-             "next-best-action loss of its policy over uniformly drawn (start view, target view) pairs, Adam; frozen "
+             "next-best-action loss of its policy over (start view, target view) pairs drawn "
+             f"{ROOMS[r0.get('rooms', 'uniform')]}, "
+             f"Adam ({SCHEDULES[r0.get('schedule', 'constant')]}); frozen "
              "evaluations (sampled actions) of 200 episodes during training, the last weights on 1,000. Seconds are "
              "training seconds (evaluations not counted) on this machine's two cores.", "",
              "| seeds | frozen success % (1,000 episodes) | SPL | " + " | ".join(f"{n} %" for n in names)
@@ -175,10 +192,18 @@ def main():
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--eval-every", type=int, default=200_000)
+    parser.add_argument("--rooms", choices=tuple(ROOMS), default="uniform",
+                        help="a pair's room: uniformly, or in proportion to its (start, target) pairs")
+    parser.add_argument("--share", type=int, default=1,
+                        help="pairs per drawn view: each start view with K targets, each target with K starts")
+    parser.add_argument("--schedule", choices=tuple(SCHEDULES), default="constant",
+                        help="Adam's learning rate: constant, or decayed to 0 by a cosine over --samples")
     parser.add_argument("--set", action="append", default=[], metavar="OPTION=VALUE",
                         help="a training option of the network over the recipe's, e.g. hidden=256 (repeatable)")
     parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
     args = parser.parse_args()
+    if args.share < 1:
+        parser.error(f"--share {args.share}: expected 1 or more pairs per view")
     options = {}
     for item in args.set:
         key, _, value = item.partition("=")
@@ -196,10 +221,13 @@ def main():
     for seed in (int(s) for s in args.seeds.split(",")):
         path = args.out / f"seed{seed}.json"
         settings = {"samples": args.samples, "batch": args.batch, "lr": args.lr, "eval_every": args.eval_every,
-                    "options": options, "threads": THREADS_RESTORED}
+                    "options": options, "threads": THREADS_RESTORED, "rooms": args.rooms, "schedule": args.schedule,
+                    "share": args.share}
         kept = json.loads(path.read_text()) if path.exists() else None
-        if kept is None or any(kept.get(k, {}) != v for k, v in settings.items()):
-            kept = run_seed(files, seed, args.samples, args.batch, args.lr, args.eval_every, options)
+        plain = {"rooms": "uniform", "schedule": "constant", "share": 1}  # what runs written before these options did
+        if kept is None or any(kept.get(k, plain.get(k, {})) != v for k, v in settings.items()):
+            kept = run_seed(files, seed, args.samples, args.batch, args.lr, args.eval_every, options,
+                            rooms=args.rooms, schedule=args.schedule, share=args.share)
             tmp = path.with_suffix(".partial")
             tmp.write_text(json.dumps(kept, indent=1) + "\n")
             tmp.replace(path)
