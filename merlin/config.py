@@ -46,7 +46,7 @@ LIMITS = {
     "ppo_clip": (float, 0.0, 10.0, True), "gae_lambda": (float, 0.0, 1.0, False),
     "curriculum_steps": (int, 0, 10**12, False), "gate_weight": (float, 0.0, 1e3, False),
     "pretrain_samples": (int, 0, 10**12, False), "pretrain_lr": (float, 0.0, 1.0, True),
-    "pretrain_share": (int, 1, 256, False),
+    "pretrain_share": (int, 1, 256, False), "pretrain_localise": (float, 0.0, 1e3, False),
 }
 #: The on/off options.
 SWITCHES = ("stop_at_convergence", "zhu_norm", "zhu_room_classifier", "merlin_norm")
@@ -94,6 +94,9 @@ HELP = {
     "pretrain_share": "The imitation pretraining's pairs per view: 1, every pair its own start and target views; "
                       "k > 1, each start view paired with k targets and each target with k starts, so the CNN "
                       "runs on about 2 x 256 / k views a batch.",
+    "pretrain_localise": "The imitation pretraining's localisation loss: the weight of the cross-entropy of a "
+                         "linear head on the CNN's output naming the state each view shows (the head is discarded "
+                         "after the pretraining); 0: none.",
     "pretrain_schedule": "The imitation pretraining's learning rate: constant, or cosine (decayed to 0 over "
                          "--pretrain-samples).",
     "experts": "MERLIN experts, 0 for one per environment.",
@@ -179,6 +182,7 @@ class TrainConfig:
     pretrain_rooms: str = "uniform"
     pretrain_schedule: str = "constant"
     pretrain_share: int = 1
+    pretrain_localise: float = 0.0
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this

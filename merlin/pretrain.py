@@ -12,7 +12,9 @@ shortest path (:func:`merlin.models.action_loss`), the batch mean, with its own 
 pretraining's samples; not the run's optimiser, whose statistics start at the first RL update).
 With ``pretrain_share`` k > 1 each drawn start view is paired with k targets and each target
 with k starts (:func:`pair_sampler`), so that the extractor, half of a pair's FLOPs, runs on
-about 2B / k views a batch instead of 2B. It
+about 2B / k views a batch instead of 2B. With ``pretrain_localise`` w > 0 a linear head on
+the extractor's output (discarded afterwards) learns which state each view shows, w times its
+cross-entropy added to the loss: a dense localisation signal for the CNN. It
 is an oracle, as ``imitation`` and ``aux_actions`` are: the shortest paths are the file's.
 No value, room or auxiliary loss is trained here. ``tools/imitation_bound.py`` runs the
 same loop alone to measure how fast the network can learn the task given the answers.
@@ -52,12 +54,14 @@ def cosine_lr(lr: float, seen: int, samples: int) -> float:
 
 class Pairs(NamedTuple):
     """A drawn batch: the distinct views it shows (N, S, S, 3) uint8, each pair's current and
-    target view as rows of them (B,), its next-best actions (B, 4) bool and its room (B,)."""
+    target view as rows of them (B,), its next-best actions (B, 4) bool, its room (B,), and the
+    state each view shows (N,), numbered across the rooms (room r's states after rooms < r's)."""
     views: np.ndarray
     current: np.ndarray
     target: np.ndarray
     optimal: np.ndarray
     rooms: np.ndarray
+    states: np.ndarray
 
 
 def pair_sampler(environments, batch: int, rng, rooms: str = "uniform", share: int = 1):
@@ -76,6 +80,7 @@ def pair_sampler(environments, batch: int, rng, rooms: str = "uniform", share: i
     views = [np.cumsum(e.valid, axis=1, dtype=np.int32) for e in environments]
     reaching = [np.flatnonzero((e.shortest_path[:, e.targets] > 0).any(axis=1)) for e in environments]
     shares = None if rooms == "uniform" else room_shares(environments, rooms)
+    first = np.cumsum([0] + [len(e.views) for e in environments])  # room r's states are first[r] ...
 
     def valid_view(r, start):
         row = views[r][start]                                              # (count, V)
@@ -84,7 +89,7 @@ def pair_sampler(environments, batch: int, rng, rooms: str = "uniform", share: i
     def draw() -> Pairs:
         rooms = np.sort(rng.integers(len(environments), size=batch) if shares is None  # the draws of runs before
                         else rng.choice(len(environments), size=batch, p=shares))
-        shown, current, target, optimal, room = [], [], [], [], []
+        shown, current, target, optimal, room, states = [], [], [], [], [], []
         offset = 0
         for r in np.unique(rooms):
             e, count = environments[r], int((rooms == r).sum())
@@ -107,38 +112,55 @@ def pair_sampler(environments, batch: int, rng, rooms: str = "uniform", share: i
             target.append(offset + len(start) + j)
             optimal.append(optimal_actions(e, start[i], goals[j]))
             room.append(np.full(len(i), r))
+            states += [first[r] + start, first[r] + goals]
             offset += len(start) + len(goals)
         return Pairs(np.concatenate(shown), np.concatenate(current), np.concatenate(target), np.concatenate(optimal),
-                     np.concatenate(room))
+                     np.concatenate(room), np.concatenate(states))
 
     return draw
 
 
-def imitation_optimizer(model, lr: float):
-    """Adam over the model's parameters, fused (one kernel over them all: 3.7 against 36 ms a step
-    for MERLIN's 3.9M parameters on one thread here, when written)."""
-    return torch.optim.Adam(model.parameters(), lr=lr, fused=True)
+def localiser(model, environments) -> torch.nn.Linear:
+    """``pretrain_localise``'s head: which state (of all the rooms') a view shows, from the
+    extractor's output; used by the pretraining only, not kept in the model."""
+    return torch.nn.Linear(model.extractor.feature_dim, sum(len(e.views) for e in environments)).to(
+        next(model.parameters()).device)
 
 
-def imitation_step(model, optimizer, draw, device) -> tuple[float, int]:
-    """One supervised update on a drawn batch: (its loss, its size). The extractor runs once
-    over the batch's distinct views; the pairs read their rows."""
+def imitation_optimizer(model, lr: float, extra=None):
+    """Adam over the model's parameters (and ``extra``'s), fused (one kernel over them all: 3.7
+    against 36 ms a step for MERLIN's 3.9M parameters on one thread here, when written)."""
+    parameters = list(model.parameters()) + (list(extra.parameters()) if extra is not None else [])
+    return torch.optim.Adam(parameters, lr=lr, fused=True)
+
+
+def imitation_step(model, optimizer, draw, device, localise: float = 0.0, head=None) -> tuple[float, int]:
+    """One supervised update on a drawn batch: (its next-best-action loss, its size). The
+    extractor runs once over the batch's distinct views; the pairs read their rows. With
+    ``localise`` w > 0, w times the cross-entropy of ``head`` (:func:`localiser`) naming each
+    view's state is added to the loss."""
     pairs = draw()
     codes = model.extractor(images(pairs.views).to(device))
     current, target = (torch.from_numpy(a).to(device) for a in (pairs.current, pairs.target))
     out = model(codes[current], codes[target], act_only=True, extracted=True)
     loss = action_loss(out["policy"].clamp_min(1e-8).log(), torch.from_numpy(pairs.optimal).to(device)).mean()
+    total = loss
+    if localise > 0:
+        total = loss + localise * torch.nn.functional.cross_entropy(
+            head(codes), torch.from_numpy(pairs.states).to(device))
     optimizer.zero_grad()
-    loss.backward()
+    total.backward()
     optimizer.step()
     return loss.item(), len(pairs.current)
 
 
 def pretrain(model, environments, samples: int, lr: float, seed: int, device="cpu", echo=print,
-             report_every: int = 100_000, rooms: str = "uniform", schedule: str = "constant", share: int = 1) -> dict:
+             report_every: int = 100_000, rooms: str = "uniform", schedule: str = "constant", share: int = 1,
+             localise: float = 0.0) -> dict:
     """Imitation pretraining of ``model`` (in place) on ``samples`` pairs; what it did:
     samples, updates, seconds, the last loss."""
-    optimizer = imitation_optimizer(model, lr)
+    head = localiser(model, environments) if localise > 0 else None
+    optimizer = imitation_optimizer(model, lr, head)
     draw = pair_sampler(environments, PRETRAIN_BATCH, np.random.default_rng(seed + 7_777), rooms, share)
     started, seen, updates, loss = time.perf_counter(), 0, 0, float("nan")
     model.train()
@@ -146,11 +168,11 @@ def pretrain(model, environments, samples: int, lr: float, seed: int, device="cp
         if schedule == "cosine":
             for group in optimizer.param_groups:
                 group["lr"] = cosine_lr(lr, seen, samples)
-        loss, size = imitation_step(model, optimizer, draw, device)
+        loss, size = imitation_step(model, optimizer, draw, device, localise, head)
         seen, updates = seen + size, updates + 1
         if seen // report_every > (seen - size) // report_every or seen >= samples:
             echo(f"pretraining: {seen:,} of {samples:,} pairs, {updates:,} updates, "
                  f"{time.perf_counter() - started:.0f} s, loss {loss:.3f}")
     return {"samples": seen, "updates": updates, "seconds": round(time.perf_counter() - started, 1),
             "loss": round(loss, 4), "lr": lr, "batch": PRETRAIN_BATCH, "rooms": rooms, "schedule": schedule,
-            "share": share}
+            "share": share, "localise": localise}

@@ -281,7 +281,8 @@ class _Start:
         count in the run's training time."""
         report = pretrain(self.model, self.environments, config.pretrain_samples, config.pretrain_lr, config.seed,
                           next(self.model.parameters()).device, echo, rooms=config.pretrain_rooms,
-                          schedule=config.pretrain_schedule, share=config.pretrain_share)
+                          schedule=config.pretrain_schedule, share=config.pretrain_share,
+                          localise=config.pretrain_localise)
         self.seconds += report["seconds"]
         with atomic_output(run / PRETRAIN) as tmp:
             tmp.write_text(json.dumps(report, indent=2))

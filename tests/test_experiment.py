@@ -619,6 +619,10 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
         assert len(set(zip(pairs.current, pairs.target))) == len(rooms)
         assert optimal.any(axis=1).all()  # every pair has an answer: the start can reach the target and is not it
         check_pairs(environments, current, target, optimal, rooms)
+        first = [0, len(environments[0].views)]  # each view's state, numbered across the rooms
+        for row, state in zip(pairs.views, pairs.states):
+            r = int(state >= first[1])
+            assert any(np.array_equal(row, v) for v in environments[r].views[state - first[r]])
     import torch
 
     threads = torch.get_num_threads()
@@ -630,6 +634,34 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
     tool.write_table(tmp_path, [run, run | {"seed": 1}])
     text = (tmp_path / "imitation.md").read_text()
     assert "--seeds 0,1 --samples 256 --batch 64 --lr 0.001 --set image_size=40`" in text and "| 128 | " in text
+    # --localise: a head learns which state each view shows, beside the policy's loss
+    import merlin.pretrain as pretrain
+    from merlin.config import TrainConfig
+    from merlin.models import build_model, images
+
+    torch.manual_seed(0)
+    model = build_model(TrainConfig(data=files, image_size=40, feature_dim=64, hidden=32), 2)
+    head = pretrain.localiser(model, environments)
+    optimizer = pretrain.imitation_optimizer(model, 3e-3, head)
+    draw = pair_sampler(environments, 64, np.random.default_rng(0))
+
+    def named(pairs):
+        with torch.no_grad():
+            guess = head(model.extractor(images(pairs.views))).argmax(1).numpy()
+        return (guess == pairs.states).mean()
+
+    held = draw()
+    before = named(held)
+    for _ in range(150):
+        pretrain.imitation_step(model, optimizer, draw, "cpu", localise=1.0, head=head)
+    after = named(held)
+    assert after > max(0.6, before + 0.4), (before, after)  # chance: 1 in 64 states
+    # --minutes: training ends at the budget (here after the first update), the last weights evaluated
+    short = tool.run_seed(files, 0, samples=256, batch=64, lr=1e-3, eval_every=128, options={"image_size": 40},
+                          episodes=(4, 4), echo=lambda *a, **k: None, minutes=1e-9)
+    assert short["seen"] == 64 and short["updates"] == 1 and [p["samples"] for p in short["curve"]] == [64]
+    tool.write_table(tmp_path, [short])
+    assert "--minutes 1e-09 --set image_size=40`" in (tmp_path / "imitation.md").read_text()
 
 
 def check_pairs(environments, current, target, optimal, rooms):

@@ -948,15 +948,15 @@ def test_the_gate_options_give_expert_i_to_room_i_as_they_say(tmp_path):
 
 
 def test_the_pretraining_options_reach_the_pretraining_and_its_record(tmp_path, two_corridors):
-    """pretrain_rooms and pretrain_schedule are the trainer's options (config file and CLI) and
-    pretrain.json says which the run used."""
+    """pretrain_rooms, pretrain_schedule and pretrain_share are the trainer's options (config
+    file and CLI) and pretrain.json says which the run used."""
     run = tmp_path / "run"
     config = small(two_corridors, algo="a2c", workers=1, envs_per_worker=2, steps=4, pretrain_samples=512,
-                   pretrain_rooms="pairs", pretrain_schedule="cosine")
+                   pretrain_rooms="pairs", pretrain_schedule="cosine", pretrain_share=4)
     summary = train(config, run, progress=False, echo=lambda *_: None)
     assert summary["pretrain"]["rooms"] == "pairs" and summary["pretrain"]["schedule"] == "cosine"
-    assert summary["pretrain"]["updates"] == 2
-    for bad in ({"pretrain_rooms": "kitchen"}, {"pretrain_schedule": "linear"}):
+    assert summary["pretrain"]["share"] == 4 and 2 <= summary["pretrain"]["updates"] <= 3  # a batch may fall short
+    for bad in ({"pretrain_rooms": "kitchen"}, {"pretrain_schedule": "linear"}, {"pretrain_share": 0}):
         with pytest.raises(GridnavError, match=next(iter(bad))):
             dataclasses.replace(config, **bad)
 

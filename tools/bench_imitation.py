@@ -12,8 +12,10 @@ over both views, the loss, backward, the optimiser step), in a fresh process on 
 (``pretrain_share``: the extractor then runs on about 2 x batch / K views an update).
 ``--against REV`` runs the same timing with the loop of git revision REV (a temporary worktree)
 first, so that a change is measured beside the figure before it, on the same data and machine.
-Beside the rate: the FLOPs of one pair (forward over both views and backward,
-``torch.utils.flop_counter``) and the share of the large-matmul rate measured at the start.
+Beside the rate: the FLOPs of one pair with its own two views (forward over both and backward,
+``torch.utils.flop_counter``), the bound that puts on pairs/s given the large-matmul rate
+measured at the start, and the share of it reached; a row with share K > 1 runs the extractor
+on fewer views than that pair's count assumes, so it can pass 100%.
 """
 
 import argparse
@@ -95,7 +97,7 @@ def main():
     peak, flops = matmul_rate(), flops_per_sample(options, len(files))
     print(f"large-matmul rate: {peak / 1e9:.0f} GFLOP/s; one pair: {flops / 1e6:.1f} MFLOP "
           f"(bound: {peak / flops:,.0f} pairs/s); batch {args.batch}, {args.updates} updates a row")
-    print(f"{'loop':<28} {'draw ms':>8} {'update ms':>10} {'pairs/s':>8} {'of bound':>9}")
+    print(f"{'loop':<28} {'draw ms':>8} {'update ms':>10} {'pairs/s':>8} {'of the bound':>13}")
     with contextlib.ExitStack() as stack:
         rows = []
         if args.against:
@@ -104,7 +106,7 @@ def main():
         for label, where, share in rows:
             t = timing(where, files, args.updates, args.batch, options, share)
             print(f"{label:<28} {t['draw_ms']:>8.1f} {t['update_ms']:>10.1f} {t['pairs_per_s']:>8,.0f} "
-                  f"{t['pairs_per_s'] * flops / peak:>9.0%}", flush=True)
+                  f"{t['pairs_per_s'] * flops / peak:>13.0%}", flush=True)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ on what any learner of it can do on these cores.
     python tools/imitation_bound.py [--out results/learners/imitation] [--seeds 0,1,2]
                                     [--samples 2600000] [--batch 256] [--lr 1e-3] [--set hidden=256 ...]
                                     [--rooms uniform|pairs] [--schedule constant|cosine] [--share K]
+                                    [--minutes M] [--localise W]
 
 The network of ``configs/random-targets.toml`` (MERLIN at 48x48, one expert per room, the
 next-best-action head) on the four rooms as ``tools/bench_train.py`` renders them, trained
@@ -24,6 +25,13 @@ instead of uniformly, ``--schedule cosine`` decays Adam's learning rate to 0 ove
 ``--samples``, ``--share K`` pairs each drawn start view with K targets and each target with
 K starts, so that the CNN sees about 2 x batch / K views an update (the trainer's
 ``pretrain_rooms``, ``pretrain_schedule`` and ``pretrain_share``).
+
+``--localise W`` adds W times the cross-entropy of a linear head on the CNN's output naming
+the state each view shows (the trainer's ``pretrain_localise``).
+
+``--minutes M`` ends each seed's training after M minutes of training seconds (or at
+``--samples``, whichever comes first): the bound at a wall-time budget, its pairs as many as
+the machine managed. A cosine schedule still runs over ``--samples``.
 
 ``--set OPTION=VALUE`` (repeatable) changes a training option of the network over the
 recipe's (``hidden``, ``feature_dim``, ``image_size``, ``experts``, ...): the same bound for
@@ -58,14 +66,14 @@ THREADS_RESTORED = True
 
 def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: int, options=None,
              episodes=(200, 1000), echo=print, rooms: str = "uniform", schedule: str = "constant",
-             share: int = 1) -> dict:
+             share: int = 1, minutes: float | None = None, localise: float = 0.0) -> dict:
     import torch
 
     from gridnav.env import load_environments
     from merlin.config import config_with_options
     from merlin.evaluate import evaluate_policy
     from merlin.models import build_model, parameter_count
-    from merlin.pretrain import cosine_lr, imitation_optimizer, imitation_step, pair_sampler
+    from merlin.pretrain import cosine_lr, imitation_optimizer, imitation_step, localiser, pair_sampler
 
     torch.manual_seed(seed)
     threads = torch.get_num_threads()  # all the cores (torch's default), as the trainer's main process
@@ -73,7 +81,8 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
                                  {"data": files, "seed": seed} | (options or {}))
     environments = load_environments(files, config.image_size)
     model = build_model(config, len(files))
-    optimizer = imitation_optimizer(model, lr)
+    head = localiser(model, environments) if localise > 0 else None
+    optimizer = imitation_optimizer(model, lr, head)
     draw = pair_sampler(environments, batch, np.random.default_rng(seed), rooms, share)
 
     def frozen(episodes):
@@ -87,23 +96,26 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
                 "rooms": rooms}
 
     curve, seconds, updates, seen = [], 0.0, 0, 0
-    while seen < samples:
+    budget = float("inf") if minutes is None else 60 * minutes
+    while seen < samples and seconds < budget:
         started = time.perf_counter()
         if schedule == "cosine":
             for group in optimizer.param_groups:
                 group["lr"] = cosine_lr(lr, seen, samples)
-        loss, size = imitation_step(model, optimizer, draw, "cpu")
+        loss, size = imitation_step(model, optimizer, draw, "cpu", localise, head)
         seconds += time.perf_counter() - started
         updates, seen = updates + 1, seen + size
-        if seen // eval_every > (seen - size) // eval_every or seen >= samples:
+        if seen // eval_every > (seen - size) // eval_every or seen >= samples or seconds >= budget:
             point = {"samples": seen, "updates": updates, "seconds": round(seconds, 1), "loss": round(loss, 4),
                      **frozen(episodes[0])}
             curve.append(point)
             echo(f"seed {seed}: {seen:,} samples, {updates:,} updates, {seconds:.0f} s: frozen {point['success_pct']}% "
                  f"(rooms {', '.join(f'{v:g}' for v in point['rooms'].values())}), loss {point['loss']}", flush=True)
-    return {"seed": seed, "samples": samples, "batch": batch, "lr": lr, "eval_every": eval_every,
+    return {"seed": seed, "samples": samples, "minutes": minutes, "seen": seen, "batch": batch, "lr": lr,
+            "eval_every": eval_every,
             "threads": THREADS_RESTORED, "rooms": rooms, "schedule": schedule,
-            "share": share, "options": options or {}, "parameters": parameter_count(model), "curve": curve,
+            "share": share, "localise": localise, "options": options or {}, "parameters": parameter_count(model),
+            "curve": curve,
             "final": frozen(episodes[1]), "seconds": round(seconds, 1), "updates": updates}
 
 
@@ -130,6 +142,16 @@ def first_at(curve, level: float):
     return next((p for p in curve if p["success_pct"] >= level), None)
 
 
+def count_text(values) -> str:
+    """Counts over the seeds: the count, or 'mean ± 95% half-width' where they differ."""
+    from merlin.report import mean_ci
+
+    value = mean_ci(values)
+    if value["ci95"] is None or len(set(values)) == 1:
+        return f"{value['mean']:,.0f}"
+    return f"{value['mean']:,.0f} ± {value['ci95']:,.0f}"
+
+
 def write_table(out: Path, runs: list[dict]):
     from merlin.report import mean_ci, mean_ci_text
 
@@ -138,7 +160,9 @@ def write_table(out: Path, runs: list[dict]):
     lines = ["# The paper's task with the answers given: supervised imitation of the shortest paths", "",
              f"Written by `python tools/imitation_bound.py --seeds {','.join(str(r['seed']) for r in runs)} "
              f"--samples {r0['samples']} --batch {r0['batch']} --lr {r0['lr']:g}"
-             + "".join(f" --{k} {r0[k]}" for k, plain in (("rooms", "uniform"), ("schedule", "constant"), ("share", 1))
+             + (f" --minutes {r0['minutes']:g}" if r0.get("minutes") else "")
+             + "".join(f" --{k} {r0[k]:g}" if isinstance(r0[k], float) else f" --{k} {r0[k]}"
+                       for k, plain in (("rooms", "uniform"), ("schedule", "constant"), ("share", 1), ("localise", 0.0))
                        if r0.get(k, plain) != plain)
              + "".join(f" --set {k}={v}" for k, v in r0.get("options", {}).items())
              + "`: MERLIN's network "
@@ -152,8 +176,8 @@ def write_table(out: Path, runs: list[dict]):
              + " | samples | updates | training minutes | met the goal |", "|" + " --- |" * (7 + len(names))]
     row = [", ".join(str(r["seed"]) for r in runs), mean_ci_text(mean_ci(r["final"]["success_pct"] for r in runs)),
            mean_ci_text(mean_ci(r["final"]["spl"] for r in runs), 3),
-           *(mean_ci_text(mean_ci(r["final"]["rooms"][n] for r in runs)) for n in names), f"{r0['samples']:,}",
-           mean_ci_text(mean_ci(r["updates"] for r in runs), 0),
+           *(mean_ci_text(mean_ci(r["final"]["rooms"][n] for r in runs)) for n in names),
+           count_text([r.get("seen", r["samples"]) for r in runs]), count_text([r["updates"] for r in runs]),
            mean_ci_text(mean_ci(r["seconds"] / 60 for r in runs)),
            f"{sum(r['final']['success_pct'] >= GOAL[0] and min(r['final']['rooms'].values()) >= GOAL[1] for r in runs)}"
            f" of {len(runs)}"]
@@ -169,12 +193,15 @@ def write_table(out: Path, runs: list[dict]):
     from bench_train import matmul_rate
 
     flops, peak = flops_per_sample(r0.get("options"), len(names)), matmul_rate()
-    rates = [r["samples"] / r["seconds"] for r in runs]
+    rates = [r.get("seen", r["samples"]) / max(r["seconds"], 0.1) for r in runs]  # seconds are rounded to 0.1
     lines.append(f"\nThroughput: {min(rates):,.0f}–{max(rates):,.0f} samples/s over the seeds, at "
                  f"{flops / 1e6:.1f} MFLOP a sample (forward over both views and backward): "
                  f"{min(rates) * flops / 1e9:.0f}–{max(rates) * flops / 1e9:.0f} GFLOP/s, "
                  f"{min(rates) * flops / peak:.0%}–{max(rates) * flops / peak:.0%} of the large-matmul rate "
-                 f"measured when this table was written ({peak / 1e9:.0f} GFLOP/s).")
+                 f"measured when this table was written ({peak / 1e9:.0f} GFLOP/s)."
+                 + ("" if r0.get("share", 1) == 1 else
+                    f" With --share {r0['share']} the CNN runs on about 2/{r0['share']} views a sample, not 2, so "
+                    "these GFLOP/s count FLOPs that were not spent: the samples/s are the measure."))
     for level in (50.0, 80.0, 90.0, 95.0):
         reached = [first_at(r["curve"], level) for r in runs]
         text = ", ".join("not reached" if p is None else f"{p['samples']:,} samples ({p['seconds'] / 60:.1f} min)"
@@ -194,6 +221,9 @@ def main():
     parser.add_argument("--eval-every", type=int, default=200_000)
     parser.add_argument("--rooms", choices=tuple(ROOMS), default="uniform",
                         help="a pair's room: uniformly, or in proportion to its (start, target) pairs")
+    parser.add_argument("--localise", type=float, default=0.0,
+                        help="weight of a loss naming each view's state from the CNN's output (0: none)")
+    parser.add_argument("--minutes", type=float, help="end each seed after this many minutes of training")
     parser.add_argument("--share", type=int, default=1,
                         help="pairs per drawn view: each start view with K targets, each target with K starts")
     parser.add_argument("--schedule", choices=tuple(SCHEDULES), default="constant",
@@ -222,12 +252,14 @@ def main():
         path = args.out / f"seed{seed}.json"
         settings = {"samples": args.samples, "batch": args.batch, "lr": args.lr, "eval_every": args.eval_every,
                     "options": options, "threads": THREADS_RESTORED, "rooms": args.rooms, "schedule": args.schedule,
-                    "share": args.share}
+                    "share": args.share, "minutes": args.minutes, "localise": args.localise}
         kept = json.loads(path.read_text()) if path.exists() else None
-        plain = {"rooms": "uniform", "schedule": "constant", "share": 1}  # what runs written before these options did
+        # what runs written before these options did
+        plain = {"rooms": "uniform", "schedule": "constant", "share": 1, "minutes": None, "localise": 0.0}
         if kept is None or any(kept.get(k, plain.get(k, {})) != v for k, v in settings.items()):
             kept = run_seed(files, seed, args.samples, args.batch, args.lr, args.eval_every, options,
-                            rooms=args.rooms, schedule=args.schedule, share=args.share)
+                            rooms=args.rooms, schedule=args.schedule, share=args.share, minutes=args.minutes,
+                            localise=args.localise)
             tmp = path.with_suffix(".partial")
             tmp.write_text(json.dumps(kept, indent=1) + "\n")
             tmp.replace(path)
