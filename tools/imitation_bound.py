@@ -184,12 +184,14 @@ def write_table(out: Path, runs: list[dict]):
     lines += ["| " + " | ".join(row) + " |", "", "Frozen success (200 episodes) during training, by seed:", "",
               "| samples | " + " | ".join(f"seed {r['seed']}: minutes, success %" for r in runs) + " |",
               "|" + " --- |" * (1 + len(runs))]
-    for i, point in enumerate(runs[0]["curve"]):
+    for i in range(max(len(r["curve"]) for r in runs)):  # with --minutes the seeds' last points differ
+        label = next(r["curve"][i]["samples"] for r in runs if i < len(r["curve"]))
         cells = []
         for r in runs:
             p = r["curve"][i] if i < len(r["curve"]) else None
-            cells.append(f"{p['seconds'] / 60:.1f}, {p['success_pct']:.1f}" if p else "")
-        lines.append(f"| {point['samples']:,} | " + " | ".join(cells) + " |")
+            cells.append("" if p is None else f"{p['seconds'] / 60:.1f}, {p['success_pct']:.1f}"
+                         + (f" (at {p['samples']:,})" if abs(p["samples"] - label) > 0.01 * label else ""))
+        lines.append(f"| {label:,} | " + " | ".join(cells) + " |")
     from bench_train import matmul_rate
 
     flops, peak = flops_per_sample(r0.get("options"), len(names)), matmul_rate()
