@@ -734,3 +734,22 @@ def test_the_learner_screen_tests_its_rows_against_a_final_table_written_before(
     tests = json.loads((tmp_path / "final-new-tests.json").read_text())["tests"]
     assert [t["metric"] for t in tests] == ["success_pct", "spl", "curve_auc_pct"]
     assert tests[0]["welch"]["p"] < 0.05
+
+
+def test_the_imitation_benchmark_times_the_loop_in_a_fresh_process(tmp_path):
+    """tools/bench_imitation.py: a row is the loop's draw and update times and pairs/s, from a
+    subprocess importing merlin from the given checkout."""
+    import importlib.util
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("bench_imitation", root / "tools" / "bench_imitation.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    files = []
+    for seed, name in ((0, "left"), (1, "right")):
+        path = tmp_path / f"{name}.h5"
+        write_grid(path, make_grid(views=3, size=40, seed=seed, name=name))
+        files.append(str(path))
+    for share in (1, 2):
+        row = tool.timing(root, files, updates=2, batch=16, options={"image_size": 40, "hidden": 32}, share=share)
+        assert row.keys() == {"draw_ms", "update_ms", "pairs_per_s"} and min(row.values()) > 0

@@ -81,17 +81,10 @@ def main():
                         help="a training option of the network over the recipe's, e.g. hidden=256 (repeatable)")
     parser.add_argument("--data", type=Path, default=ROOT / "runs" / "bench_train_data")
     args = parser.parse_args()
-    options = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if not value:
-            parser.error(f"--set {item}: expected OPTION=VALUE")
-        try:
-            options[key] = json.loads(value)
-        except json.JSONDecodeError:
-            options[key] = value
     from bench_train import four_rooms, matmul_rate, revision_worktree
-    from imitation_bound import flops_per_sample
+    from imitation_bound import flops_per_sample, set_options
+
+    options = set_options(parser, args.set)
 
     files = [str(f) for f in four_rooms(args.data, echo=lambda *_: None)]
     peak, flops = matmul_rate(), flops_per_sample(options, len(files))

@@ -213,6 +213,21 @@ def write_table(out: Path, runs: list[dict]):
     print((out / "imitation.md").read_text())
 
 
+def set_options(parser, items) -> dict:
+    """``--set OPTION=VALUE`` items as options: numbers and true/false as JSON reads them, the
+    rest as text."""
+    options = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if not value:
+            parser.error(f"--set {item}: expected OPTION=VALUE")
+        try:
+            options[key] = json.loads(value)
+        except json.JSONDecodeError:
+            options[key] = value
+    return options
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "learners" / "imitation")
@@ -236,15 +251,7 @@ def main():
     args = parser.parse_args()
     if args.share < 1:
         parser.error(f"--share {args.share}: expected 1 or more pairs per view")
-    options = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if not value:
-            parser.error(f"--set {item}: expected OPTION=VALUE")
-        try:
-            options[key] = json.loads(value)  # numbers, true/false
-        except json.JSONDecodeError:
-            options[key] = value
+    options = set_options(parser, args.set)
     from bench_train import four_rooms
 
     files = four_rooms(args.data, echo=lambda *_: None)
