@@ -64,6 +64,14 @@ class Pairs(NamedTuple):
     states: np.ndarray
 
 
+def schedule_lr(optimizer, schedule: str, lr: float, seen: int, samples: int) -> None:
+    """Set the optimiser's learning rate for the next update: ``lr`` (constant) or
+    :func:`cosine_lr` after ``seen`` of ``samples`` pairs."""
+    if schedule == "cosine":
+        for group in optimizer.param_groups:
+            group["lr"] = cosine_lr(lr, seen, samples)
+
+
 def pair_sampler(environments, batch: int, rng, rooms: str = "uniform", share: int = 1):
     """A function drawing one batch of ``batch`` pairs (:class:`Pairs`), as an episode's reset
     draws them (``rooms``: how a pair's room is drawn, :func:`room_shares`).
@@ -165,9 +173,7 @@ def pretrain(model, environments, samples: int, lr: float, seed: int, device="cp
     started, seen, updates, loss = time.perf_counter(), 0, 0, float("nan")
     model.train()
     while seen < samples:
-        if schedule == "cosine":
-            for group in optimizer.param_groups:
-                group["lr"] = cosine_lr(lr, seen, samples)
+        schedule_lr(optimizer, schedule, lr, seen, samples)
         loss, size = imitation_step(model, optimizer, draw, device, localise, head)
         seen, updates = seen + size, updates + 1
         if seen // report_every > (seen - size) // report_every or seen >= samples:

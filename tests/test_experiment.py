@@ -588,23 +588,34 @@ def test_end_of_training_reads_each_run_and_says_where_the_ends_differ(tmp_path)
     assert _converge_text(row | {"converged_runs": 3}) == mean_ci_text(mean_ci([100, 200]), 0)  # all converged
 
 
-def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answers(tmp_path):
-    """tools/imitation_bound.py and pretrain_samples' pairs: each is a start that can reach its
-    target, a valid view of the start and view 0 of the target, labelled with the shortest
-    paths' next actions."""
+def project_tool(name: str):
+    """A script of tools/ imported as a module."""
     import importlib.util
 
-    from gridnav.env import load_environments
-
-    spec = importlib.util.spec_from_file_location("imitation_bound", Path(__file__).resolve().parents[1] / "tools"
-                                                  / "imitation_bound.py")
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "tools" / f"{name}.py")
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
+    return tool
+
+
+def two_noise_rooms(tmp_path) -> list[str]:
+    """Two L-shaped rooms of 40x40 noise views, 3 a state, as grid files."""
     files = []
     for seed, name in ((0, "left"), (1, "right")):
         path = tmp_path / f"{name}.h5"
         write_grid(path, make_grid(views=3, size=40, seed=seed, name=name))
         files.append(str(path))
+    return files
+
+
+def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answers(tmp_path):
+    """tools/imitation_bound.py and pretrain_samples' pairs: each is a start that can reach its
+    target, a valid view of the start and view 0 of the target, labelled with the shortest
+    paths' next actions."""
+    from gridnav.env import load_environments
+
+    tool = project_tool("imitation_bound")
+    files = two_noise_rooms(tmp_path)
     environments = load_environments(files, 40)
     environments[0].valid[:, 1] = False  # view 1 of room 0 is never shown
     from merlin.pretrain import pair_sampler
@@ -712,15 +723,19 @@ def test_pretraining_can_draw_rooms_by_their_pairs_and_decay_its_learning_rate(t
         room_shares(environments, "rooms")
     assert cosine_lr(1e-3, 0, 100) == 1e-3 and cosine_lr(1e-3, 50, 100) == pytest.approx(5e-4)
     assert cosine_lr(1e-3, 100, 100) == pytest.approx(0) and cosine_lr(1e-3, 130, 100) == pytest.approx(0)
+    import torch
+
+    from merlin.pretrain import schedule_lr
+
+    optimizer = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=1e-3)
+    schedule_lr(optimizer, "constant", 1e-3, 50, 100)
+    assert optimizer.param_groups[0]["lr"] == 1e-3
+    schedule_lr(optimizer, "cosine", 1e-3, 50, 100)
+    assert optimizer.param_groups[0]["lr"] == pytest.approx(5e-4)
 
 
 def test_the_learner_screen_tests_its_rows_against_a_final_table_written_before(tmp_path):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("learner_screen", Path(__file__).resolve().parents[1] / "tools"
-                                                  / "learner_screen.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = project_tool("learner_screen")
 
     def runs(values):
         return [{"seed": s, "success_pct": v, "spl": v / 100, "curve_auc_pct": v - 5} for s, v in enumerate(values)]
@@ -739,17 +754,9 @@ def test_the_learner_screen_tests_its_rows_against_a_final_table_written_before(
 def test_the_imitation_benchmark_times_the_loop_in_a_fresh_process(tmp_path):
     """tools/bench_imitation.py: a row is the loop's draw and update times and pairs/s, from a
     subprocess importing merlin from the given checkout."""
-    import importlib.util
-
     root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("bench_imitation", root / "tools" / "bench_imitation.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
-    files = []
-    for seed, name in ((0, "left"), (1, "right")):
-        path = tmp_path / f"{name}.h5"
-        write_grid(path, make_grid(views=3, size=40, seed=seed, name=name))
-        files.append(str(path))
+    tool = project_tool("bench_imitation")
+    files = two_noise_rooms(tmp_path)
     for share in (1, 2):
         row = tool.timing(root, files, updates=2, batch=16, options={"image_size": 40, "hidden": 32}, share=share)
         assert row.keys() == {"draw_ms", "update_ms", "pairs_per_s"} and min(row.values()) > 0

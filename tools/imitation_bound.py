@@ -73,7 +73,7 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
     from merlin.config import config_with_options
     from merlin.evaluate import evaluate_policy
     from merlin.models import build_model, parameter_count
-    from merlin.pretrain import cosine_lr, imitation_optimizer, imitation_step, localiser, pair_sampler
+    from merlin.pretrain import imitation_optimizer, imitation_step, localiser, pair_sampler, schedule_lr
 
     torch.manual_seed(seed)
     threads = torch.get_num_threads()  # all the cores (torch's default), as the trainer's main process
@@ -99,9 +99,7 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
     budget = float("inf") if minutes is None else 60 * minutes
     while seen < samples and seconds < budget:
         started = time.perf_counter()
-        if schedule == "cosine":
-            for group in optimizer.param_groups:
-                group["lr"] = cosine_lr(lr, seen, samples)
+        schedule_lr(optimizer, schedule, lr, seen, samples)
         loss, size = imitation_step(model, optimizer, draw, "cpu", localise, head)
         seconds += time.perf_counter() - started
         updates, seen = updates + 1, seen + size
