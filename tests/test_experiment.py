@@ -675,6 +675,34 @@ def test_the_imitation_bound_draws_the_episodes_pairs_and_learns_from_their_answ
     assert "--minutes 1e-09 --set image_size=40`" in (tmp_path / "imitation.md").read_text()
 
 
+def test_the_imitation_bound_stops_at_the_goal_once_confirmed_and_says_what_fails(tmp_path, monkeypatch):
+    """--until-goal: a seed stops at the first evaluation whose 1,000-episode check meets the
+    goal, and goes on where it does not; the last weights' greedy success and each room's
+    success by distance are kept and tabled."""
+    tool = project_tool("imitation_bound")
+    files = two_noise_rooms(tmp_path)
+    quiet = {"options": {"image_size": 40}, "episodes": (4, 8), "echo": lambda *a, **k: None, "until_goal": True}
+    monkeypatch.setattr(tool, "GOAL", (0.0, 0.0))  # met by any weights: the first evaluation stops the seed
+    met = tool.run_seed(files, 0, samples=256, batch=64, lr=1e-3, eval_every=64, **quiet)
+    assert met["goal"] == {"samples": 64, "updates": 1, "seconds": met["seconds"]} and met["seen"] == 64
+    assert [p["samples"] for p in met["curve"]] == [64]
+    monkeypatch.setattr(tool, "GOAL", (101.0, 101.0))  # met by none: training runs to --samples
+    missed = tool.run_seed(files, 0, samples=256, batch=64, lr=1e-3, eval_every=64, **quiet)
+    assert missed["goal"] is None and missed["seen"] == 256 and len(missed["curve"]) == 4
+    # met on 200 episodes, never on 1,000: not stopped, and the final evaluation is the last weights'
+    monkeypatch.setattr(tool, "met_goal", lambda point: "samples" in point)
+    unconfirmed = tool.run_seed(files, 0, samples=256, batch=64, lr=1e-3, eval_every=64, **quiet)
+    assert unconfirmed["goal"] is None and unconfirmed["seen"] == 256 and len(unconfirmed["curve"]) == 4
+    for run in (met, missed, unconfirmed):
+        assert set(run["greedy"]["rooms"]) == set(run["final"]["by_distance"]) == {"left", "right"}
+        assert sum(b[1] for room in run["final"]["by_distance"].values() for b in room) == 8  # every final episode
+    tool.write_table(tmp_path, [met, missed | {"seed": 1}])
+    text = (tmp_path / "imitation.md").read_text()
+    assert "--until-goal" in text and "seed 0: 64 samples, 1 updates" in text
+    assert "seed 1: not within the budget" in text
+    assert "| 0 | " in text and "greedy" in text and "by start–target shortest path" in text
+
+
 def check_pairs(environments, current, target, optimal, rooms):
     """Each pair: a valid view of a start that can reach the target, view 0 of the target, the
     shortest paths' next actions."""

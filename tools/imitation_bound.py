@@ -4,7 +4,7 @@ on what any learner of it can do on these cores.
     python tools/imitation_bound.py [--out results/learners/imitation] [--seeds 0,1,2]
                                     [--samples 2600000] [--batch 256] [--lr 1e-3] [--set hidden=256 ...]
                                     [--rooms uniform|pairs] [--schedule constant|cosine] [--share K]
-                                    [--minutes M] [--localise W]
+                                    [--minutes M] [--until-goal] [--localise W]
 
 The network of ``configs/random-targets.toml`` (MERLIN at 48x48, one expert per room, the
 next-best-action head) on the four rooms as ``tools/bench_train.py`` renders them, trained
@@ -31,7 +31,14 @@ the state each view shows (the trainer's ``pretrain_localise``).
 
 ``--minutes M`` ends each seed's training after M minutes of training seconds (or at
 ``--samples``, whichever comes first): the bound at a wall-time budget, its pairs as many as
-the machine managed. A cosine schedule still runs over ``--samples``.
+the machine managed. A cosine schedule still runs over ``--samples``. ``--until-goal`` ends
+it where its frozen weights meet the goal: after each 200-episode evaluation that meets it,
+1,000 episodes are evaluated and, if they meet it too, the seed stops there (its samples,
+updates and training seconds recorded as ``goal``); so the wall time to the goal, measured
+as the trainer's ``converge_on = "evaluation"`` judges (every room), on the final
+evaluation's 1,000 episodes. Every seed's last weights are also evaluated with greedy
+actions, and the final evaluation keeps each room's episode length and success by
+start–target distance, to say what the failures are.
 
 ``--set OPTION=VALUE`` (repeatable) changes a training option of the network over the
 recipe's (``hidden``, ``feature_dim``, ``image_size``, ``experts``, ...): the same bound for
@@ -66,7 +73,7 @@ THREADS_RESTORED = True
 
 def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: int, options=None,
              episodes=(200, 1000), echo=print, rooms: str = "uniform", schedule: str = "constant",
-             share: int = 1, minutes: float | None = None, localise: float = 0.0) -> dict:
+             share: int = 1, minutes: float | None = None, localise: float = 0.0, until_goal: bool = False) -> dict:
     import torch
 
     from gridnav.env import load_environments
@@ -85,19 +92,25 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
     optimizer = imitation_optimizer(model, lr, head)
     draw = pair_sampler(environments, batch, np.random.default_rng(seed), rooms, share)
 
-    def frozen(episodes):
+    def frozen(episodes, greedy=False, detail=False):
         model.eval()
         report = evaluate_policy(model, files, image_size=config.image_size, max_steps=config.max_steps,
-                                 episodes=episodes, seed=seed, environments=environments)
+                                 episodes=episodes, seed=seed, environments=environments, greedy=greedy)
         torch.set_num_threads(threads)  # the evaluation runs on one thread and leaves it so
         model.train()
         rooms = {e["env"]: round(e["success_pct"], 1) for e in report["environments"]}
-        return {"success_pct": round(report["overall"]["success_pct"], 1), "spl": round(report["overall"]["spl"], 3),
-                "rooms": rooms}
+        point = {"success_pct": round(report["overall"]["success_pct"], 1), "spl": round(report["overall"]["spl"], 3),
+                 "rooms": rooms}
+        if detail:  # what the failures are: each room's episode length and success by start-target distance
+            point["lengths"] = {e["env"]: round(e["episode_length"], 1) for e in report["environments"]}
+            point["by_distance"] = {e["env"]: [(b["distance"], b["episodes"], None if b["success_pct"] is None
+                                                else round(b["success_pct"], 1)) for b in e["by_distance"]]
+                                    for e in report["environments"]}
+        return point
 
-    curve, seconds, updates, seen = [], 0.0, 0, 0
+    curve, seconds, updates, seen, goal, final = [], 0.0, 0, 0, None, None
     budget = float("inf") if minutes is None else 60 * minutes
-    while seen < samples and seconds < budget:
+    while seen < samples and seconds < budget and goal is None:
         started = time.perf_counter()
         schedule_lr(optimizer, schedule, lr, seen, samples)
         loss, size = imitation_step(model, optimizer, draw, "cpu", localise, head)
@@ -109,12 +122,26 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
             curve.append(point)
             echo(f"seed {seed}: {seen:,} samples, {updates:,} updates, {seconds:.0f} s: frozen {point['success_pct']}% "
                  f"(rooms {', '.join(f'{v:g}' for v in point['rooms'].values())}), loss {point['loss']}", flush=True)
+            if until_goal and met_goal(point):  # confirmed on the final evaluation's episodes before stopping
+                final = frozen(episodes[1], detail=True)
+                echo(f"seed {seed}: on {episodes[1]:,} episodes {final['success_pct']}% "
+                     f"(rooms {', '.join(f'{v:g}' for v in final['rooms'].values())})", flush=True)
+                if met_goal(final):
+                    goal = {"samples": seen, "updates": updates, "seconds": round(seconds, 1)}
+                elif seen < samples and seconds < budget:
+                    final = None  # not confirmed: training goes on
     return {"seed": seed, "samples": samples, "minutes": minutes, "seen": seen, "batch": batch, "lr": lr,
             "eval_every": eval_every,
             "threads": THREADS_RESTORED, "rooms": rooms, "schedule": schedule,
-            "share": share, "localise": localise, "options": options or {}, "parameters": parameter_count(model),
-            "curve": curve,
-            "final": frozen(episodes[1]), "seconds": round(seconds, 1), "updates": updates}
+            "share": share, "localise": localise, "until_goal": until_goal, "goal": goal,
+            "options": options or {}, "parameters": parameter_count(model), "curve": curve,
+            "final": final or frozen(episodes[1], detail=True), "greedy": frozen(episodes[1], greedy=True),
+            "seconds": round(seconds, 1), "updates": updates}
+
+
+def met_goal(point) -> bool:
+    """The goal of issue 26: overall frozen success >= 95%, every room >= 90%."""
+    return point["success_pct"] >= GOAL[0] and min(point["rooms"].values()) >= GOAL[1]
 
 
 def flops_per_sample(options, n_envs: int) -> float:
@@ -162,6 +189,7 @@ def write_table(out: Path, runs: list[dict]):
              + "".join(f" --{k} {r0[k]:g}" if isinstance(r0[k], float) else f" --{k} {r0[k]}"
                        for k, plain in (("rooms", "uniform"), ("schedule", "constant"), ("share", 1), ("localise", 0.0))
                        if r0.get(k, plain) != plain)
+             + (" --until-goal" if r0.get("until_goal") else "")
              + "".join(f" --set {k}={v}" for k, v in r0.get("options", {}).items())
              + "`: MERLIN's network "
              f"({r0['parameters']:,} parameters, configs/random-targets.toml) on the four rooms, trained only on the "
@@ -177,8 +205,7 @@ def write_table(out: Path, runs: list[dict]):
            *(mean_ci_text(mean_ci(r["final"]["rooms"][n] for r in runs)) for n in names),
            count_text([r.get("seen", r["samples"]) for r in runs]), count_text([r["updates"] for r in runs]),
            mean_ci_text(mean_ci(r["seconds"] / 60 for r in runs)),
-           f"{sum(r['final']['success_pct'] >= GOAL[0] and min(r['final']['rooms'].values()) >= GOAL[1] for r in runs)}"
-           f" of {len(runs)}"]
+           f"{sum(met_goal(r['final']) for r in runs)} of {len(runs)}"]
     lines += ["| " + " | ".join(row) + " |", "", "Frozen success (200 episodes) during training, by seed:", "",
               "| samples | " + " | ".join(f"seed {r['seed']}: minutes, success %" for r in runs) + " |",
               "|" + " --- |" * (1 + len(runs))]
@@ -207,6 +234,29 @@ def write_table(out: Path, runs: list[dict]):
         text = ", ".join("not reached" if p is None else f"{p['samples']:,} samples ({p['seconds'] / 60:.1f} min)"
                          for p in reached)
         lines.append(f"\nFirst evaluation at >= {level:g}%: {text}.")
+    if r0.get("until_goal"):
+        text = ", ".join(f"seed {r['seed']}: " + ("not within the budget" if r["goal"] is None else
+                         f"{r['goal']['samples']:,} samples, {r['goal']['updates']:,} updates, "
+                         f"{r['goal']['seconds'] / 60:.1f} min") for r in runs)
+        lines.append(f"\nMet the goal (>= {GOAL[0]:g}% on 1,000 episodes, every room >= {GOAL[1]:g}%; checked on "
+                     f"1,000 episodes after each evaluation of 200 that met it; training stops there): {text}.")
+    if all("greedy" in r for r in runs):
+        lines += ["", "The same last weights with greedy actions (the most probable action each step; 1,000 "
+                  "episodes), beside sampled:", "",
+                  "| seed | sampled % | greedy % | " + " | ".join(f"{n} greedy %" for n in names) + " |",
+                  "|" + " --- |" * (3 + len(names))]
+        lines += [f"| {r['seed']} | {r['final']['success_pct']:.1f} | {r['greedy']['success_pct']:.1f} | "
+                  + " | ".join(f"{r['greedy']['rooms'][n]:.1f}" for n in names) + " |" for r in runs]
+    if all("by_distance" in r["final"] for r in runs):
+        lines += ["", "Sampled success % (episodes) of the last weights by start–target shortest path, per room and "
+                  "seed; mean episode length in the header:", "",
+                  "| distance | " + " | ".join(f"seed {r['seed']} {n} ({r['final']['lengths'][n]:.0f} steps)"
+                                              for r in runs for n in names) + " |",
+                  "|" + " --- |" * (1 + len(runs) * len(names))]
+        for k, (label, *_) in enumerate(runs[0]["final"]["by_distance"][names[0]]):
+            cells = [r["final"]["by_distance"][n][k] for r in runs for n in names]
+            lines.append(f"| {label} | " + " | ".join("–" if c[1] == 0 else f"{c[2]:.1f} ({c[1]})" for c in cells)
+                         + " |")
     (out / "imitation.md").write_text("\n".join(lines) + "\n")
     print((out / "imitation.md").read_text())
 
@@ -239,6 +289,9 @@ def main():
     parser.add_argument("--localise", type=float, default=0.0,
                         help="weight of a loss naming each view's state from the CNN's output (0: none)")
     parser.add_argument("--minutes", type=float, help="end each seed after this many minutes of training")
+    parser.add_argument("--until-goal", action="store_true",
+                        help="stop a seed once its frozen weights meet the goal (>= 95%% on 1,000 episodes, "
+                             "every room >= 90%%), checked after each evaluation that meets it on 200")
     parser.add_argument("--share", type=int, default=1,
                         help="pairs per drawn view: each start view with K targets, each target with K starts")
     parser.add_argument("--schedule", choices=tuple(SCHEDULES), default="constant",
@@ -259,14 +312,16 @@ def main():
         path = args.out / f"seed{seed}.json"
         settings = {"samples": args.samples, "batch": args.batch, "lr": args.lr, "eval_every": args.eval_every,
                     "options": options, "threads": THREADS_RESTORED, "rooms": args.rooms, "schedule": args.schedule,
-                    "share": args.share, "minutes": args.minutes, "localise": args.localise}
+                    "share": args.share, "minutes": args.minutes, "localise": args.localise,
+                    "until_goal": args.until_goal}
         kept = json.loads(path.read_text()) if path.exists() else None
         # what runs written before these options did
-        plain = {"rooms": "uniform", "schedule": "constant", "share": 1, "minutes": None, "localise": 0.0}
+        plain = {"rooms": "uniform", "schedule": "constant", "share": 1, "minutes": None, "localise": 0.0,
+                 "until_goal": False}
         if kept is None or any(kept.get(k, plain.get(k, {})) != v for k, v in settings.items()):
             kept = run_seed(files, seed, args.samples, args.batch, args.lr, args.eval_every, options,
                             rooms=args.rooms, schedule=args.schedule, share=args.share, minutes=args.minutes,
-                            localise=args.localise)
+                            localise=args.localise, until_goal=args.until_goal)
             tmp = path.with_suffix(".partial")
             tmp.write_text(json.dumps(kept, indent=1) + "\n")
             tmp.replace(path)
