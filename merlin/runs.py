@@ -59,6 +59,10 @@ def evaluate_or_reuse(run: Path, files, **options) -> dict:
         stat = Path(source).stat()
         return [str(Path(source).resolve()), stat.st_size, stat.st_mtime_ns]
 
+    if not (run / CHECKPOINT).is_file():
+        raise GridnavError(f"{run / CHECKPOINT}: missing, so {run} cannot be evaluated (a committed run keeps its "
+                           "logs and evaluations, not its weights: checkpoints are not in git); move the folder "
+                           "aside and run the same command again to train it anew")
     with open(run / CHECKPOINT, "rb") as handle:
         weights = hashlib.file_digest(handle, "sha256").hexdigest()
     key = json.dumps({"checkpoint": weights, "files": [identity(str(f)) for f in files], "format": REPORT_FORMAT,

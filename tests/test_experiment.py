@@ -234,6 +234,11 @@ def test_evaluations_are_kept_and_reused_while_checkpoint_files_and_options_are_
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5}  # a kept one is made again
     assert len(list((run / "evaluations").glob("*.json"))) == 4  # and the one it replaces is gone
     assert evaluated(run, [str(data)], episodes=10, seed=0, device="cpu") == {"n": 5} and len(calls) == 5
+    (run / "checkpoint.pt").unlink()  # a finished run as committed: its weights are not in git
+    from gridnav.errors import GridnavError
+
+    with pytest.raises(GridnavError, match=r"checkpoint.pt: missing, so .* cannot be evaluated.*train it anew"):
+        evaluated(run, [str(data)], episodes=10, seed=0, device="cpu")
 
 
 def test_only_an_empty_folder_or_a_run_without_a_checkpoint_is_replaced(tmp_path):
@@ -788,3 +793,25 @@ def test_the_imitation_benchmark_times_the_loop_in_a_fresh_process(tmp_path):
     for share in (1, 2):
         row = tool.timing(root, files, updates=2, batch=16, options={"image_size": 40, "hidden": 32}, share=share)
         assert row.keys() == {"draw_ms", "update_ms", "pairs_per_s"} and min(row.values()) > 0
+
+
+def test_view_aliasing_counts_targets_and_views_that_look_like_another_states():
+    """tools/view_aliasing.py: a target view with another state's pixels, and the views
+    nearer another state's view than their own state's, are counted; distinct ones are not."""
+    from gridnav.env import Environment
+
+    tool = project_tool("view_aliasing")
+    views = np.zeros((4, 3, 8, 8, 3), dtype=np.uint8)
+    for s, v in np.ndindex(4, 3):
+        views[s, v] = 40 * s + v  # each state its own shade, its three views one level apart
+    paths = np.abs(np.arange(4)[:, None] - np.arange(4)[None, :]).astype(np.int32)  # a corridor
+    plain = Environment("room", views.copy(), np.ones((4, 3), dtype=bool), np.zeros((4, 4), dtype=np.int64),
+                        paths, np.arange(4))
+    counts = tool.room_aliasing(plain)
+    assert counts["targets_identical"] == counts["targets_below_0.001"] == counts["views_nearest_elsewhere"] == 0
+    assert counts["mean_shortest_path"] == 20 / 12  # 6 pairs at 1, 4 at 2, 2 at 3 actions
+    views[1, 0] = views[0, 0]  # state 1's target view shows state 0's pixels
+    counts = tool.room_aliasing(Environment("room", views, plain.valid, plain.next_state, plain.shortest_path,
+                                            plain.targets))
+    assert counts["targets_identical"] == counts["targets_below_0.0001"] == 2 and counts["states"] == 4
+    assert counts["views_nearest_elsewhere"] == 2 and counts["valid_views"] == 12  # views 0 of states 0 and 1
