@@ -62,6 +62,10 @@ def training_options(*names):
             if name == "targets":
                 option = click.option(flag, callback=lambda ctx, param, value: _targets(value),
                                       help=HELP[name])
+            elif name == "init_from":  # absolute: the run is resumed and read from anywhere
+                option = click.option(flag, type=click.Path(exists=True, path_type=Path),
+                                      callback=lambda ctx, param, value: value and str(value.resolve()),
+                                      help=HELP[name])
             elif name in SWITCHES:
                 option = click.option(f"{flag}/--no-{flag[2:]}", default=None,  # --no-: off over a config file
                                       help=HELP[name])
@@ -133,7 +137,7 @@ def _cache(ctx, param, value):
 @training_options("model", "algo", "steps", "workers", "envs_per_worker", "seed", "image_size", "max_steps", "t_max",
                   "lr",
                   "lr_schedule", "loss_reduction", "grad_clip", "rmsprop_eps", "optimizer", "shaping", "aux_actions",
-                  "imitation", "curriculum_steps", "pretrain_samples", "pretrain_lr",
+                  "imitation", "curriculum_steps", "pretrain_samples", "pretrain_lr", "init_from",
                   "pretrain_rooms", "pretrain_schedule", "pretrain_share",
                   "pretrain_localise", "experts", "gate", "gate_weight",
                   "room_loss", "zhu_heads",

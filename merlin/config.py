@@ -27,7 +27,7 @@ CHOICES = {"model": MODELS, "optimizer": ("rmsprop", "adam"), "room_loss": ("pap
 #: limits keep a typo from asking for terabytes (image_size), hanging (envs_per_worker) or
 #: exhausting memory with processes (workers).
 LIMITS = {
-    "steps": (int, 1, 10**12, False), "workers": (int, 1, 64, False), "envs_per_worker": (int, 1, 256, False),
+    "steps": (int, 0, 10**12, False), "workers": (int, 1, 64, False), "envs_per_worker": (int, 1, 256, False),
     "seed": (int, 0, 2**31 - 1, False), "image_size": (int, MIN_IMAGE_SIZE, 512, False),
     "max_steps": (int, 1, 10**6, False),
     "t_max": (int, 1, 10**4, False), "gamma": (float, 0.0, 1.0, True), "entropy": (float, 0.0, 1e3, False),
@@ -62,7 +62,8 @@ HELP = {
     "ppo_minibatches": "ppo: minibatches each pass splits the rollout into (one update each).",
     "ppo_clip": "ppo: the clip range epsilon of the probability ratio.",
     "gae_lambda": "ppo: lambda of the generalised advantage estimate (1: the n-step returns of a2c).",
-    "steps": "Environment steps, all workers together.",
+    "steps": "Environment steps, all workers together; 0 with --pretrain-samples: the imitation pretraining "
+             "alone (a run of its weights, to evaluate or to start other runs from with --init-from).",
     "workers": "A3C worker processes.",
     "envs_per_worker": "Episodes a worker steps in lockstep; 1 is classic A3C.",
     "seed": "Seed of the run (the first seed of an experiment).",
@@ -87,6 +88,9 @@ HELP = {
                         "pairs drawn as episodes start, each teaching the policy the shortest paths' next actions "
                         "(supervised, batches of 256, its own Adam at --pretrain-lr; an oracle, as --imitation); its "
                         "seconds count in the run's training time; 0: none, as in the paper.",
+    "init_from": "Start a new run from the weights of another run (its folder or its checkpoint.pt), trained with "
+                 "the same model options on as many environments; the optimiser, step count and episode history "
+                 "start fresh [default: the seed's initial weights].",
     "pretrain_lr": "Adam's learning rate of the imitation pretraining (--pretrain-samples).",
     "pretrain_rooms": "The imitation pretraining's rooms: uniform (each as likely, as an episode's reset draws "
                       "them) or pairs (in proportion to their (start, target) pairs, so a large room's many long "
@@ -183,6 +187,7 @@ class TrainConfig:
     pretrain_schedule: str = "constant"
     pretrain_share: int = 1
     pretrain_localise: float = 0.0
+    init_from: str | None = None       # a run's weights to start from (its folder or checkpoint.pt)
     targets: list | None = None        # null: any state, per environment
     window: int = 100                  # episodes in the rolling success rate
     converged_at: float = 0.99         # convergence: every environment's rolling success >= this
@@ -211,6 +216,9 @@ class TrainConfig:
         if not isinstance(self.data, (list, tuple)) or not all(isinstance(p, str) for p in self.data):
             raise GridnavError(f"data must be a list of grid file paths, got {self.data!r}")
         self.data = list(self.data)
+        if self.init_from is not None and not (isinstance(self.init_from, str) and self.init_from):
+            raise GridnavError(f"init_from must be the path of a run folder or its checkpoint.pt, got "
+                               f"{self.init_from!r}")
         if self.targets is not None:
             if not isinstance(self.targets, (list, tuple)) or not all(
                     t is None or (isinstance(t, (list, tuple)) and t and all(
@@ -235,6 +243,11 @@ class TrainConfig:
         if self.converge_on == "evaluation" and not self.eval_every:
             raise GridnavError("converge_on evaluation judges convergence on the frozen evaluations: set eval_every "
                                "(--eval-every STEPS) too")
+        if self.steps == 0 and not self.pretrain_samples:
+            raise GridnavError("steps 0 trains nothing: it is for the imitation pretraining alone; pass "
+                               "--pretrain-samples N too, or --steps N > 0")
+        if self.init_from is not None and not Path(self.init_from).exists():
+            raise GridnavError(f"{self.init_from}: no such run folder or checkpoint (--init-from)")
         if not self.data:
             raise GridnavError("no training data: pass --data FILE.h5 [FILE.h5 ...] (grid files)")
         missing = [str(p) for p in self.data if not is_url(p) and not Path(p).is_file()]

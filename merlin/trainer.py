@@ -54,6 +54,8 @@ from .pretrain import PRETRAIN, pretrain
 from .report import EVALUATION_COLUMNS, EVALUATIONS
 from .sync import Proximal, Synchronous, start_distributed, world
 
+#: Where a run of ``init_from`` records the run its first weights came from.
+INIT_FROM = "init_from.json"
 METRICS_COLUMNS = ("step", "updates", "env", "env_name", "episodes", "rolling_success", "rolling_length", "rc_accuracy",
                    "policy_loss", "value_loss", "entropy", "rc_loss", "action_loss", "lr", "steps_per_s")
 
@@ -159,6 +161,10 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
         if config.algo == "a3c":
             raise GridnavError(f"torchrun started {size} processes: data-parallel training is the synchronous "
                                f"learner's; pass --algo a2c (or ppo)")
+        if config.steps == 0:
+            raise GridnavError(f"--steps 0 (the imitation pretraining alone) runs in one process; torchrun started "
+                               f"{size}: run it with gridnav train, then start the data-parallel run from it with "
+                               f"--init-from")
         device = start_distributed(device)
         if rank != 0:  # rank 0 owns the run folder: its lock, metrics, checkpoints and summary
             return _follow(config, Path(run), resume, device)
@@ -176,7 +182,7 @@ def train(config: TrainConfig, run, *, resume: bool = False, progress: bool | No
             return _train(config, run, resume, progress, echo, device)
     except BaseException:
         if created and not (run / CHECKPOINT).exists():  # refused before any step: leave nothing behind
-            for name in (".lock", "config.json", "metrics.csv", PRETRAIN):
+            for name in (".lock", "config.json", "metrics.csv", PRETRAIN, INIT_FROM):
                 (run / name).unlink(missing_ok=True)
             shutil.rmtree(run / "tensorboard", ignore_errors=True)
             with contextlib.suppress(OSError):
@@ -217,14 +223,37 @@ def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
     if len(config.data) != len(saved.data):
         raise GridnavError(f"{run}: the run was trained on {len(saved.data)} environments but {len(config.data)} "
                            f"--data files were given; resume with the same files, in the same order")
+    changed = _shape_changes(config, saved)
+    if changed:
+        raise GridnavError(f"{run}: --resume cannot change {', '.join(changed)} (the saved weights have their "
+                           f"shape); start a new run with --out instead")
+
+
+def _shape_changes(config: TrainConfig, saved: TrainConfig) -> list[str]:
+    """The options that shape the weights (and the count of environments, which sizes the
+    experts and the room classifier) on which ``config`` differs from ``saved``."""
     shaped = ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads", "zhu_width", "zhu_norm",
               "zhu_room_classifier", "merlin_norm", "zhu_aux_input")
     changed = [name for name in shaped if getattr(config, name) != getattr(saved, name)]
     if (config.aux_actions > 0) != (saved.aux_actions > 0):  # the action predictor's weights exist or not
         changed.append("aux_actions between 0 and more")
+    if len(config.data) != len(saved.data):
+        changed.append(f"the number of environments ({len(saved.data)} there, {len(config.data)} here)")
+    return changed
+
+
+def _initial_weights(config: TrainConfig) -> dict:
+    """``init_from``: the source run's checkpoint (a run folder or its checkpoint.pt), refused
+    in one line where its weights were shaped by other options."""
+    source = Path(config.init_from)
+    folder = source.parent if source.is_file() else source
+    checkpoint = load_checkpoint(folder)
+    changed = _shape_changes(config, saved_config(checkpoint["config"], str(folder / CHECKPOINT)))
     if changed:
-        raise GridnavError(f"{run}: --resume cannot change {', '.join(changed)} (the saved weights have their "
-                           f"shape); start a new run with --out instead")
+        raise GridnavError(f"{folder / CHECKPOINT}: --init-from needs weights of the same shape, but that run was "
+                           f"trained with other {', '.join(changed)}; start from a run of these options, or set "
+                           f"them as that run had them")
+    return checkpoint
 
 
 def _metrics_up_to(path: Path, step: int, columns_now=None):
@@ -262,6 +291,12 @@ class _Start:
         self.model = build_model(config, len(self.environments))
         self.step = self.updates = 0
         self.seconds = 0.0
+        self.source = None  # init_from: where a new run's first weights came from
+        if not checkpoint and config.init_from:
+            source = _initial_weights(config)
+            restore_model(config.init_from, self.model, source["model"])
+            self.source = {"path": config.init_from, "step": int(source["step"]),
+                           "training_seconds": source.get("seconds")}
         if checkpoint:
             restore_model(run / CHECKPOINT, self.model, checkpoint["model"])
             self.step = int(checkpoint["step"])
@@ -382,6 +417,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     start, tracker, last_evaluation = _begin(config, run, resume, device, echo)
     environments, model, optimizer, start_step = start.environments, start.model, start.optimizer, start.step
     names = [e.name for e in environments]
+    if config.steps == 0:  # the imitation pretraining alone: its weights are the run's (checkpoint at step 0)
+        return _pretrained_only(config, run, start, tracker, device, echo)
     engine = start.engine(config, device)
     metrics = _Metrics(run, resume, echo)
     bar = tqdm(total=config.steps, initial=start_step, unit="step", file=sys.stderr, dynamic_ncols=True,
@@ -434,7 +471,8 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
     _save_checkpoint(run, model, optimizer, config, step, tracker, updates, training_seconds)
     summary = _summary(config, device, names, tracker, convergence, step, updates, seconds, training_seconds,
                        rate, first_seen, start_step if resume else None, evaluation,
-                       json.loads((run / PRETRAIN).read_text()) if (run / PRETRAIN).exists() else None)
+                       json.loads((run / PRETRAIN).read_text()) if (run / PRETRAIN).exists() else None,
+                       json.loads((run / INIT_FROM).read_text()) if (run / INIT_FROM).exists() else None)
     with atomic_output(run / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2))
     metrics.close()
@@ -442,6 +480,18 @@ def _train(config: TrainConfig, run: Path, resume: bool, progress, echo, device)
                  if tracker.converged else "not converged")
     echo(f"{run}: {config.model}, {step} steps in {seconds:.0f} s ({rate:.0f} steps/s), {converged}; success "
          + ", ".join(f"{n} {tracker.success(e):.0%}" for e, n in enumerate(names)))
+    return summary
+
+
+def _pretrained_only(config: TrainConfig, run: Path, start: "_Start", tracker, device, echo) -> dict:
+    """The summary of a run of ``steps = 0``: its imitation pretraining, no env step."""
+    summary = _summary(config, device, [e.name for e in start.environments], tracker, _Convergence(config, tracker,
+                       None), 0, 0, start.seconds, start.seconds, 0.0, None, None, None,
+                       json.loads((run / PRETRAIN).read_text()), start.source)
+    with atomic_output(run / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
+    echo(f"{run}: {config.model}, imitation pretraining alone ({summary['pretrain']['samples']:,} pairs in "
+         f"{start.seconds:.0f} s), no env step")
     return summary
 
 
@@ -458,11 +508,14 @@ def _begin(config: TrainConfig, run: Path, resume: bool, device, echo=print):
                        checkpoint and checkpoint["history"], by_episodes=config.converge_on == "training",
                        from_step=config.curriculum_steps)
     check_free_space(run / CHECKPOINT, checkpoint_bytes(start.model), "the checkpoint")  # before any work is done
-    if start.step >= config.steps:
+    if start.step >= config.steps and (checkpoint or config.steps):  # steps 0: a new run's pretraining alone
         raise GridnavError(f"{run}: the run already has {start.step} of its {config.steps} steps; pass a larger "
                            f"--steps to continue it")
     with atomic_output(run / "config.json") as tmp:
         tmp.write_text(json.dumps(config.to_dict(), indent=2))
+    if start.source:
+        with atomic_output(run / INIT_FROM) as tmp:
+            tmp.write_text(json.dumps(start.source, indent=2))
     if not checkpoint and config.pretrain_samples:
         start.pretrain(config, run, device, echo)
         _save_checkpoint(run, start.model, start.optimizer, config, 0, tracker, 0, start.seconds)  # not again
@@ -474,9 +527,11 @@ def _begin(config: TrainConfig, run: Path, resume: bool, device, echo=print):
 
 
 def _summary(config, device, names, tracker, convergence, step, updates, seconds, training_seconds, rate,
-             first_seen, resumed_from, evaluation, pretrained=None) -> dict:
+             first_seen, resumed_from, evaluation, pretrained=None, source=None) -> dict:
     """``RUN/summary.json``: what the run did, as ``train`` returns it (``pretrain``: the
-    imitation pretraining's samples, updates and seconds, or None)."""
+    imitation pretraining's samples, updates and seconds, or None; ``init_from``: the run its
+    first weights came from, that run's step and training seconds, which this run's
+    ``training_seconds`` do not include, or None)."""
     return {"model": config.model, "algo": config.algo, "device": str(device), "world_size": world()[1],
             "environments": names, "steps": int(step), "updates": int(updates),
             "episodes": tracker.episodes,
@@ -487,6 +542,7 @@ def _summary(config, device, names, tracker, convergence, step, updates, seconds
             "steps_per_s_after_startup": None if first_seen is None else
             round((step - first_seen[1]) / max(1e-9, time.perf_counter() - first_seen[0]), 1),
             "workers": config.workers, "resumed_from_step": resumed_from, "pretrain": pretrained,
+            "init_from": source,
             "finish": None if not (config.finish_steps and tracker.converged) else {
                 "from_step": tracker.converged["step"], "steps": config.finish_steps,
                 "lr_factor": config.finish_lr_factor, "done": convergence.finished(step)},
@@ -555,5 +611,8 @@ def resolve_resume(run, overrides: dict) -> TrainConfig:
     """The saved configuration of a run, with the given overrides applied."""
     checkpoint = load_checkpoint(run)
     values = dict(checkpoint["config"])
+    if overrides.get("init_from", values.get("init_from")) != values.get("init_from"):
+        raise GridnavError(f"{run}: --init-from sets a new run's first weights; a resumed run goes on from its own "
+                           f"checkpoint: leave --init-from out, or start a new run with --out")
     values.update(overrides)
     return saved_config(values, f"{Path(run) / CHECKPOINT}")

@@ -1,6 +1,7 @@
 import dataclasses
 import itertools
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -959,6 +960,76 @@ def test_the_pretraining_options_reach_the_pretraining_and_its_record(tmp_path, 
     for bad in ({"pretrain_rooms": "kitchen"}, {"pretrain_schedule": "linear"}, {"pretrain_share": 0}):
         with pytest.raises(GridnavError, match=next(iter(bad))):
             dataclasses.replace(config, **bad)
+
+
+def test_steps_0_is_the_pretraining_alone_and_init_from_starts_a_run_from_its_weights(tmp_path, two_corridors):
+    """--steps 0 with pretrain_samples: a run of the imitation pretraining alone (checkpoint at
+    step 0, its summary, evaluable); init_from: a new run whose first weights are that run's,
+    its optimiser, steps and history fresh, recorded in init_from.json and the summary, kept
+    when the run is resumed."""
+    from merlin.trainer import _Start
+
+    source = tmp_path / "pretrained"
+    config = small(two_corridors, algo="a2c", workers=1, envs_per_worker=2, steps=0, pretrain_samples=1024)
+    lines = []
+    summary = train(config, source, progress=False, echo=lines.append)
+    assert summary["steps"] == 0 and summary["updates"] == 0 and summary["pretrain"]["updates"] == 4
+    assert summary["training_seconds"] == summary["pretrain"]["seconds"] > 0 and summary["init_from"] is None
+    assert load_checkpoint(source)["step"] == 0 and not (source / "metrics.csv").exists()
+    assert "imitation pretraining alone" in lines[-1]
+    assert evaluate(source, episodes=8, seed=1)["overall"]["episodes"] == 8
+    with pytest.raises(GridnavError, match="already has 0 of its 0 steps"):
+        train(config, source, resume=True, progress=False, echo=lambda *_: None)
+    weights = load_checkpoint(source)["model"]
+
+    started = dataclasses.replace(config, steps=8, pretrain_samples=0, init_from=str(source), seed=3)
+    first = _Start(started, tmp_path / "unused", None, "cpu").model.state_dict()
+    assert all(torch.equal(first[k], weights[k]) for k in weights)
+    fresh = _Start(dataclasses.replace(started, init_from=None), tmp_path / "unused", None, "cpu").model.state_dict()
+    assert not all(torch.equal(fresh[k], weights[k]) for k in weights)
+    run = tmp_path / "run"
+    done = train(started, run, progress=False, echo=lambda *_: None)
+    assert done["steps"] >= 8 and done["pretrain"] is None
+    assert done["init_from"] == {"path": str(source), "step": 0, "training_seconds": summary["training_seconds"]}
+    assert json.loads((run / "init_from.json").read_text()) == done["init_from"]
+    more = train(dataclasses.replace(started, steps=16), run, resume=True, progress=False, echo=lambda *_: None)
+    assert more["init_from"] == done["init_from"] and more["steps"] >= 16
+    as_file = dataclasses.replace(started, init_from=str(source / "checkpoint.pt"))  # the file names it too
+    loaded = _Start(as_file, tmp_path / "unused", None, "cpu").model.state_dict()
+    assert all(torch.equal(loaded[k], weights[k]) for k in weights)
+
+
+def test_init_from_and_steps_0_refuse_what_cannot_work(tmp_path, two_corridors, corridor):
+    """Weights of another shape or another number of environments, a missing source, --steps 0
+    without pretraining: one line each, from the command line without a traceback, and no run
+    folder left behind."""
+    source = tmp_path / "pretrained"
+    train(small(two_corridors, algo="a2c", workers=1, envs_per_worker=2, steps=0, pretrain_samples=256), source,
+          progress=False, echo=lambda *_: None)
+    for files, bad, named in ((two_corridors, dict(hidden=32), "hidden"),
+                              ([corridor], {}, "number of environments")):
+        config = small(files, algo="a2c", workers=1, envs_per_worker=2, steps=8, init_from=str(source), **bad)
+        with pytest.raises(GridnavError, match=f"checkpoint.pt: --init-from needs weights of the same shape.*{named}"):
+            train(config, tmp_path / "refused", progress=False, echo=lambda *_: None)
+        assert not (tmp_path / "refused").exists()
+    with pytest.raises(GridnavError, match="no such run folder or checkpoint"):
+        small(two_corridors, init_from=str(tmp_path / "nowhere")).check()
+    result = CliRunner().invoke(main, ["train", "--data", *map(str, two_corridors), "--out", str(tmp_path / "r"),
+                                       "--steps", "0", "--no-progress"])
+    assert result.exit_code != 0 and "steps 0 trains nothing" in result.output, result.output
+    assert "Traceback" not in result.output and not (tmp_path / "r").exists()
+    options = tmp_path / "small.json"  # the source's model options, which the command line does not have
+    options.write_text(json.dumps({"image_size": 40, "feature_dim": 64, "hidden": 64, "shaping": 0.0,
+                                   "aux_actions": 0.0, "max_steps": 30}))
+    relative = Path(os.path.relpath(source))
+    result = CliRunner().invoke(main, ["train", "--config", str(options), "--data", *map(str, two_corridors), "--out",
+                                       str(tmp_path / "r"), "--init-from", str(relative), "--steps", "8", "--algo",
+                                       "a2c", "--workers", "1", "--envs-per-worker", "2", "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["init_from"] == str(source.resolve())
+    result = CliRunner().invoke(main, ["train", "--resume", str(tmp_path / "r"), "--init-from", str(tmp_path / "r"),
+                                       "--steps", "16", "--no-progress"])
+    assert result.exit_code != 0 and "a resumed run goes on from its own checkpoint" in result.output, result.output
 
 
 @pytest.mark.slow

@@ -15,6 +15,13 @@ at each evaluation. A row's run is reused when finished and resumed from its che
 when not. Writes ``OUT/runs/ROW_seedS/`` and ``OUT/screen.md`` / ``screen.json`` (every
 evaluation of every row that has a run of the seed, whichever invocation trained it).
 
+A row can start from a base (:data:`BASES`): a run of the imitation pretraining alone
+(``steps = 0``), trained once per seed into ``OUT/bases/NAME_seedS/`` and reused, whose
+weights the row's run starts from (``init_from``), so that rows that differ only after the
+pretraining share it and are paired on it. Such a row's seconds count from the base's start
+(its training seconds added), and its curve begins at step 0 with the base's own evaluation
+(200 episodes, as the trainer's frozen evaluation of step 0 would draw them).
+
 One seed is a screen, not a result: it says which learner to spend seeds on. With
 ``--seeds 0,1,2 --final-episodes 1000`` a row becomes a result: every run's last weights
 evaluated on 1,000 episodes (``OUT/final.md`` / ``final.json``: mean ± 95% interval over the
@@ -45,29 +52,92 @@ ROWS = {
                      {"pretrain_samples": 1_000_000}, 720_000),
     "recipe-15min": ("A3C, the recipe (the trainer's defaults), for about 15 minutes here: 720,000 env steps",
                      {}, 720_000),
+    "from-1m": ("A3C as the recipe, from the weights of 1,000,000 pairs of imitation alone (base pretrain-1m)",
+                {"from": "pretrain-1m"}, 250_000),
+    "from-1m-imitation": ("A3C as the recipe + imitation 1, from the weights of base pretrain-1m",
+                          {"from": "pretrain-1m", "imitation": 1.0}, 250_000),
+    "from-1m-lr7e-5": ("A3C as the recipe at a tenth of its learning rate (7e-5), from the weights of base "
+                       "pretrain-1m", {"from": "pretrain-1m", "lr": 7e-5}, 250_000),
+    "a3c-pretrain-imitation": ("A3C as the recipe + imitation 1, after imitation pretraining on 1,000,000 pairs "
+                               "(base pretrain-1m); frozen convergence: every room >= 95% on an evaluation",
+                               {"from": "pretrain-1m", "imitation": 1.0, "converge_on": "evaluation",
+                                "converged_at": 0.95}, 720_000),
+}
+
+#: name -> (description, options over configs/random-targets.toml): a run of the imitation
+#: pretraining alone (``steps = 0``), trained once per seed into ``OUT/bases/NAME_seedS`` and
+#: reused; a row whose options name it (``"from"``) starts from its weights (``init_from``), so
+#: that rows differing after the pretraining share it. A row's seconds then include the base's.
+BASES = {
+    "pretrain-1m": ("imitation pretraining alone, 1,000,000 pairs (a3c-pretrain's: Adam 1e-3, batches of 256)",
+                    {"pretrain_samples": 1_000_000}),
 }
 
 
 def evaluations(run: Path) -> list[dict]:
-    """Per evaluation: step, updates, seconds, overall success (episode-weighted) and the smallest room's."""
+    """Per evaluation: step, updates, seconds, overall success (episode-weighted) and the smallest
+    room's. A run started from a base (``init_from``) has its seconds counted from the base's
+    start (the base's training seconds added) and, at step 0, the base's own evaluation
+    (:func:`base_evaluation`) where it was made."""
     path = run / "evaluations.csv"
+    source = json.loads((run / "init_from.json").read_text()) if (run / "init_from.json").exists() else None
+    offset = (source or {}).get("training_seconds") or 0.0
+    out = []
+    if source and (Path(source["path"]) / BASE_EVALUATION).exists():
+        out.append(json.loads((Path(source["path"]) / BASE_EVALUATION).read_text()))
     if not path.exists():
-        return []
+        return out
     by_step = {}
     for row in csv.DictReader(path.read_text().splitlines()):
         by_step.setdefault(int(row["step"]), []).append(row)
-    out = []
     for step, rows in sorted(by_step.items()):
-        episodes = sum(int(r["episodes"]) for r in rows)
-        success = sum(float(r["success_pct"]) * int(r["episodes"]) for r in rows) / max(1, episodes)
-        out.append({"step": step, "updates": int(rows[0]["updates"]), "seconds": float(rows[0]["seconds"]),
-                    "success_pct": round(success, 1), "min_room_pct": min(float(r["success_pct"]) for r in rows),
-                    "spl": round(sum(float(r["spl"]) * int(r["episodes"]) for r in rows) / max(1, episodes), 3)})
+        out.append(point(step, int(rows[0]["updates"]), float(rows[0]["seconds"]) + offset,
+                         [(int(r["episodes"]), float(r["success_pct"]), float(r["spl"])) for r in rows]))
     return out
+
+
+def point(step: int, updates: int, seconds: float, rooms) -> dict:
+    """One evaluation's line from its rooms' (episodes, success %, SPL)."""
+    episodes = sum(n for n, _, _ in rooms)
+    return {"step": step, "updates": updates, "seconds": seconds,
+            "success_pct": round(sum(n * s for n, s, _ in rooms) / max(1, episodes), 1),
+            "min_room_pct": min(s for _, s, _ in rooms),
+            "spl": round(sum(n * p for n, _, p in rooms) / max(1, episodes), 3)}
+
+
+#: A base's own frozen evaluation (its step 0), in its folder.
+BASE_EVALUATION = "screen-evaluation.json"
+
+
+def base_evaluation(base: Path, seed: int, files, episodes: int = 200) -> dict:
+    """The base's weights evaluated as the trainer's frozen evaluations are at step 0 (``episodes``
+    sampled episodes, the seed the trainer gives step 0), kept in the base's folder."""
+    from merlin.runs import evaluate_or_reuse
+
+    report = evaluate_or_reuse(base, files, episodes=episodes, seed=(seed * 1_000_003) % 2**31)
+    summary = json.loads((base / "summary.json").read_text())
+    line = point(0, 0, summary["training_seconds"],
+                 [(e["episodes"], e["success_pct"], e["spl"]) for e in report["environments"]])
+    (base / BASE_EVALUATION).write_text(json.dumps(line) + "\n")
+    return line
 
 
 def run_folder(out: Path, key: str, seed: int) -> Path:
     return out / "runs" / f"{key}_seed{seed}"
+
+
+def train_base(out: Path, name: str, seed: int, recipe, files, train) -> Path:
+    """The base ``name``'s run of ``seed`` (:data:`BASES`), trained unless it is there, and its
+    step-0 evaluation; its folder."""
+    folder = out / "bases" / f"{name}_seed{seed}"
+    if not (folder / "summary.json").exists():
+        description, options = BASES[name]
+        print(f"base {name}: training {folder} ({description})", flush=True)
+        train(replace(recipe, **options, steps=0, seed=seed), folder, progress=False,
+              echo=lambda *a: print(*a, flush=True))
+    if not (folder / BASE_EVALUATION).exists():
+        base_evaluation(folder, seed, files)
+    return folder
 
 
 def final_table(out: Path, keys, seeds, episodes: int, files) -> dict:
@@ -196,6 +266,9 @@ def main():
     for seed in seeds:
         for key in keys:
             description, options, steps = ROWS[key]
+            options = dict(options)
+            if "from" in options:
+                options["init_from"] = str(train_base(args.out, options.pop("from"), seed, base, files, train))
             run = run_folder(args.out, key, seed)
             config = replace(base, **options, steps=steps, seed=seed, eval_every=args.eval_every,
                              eval_episodes=200, log_every=10_000, checkpoint_every=50_000)
