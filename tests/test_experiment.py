@@ -784,6 +784,26 @@ def test_the_learner_screen_tests_its_rows_against_a_final_table_written_before(
     assert tests[0]["welch"]["p"] < 0.05
 
 
+def test_a_learner_screen_row_from_a_base_counts_the_bases_seconds_and_starts_at_its_evaluation(tmp_path):
+    """tools/learner_screen.py: a run started from a base (init_from.json) has the base's
+    training seconds added to its evaluations' and the base's own evaluation as step 0, found
+    in OUT/bases/ wherever the folder was when the run was trained."""
+    tool = project_tool("learner_screen")
+    run, base = tmp_path / "runs" / "row_seed0", tmp_path / "bases" / "pretrain-1m_seed0"
+    run.mkdir(parents=True)
+    base.mkdir(parents=True)
+    (run / "init_from.json").write_text(json.dumps({"path": "/elsewhere/bases/pretrain-1m_seed0", "step": 0,
+                                                     "training_seconds": 300.0}))
+    (run / "evaluations.csv").write_text("step,updates,seconds,env,env_name,episodes,success_pct,spl,episode_length\n"
+                                         "50000,600,40.0,0,a,50,80.0,0.5,30\n50000,600,40.0,1,b,150,60.0,0.3,40\n")
+    assert tool.evaluations(run) == [{"step": 50000, "updates": 600, "seconds": 340.0, "success_pct": 65.0,
+                                      "min_room_pct": 60.0, "spl": 0.35}]
+    zero = tool.point(0, 0, 300.0, [(100, 70.0, 0.4), (100, 50.0, 0.2)])
+    (base / tool.BASE_EVALUATION).write_text(json.dumps(zero))
+    assert tool.evaluations(run)[0] == zero == {"step": 0, "updates": 0, "seconds": 300.0, "success_pct": 60.0,
+                                                "min_room_pct": 50.0, "spl": 0.3}
+
+
 def test_the_imitation_benchmark_times_the_loop_in_a_fresh_process(tmp_path):
     """tools/bench_imitation.py: a row is the loop's draw and update times and pairs/s, from a
     subprocess importing merlin from the given checkout."""

@@ -78,13 +78,15 @@ def evaluations(run: Path) -> list[dict]:
     """Per evaluation: step, updates, seconds, overall success (episode-weighted) and the smallest
     room's. A run started from a base (``init_from``) has its seconds counted from the base's
     start (the base's training seconds added) and, at step 0, the base's own evaluation
-    (:func:`base_evaluation`) where it was made."""
+    (:func:`base_evaluation`) where it was made (the base is looked for in ``OUT/bases/``
+    beside ``OUT/runs/``, so a copy of the folder elsewhere finds it)."""
     path = run / "evaluations.csv"
     source = json.loads((run / "init_from.json").read_text()) if (run / "init_from.json").exists() else None
     offset = (source or {}).get("training_seconds") or 0.0
     out = []
-    if source and (Path(source["path"]) / BASE_EVALUATION).exists():
-        out.append(json.loads((Path(source["path"]) / BASE_EVALUATION).read_text()))
+    base = source and run.parent.parent / "bases" / Path(source["path"]).name / BASE_EVALUATION
+    if base and base.exists():
+        out.append(json.loads(base.read_text()))
     if not path.exists():
         return out
     by_step = {}
