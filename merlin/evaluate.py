@@ -15,6 +15,7 @@ shared head uses no environment label and can be evaluated on any number of file
 Expert_i on every environment, as in the paper's tables).
 """
 
+import functools
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -117,6 +118,21 @@ def random_walk(data, *, episodes: int = 1000, seed: int = 0, max_steps: int = 2
     return {"run": None, "model": "random", "steps": 0, **report}
 
 
+def _keeps_threads(function):
+    """``function`` runs as it sets torch's threads, and the caller's thread count is restored
+    after it (an evaluation on one thread had left a training process there: issue 26)."""
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        threads = torch.get_num_threads()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            torch.set_num_threads(threads)
+
+    return wrapper
+
+
+@_keeps_threads
 def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=None, targets=None,
                     episodes: int = 1000, greedy: bool = False, seed: int = 0, batch: int = 64,
                     environments=None, device="cpu") -> dict:
@@ -124,7 +140,8 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
     on the grid files ``data``, split equally over them; the per-environment and overall
     measures (see :func:`evaluate`). ``environments``: the files already loaded (with their
     targets), as :func:`gridnav.env.load_environments` gives them. ``device``: where the model
-    is (its inputs go there)."""
+    is (its inputs go there). It runs on one torch thread and gives the caller back its own
+    thread count."""
     device = torch.device(device)
 
     if targets is not None and len(targets) != len(data):

@@ -556,7 +556,6 @@ def _frozen_evaluation(run: Path, model, config, environments, step, updates, se
     weights are updated every few steps on the very episode they act in), this is what the
     policy does. Sampled actions, ``eval_episodes`` split over the environments, seeded by
     the step."""
-    threads = torch.get_num_threads()
     with torch.random.fork_rng(devices=[]):  # neither the snapshot's initialisation nor the evaluation's
         snapshot = build_model(config, len(environments))  # seed may move a learner in this process (A2C)
         snapshot.load_state_dict(model.state_dict())
@@ -564,7 +563,6 @@ def _frozen_evaluation(run: Path, model, config, environments, step, updates, se
         report = evaluate_policy(snapshot, config.data, environments=environments, image_size=config.image_size,
                                  max_steps=config.max_steps, episodes=max(config.eval_episodes, len(environments)),
                                  seed=(config.seed * 1_000_003 + step) % 2**31)
-    torch.set_num_threads(threads)
     report["step"] = int(step)
     path = run / EVALUATIONS
     new = not path.exists()

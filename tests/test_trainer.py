@@ -999,6 +999,22 @@ def test_steps_0_is_the_pretraining_alone_and_init_from_starts_a_run_from_its_we
     assert all(torch.equal(loaded[k], weights[k]) for k in weights)
 
 
+def test_an_evaluation_gives_the_caller_back_its_thread_count(two_corridors):
+    """evaluate_policy runs on one thread and restores the caller's count (it had left a
+    training process on one thread: the pretraining after it ran at about half its pairs/s)."""
+    from merlin.evaluate import evaluate_policy
+
+    config = small(two_corridors)
+    model = build_model(config, 2)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        evaluate_policy(model, config.data, image_size=40, max_steps=4, episodes=2)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)
+
+
 def test_init_from_and_steps_0_refuse_what_cannot_work(tmp_path, two_corridors, corridor):
     """Weights of another shape or another number of environments, a missing source, --steps 0
     without pretraining: one line each, from the command line without a traceback, and no run

@@ -83,7 +83,6 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
     from merlin.pretrain import imitation_optimizer, imitation_step, localiser, pair_sampler, schedule_lr
 
     torch.manual_seed(seed)
-    threads = torch.get_num_threads()  # all the cores (torch's default), as the trainer's main process
     config = config_with_options(ROOT / "configs" / "random-targets.toml",
                                  {"data": files, "seed": seed} | (options or {}))
     environments = load_environments(files, config.image_size)
@@ -96,7 +95,6 @@ def run_seed(files, seed: int, samples: int, batch: int, lr: float, eval_every: 
         model.eval()
         report = evaluate_policy(model, files, image_size=config.image_size, max_steps=config.max_steps,
                                  episodes=episodes, seed=seed, environments=environments, greedy=greedy)
-        torch.set_num_threads(threads)  # the evaluation runs on one thread and leaves it so
         model.train()
         rooms = {e["env"]: round(e["success_pct"], 1) for e in report["environments"]}
         point = {"success_pct": round(report["overall"]["success_pct"], 1), "spl": round(report["overall"]["spl"], 3),
