@@ -19,8 +19,9 @@ A row can start from a base (:data:`BASES`): a run of the imitation pretraining 
 (``steps = 0``), trained once per seed into ``OUT/bases/NAME_seedS/`` and reused, whose
 weights the row's run starts from (``init_from``), so that rows that differ only after the
 pretraining share it and are paired on it. Such a row's seconds count from the base's start
-(its training seconds added), and its curve begins at step 0 with the base's own evaluation
-(200 episodes, as the trainer's frozen evaluation of step 0 would draw them).
+(its training seconds added, in the final table too), and its curve begins at step 0 with the base's own evaluation
+(200 episodes, as the trainer's frozen evaluation of step 0 would draw them), which the
+final table's curve AUC leaves out, so that every row's AUC is over the same steps.
 
 One seed is a screen, not a result: it says which learner to spend seeds on. With
 ``--seeds 0,1,2 --final-episodes 1000`` a row becomes a result: every run's last weights
@@ -62,6 +63,10 @@ ROWS = {
                                "(base pretrain-1m); frozen convergence: every room >= 95% on an evaluation",
                                {"from": "pretrain-1m", "imitation": 1.0, "converge_on": "evaluation",
                                 "converged_at": 0.95}, 720_000),
+    "a3c-pretrain-imitation-finish": ("a3c-pretrain-imitation with a finishing phase: the learning rate a tenth "
+                                      "from the first frozen evaluation with every room >= 80% to the end",
+                                      {"from": "pretrain-1m", "imitation": 1.0, "converge_on": "evaluation",
+                                       "converged_at": 0.8, "finish_steps": 720_000}, 720_000),
 }
 
 #: name -> (description, options over configs/random-targets.toml): a run of the imitation
@@ -159,10 +164,11 @@ def final_table(out: Path, keys, seeds, episodes: int, files) -> dict:
                 continue
             summary = json.loads((run / "summary.json").read_text())
             report = evaluate_or_reuse(run, files, episodes=episodes, seed=seed)
-            curve = evaluations(run)
+            curve = [e for e in evaluations(run) if e["step"] > 0]  # a base's step 0 left out: every row's same steps
             rooms = {e["env"]: e["success_pct"] for e in report["environments"]}
             runs.append({"seed": seed, "steps": summary["steps"], "updates": summary["updates"],
-                         "training_seconds": summary.get("training_seconds") or summary["seconds"],
+                         "training_seconds": (summary.get("training_seconds") or summary["seconds"])
+                         + ((summary.get("init_from") or {}).get("training_seconds") or 0.0),  # a base's too
                          "success_pct": report["overall"]["success_pct"], "spl": report["overall"]["spl"],
                          "rooms": rooms, "met_goal": report["overall"]["success_pct"] >= GOAL[0]
                          and min(rooms.values()) >= GOAL[1],
