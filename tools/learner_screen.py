@@ -63,6 +63,10 @@ ROWS = {
                                "(base pretrain-1m); frozen convergence: every room >= 95% on an evaluation",
                                {"from": "pretrain-1m", "imitation": 1.0, "converge_on": "evaluation",
                                 "converged_at": 0.95}, 720_000),
+    "from-2m-share8-imitation-finish": ("a3c-pretrain-imitation-finish from base pretrain-share8-2m (2,000,000 pairs, "
+                                        "each view in 8 pairs) instead of pretrain-1m",
+                                        {"from": "pretrain-share8-2m", "imitation": 1.0, "converge_on": "evaluation",
+                                         "converged_at": 0.8, "finish_steps": 720_000}, 720_000),
     "a3c-pretrain-imitation-finish": ("a3c-pretrain-imitation with a finishing phase: the learning rate a tenth "
                                       "from the first frozen evaluation with every room >= 80% to the end",
                                       {"from": "pretrain-1m", "imitation": 1.0, "converge_on": "evaluation",
@@ -76,6 +80,9 @@ ROWS = {
 BASES = {
     "pretrain-1m": ("imitation pretraining alone, 1,000,000 pairs (a3c-pretrain's: Adam 1e-3, batches of 256)",
                     {"pretrain_samples": 1_000_000}),
+    "pretrain-share8-2m": ("imitation pretraining alone, 2,000,000 pairs, each drawn view in 8 pairs "
+                           "(pretrain_share 8: about as many minutes as pretrain-1m's here)",
+                           {"pretrain_samples": 2_000_000, "pretrain_share": 8}),
 }
 
 
