@@ -19,8 +19,9 @@ A row can start from a base (:data:`BASES`): a run of the imitation pretraining 
 (``steps = 0``), trained once per seed into ``OUT/bases/NAME_seedS/`` and reused, whose
 weights the row's run starts from (``init_from``), so that rows that differ only after the
 pretraining share it and are paired on it. Such a row's seconds count from the base's start
-(its training seconds added, in the final table too), and its curve begins at step 0 with the base's own evaluation
-(200 episodes, as the trainer's frozen evaluation of step 0 would draw them), which the
+(its training seconds added, in the final table too), and its curve begins at step 0 with
+the base's own evaluation (200 episodes, as the trainer's frozen evaluation of step 0 would
+draw them), which the
 final table's curve AUC leaves out, so that every row's AUC is over the same steps.
 
 One seed is a screen, not a result: it says which learner to spend seeds on. With
@@ -126,13 +127,15 @@ BASE_EVALUATION = "screen-evaluation.json"
 def base_evaluation(base: Path, seed: int, files, episodes: int = 200) -> dict:
     """The base's weights evaluated as the trainer's frozen evaluations are at step 0 (``episodes``
     sampled episodes, the seed the trainer gives step 0), kept in the base's folder."""
+    from gridnav.outputs import atomic_output
     from merlin.runs import evaluate_or_reuse
 
     report = evaluate_or_reuse(base, files, episodes=episodes, seed=(seed * 1_000_003) % 2**31)
     summary = json.loads((base / "summary.json").read_text())
     line = point(0, 0, summary["training_seconds"],
                  [(e["episodes"], e["success_pct"], e["spl"]) for e in report["environments"]])
-    (base / BASE_EVALUATION).write_text(json.dumps(line) + "\n")
+    with atomic_output(base / BASE_EVALUATION) as tmp:
+        tmp.write_text(json.dumps(line) + "\n")
     return line
 
 
