@@ -68,6 +68,9 @@ ROWS = {
                                         "each view in 8 pairs) instead of pretrain-1m",
                                         {"from": "pretrain-share8-2m", "imitation": 1.0, "converge_on": "evaluation",
                                          "converged_at": 0.8, "finish_steps": 720_000}, 720_000),
+    "from-1m-imitation3-finish": ("a3c-pretrain-imitation-finish with imitation 3 instead of 1",
+                                  {"from": "pretrain-1m", "imitation": 3.0, "converge_on": "evaluation",
+                                   "converged_at": 0.8, "finish_steps": 720_000}, 720_000),
     "a3c-pretrain-imitation-finish": ("a3c-pretrain-imitation with a finishing phase: the learning rate a tenth "
                                       "from the first frozen evaluation with every room >= 80% to the end",
                                       {"from": "pretrain-1m", "imitation": 1.0, "converge_on": "evaluation",
