@@ -230,15 +230,14 @@ def _check_resume(run: Path, config: TrainConfig, checkpoint: dict):
 
 
 def _shape_changes(config: TrainConfig, saved: TrainConfig) -> list[str]:
-    """The options that shape the weights (and the count of environments, which sizes the
-    experts and the room classifier) on which ``config`` differs from ``saved``."""
+    """The options that shape the weights on which ``config`` differs from ``saved`` (the count
+    of environments, which sizes the experts and the room classifier, is checked by each caller
+    in its own words)."""
     shaped = ("model", "image_size", "feature_dim", "hidden", "experts", "zhu_heads", "zhu_width", "zhu_norm",
               "zhu_room_classifier", "merlin_norm", "zhu_aux_input")
     changed = [name for name in shaped if getattr(config, name) != getattr(saved, name)]
     if (config.aux_actions > 0) != (saved.aux_actions > 0):  # the action predictor's weights exist or not
         changed.append("aux_actions between 0 and more")
-    if len(config.data) != len(saved.data):
-        changed.append(f"the number of environments ({len(saved.data)} there, {len(config.data)} here)")
     return changed
 
 
@@ -248,7 +247,10 @@ def _initial_weights(config: TrainConfig) -> dict:
     source = Path(config.init_from)
     folder = source.parent if source.is_file() else source
     checkpoint = load_checkpoint(folder)
-    changed = _shape_changes(config, saved_config(checkpoint["config"], str(folder / CHECKPOINT)))
+    saved = saved_config(checkpoint["config"], str(folder / CHECKPOINT))
+    changed = _shape_changes(config, saved)
+    if len(config.data) != len(saved.data):
+        changed.append(f"the number of environments ({len(saved.data)} there, {len(config.data)} here)")
     if changed:
         raise GridnavError(f"{folder / CHECKPOINT}: --init-from needs weights of the same shape, but that run was "
                            f"trained with other {', '.join(changed)}; start from a run of these options, or set "
