@@ -235,8 +235,8 @@ def _experiment_inputs(command):
 @_experiment_inputs
 @click.option("--seeds", default=1, show_default=True, type=click.IntRange(1), help="Runs of each model.")
 @training_options("algo", "steps", "seed", "workers", "envs_per_worker", "image_size", "max_steps", "t_max", "lr",
-                  "lr_schedule", "optimizer", "targets", "stop_at_convergence", "eval_every", "eval_episodes",
-                  "converge_on", "log_every", "checkpoint_every")
+                  "lr_schedule", "optimizer", "pretrain_samples", "imitation", "targets", "stop_at_convergence",
+                  "eval_every", "eval_episodes", "converge_on", "log_every", "checkpoint_every")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per model and seed, split over the environments.")
 def experiment_table(more_data, data, out, config_file, runs_dir, device, seeds, episodes, **options):
@@ -262,8 +262,8 @@ def _experiment_base(data, more_data, config_file, options):
 @experiment.command("ablation")
 @_experiment_inputs
 @click.option("--seeds", default=3, show_default=True, type=click.IntRange(1), help="Runs of each row.")
-@training_options("algo", "steps", "seed", "image_size", "max_steps", "targets", "stop_at_convergence",
-                  "eval_every", "eval_episodes", "converge_on", "log_every", "checkpoint_every")
+@training_options("algo", "steps", "seed", "image_size", "max_steps", "pretrain_samples", "imitation", "targets",
+                  "stop_at_convergence", "eval_every", "eval_episodes", "converge_on", "log_every", "checkpoint_every")
 @click.option("--episodes", default=1000, show_default=True, type=click.IntRange(1),
               help="Evaluation episodes per run (sampled, and again greedy), split over the environments.")
 @click.option("--rows", callback=lambda ctx, param, value: _ablation_rows(value),

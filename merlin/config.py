@@ -89,8 +89,9 @@ HELP = {
                         "(supervised, batches of 256, its own Adam at --pretrain-lr; an oracle, as --imitation); its "
                         "seconds count in the run's training time; 0: none, as in the paper.",
     "init_from": "Start a new run from the weights of another run (its folder or its checkpoint.pt), trained with "
-                 "the same model options on as many environments; the optimiser, step count and episode history "
-                 "start fresh [default: the seed's initial weights].",
+                 "the same model options on as many environments, with --pretrain-samples 0 (its weights are not "
+                 "pretrained again); the optimiser, step count and episode history start fresh [default: the "
+                 "seed's initial weights].",
     "pretrain_lr": "Adam's learning rate of the imitation pretraining (--pretrain-samples).",
     "pretrain_rooms": "The imitation pretraining's rooms: uniform (each as likely, as an episode's reset draws "
                       "them) or pairs (in proportion to their (start, target) pairs, so a large room's many long "
@@ -132,13 +133,19 @@ HELP = {
 }
 
 
+#: The imitation pretraining's pairs by default (the four rooms' measured recipe, results/README.md).
+PRETRAIN_DEFAULT = 1_000_000
+
+
 @dataclass
 class TrainConfig:
     """Training options; what each means is in :data:`HELP`. The defaults are the paper's
     method (Zhu et al. 2017's and the paper's values where they say) with the options that
-    made the paper's task learn here: 48x48 inputs, potential-based shaping 0.1 and the
-    next-best-action loss (``configs/random-targets.toml`` states them);
-    ``configs/paper.toml`` is the paper's method itself."""
+    made the paper's task learn best here: 48x48 inputs, potential-based shaping 0.1 and the
+    next-best-action loss (``configs/random-targets.toml``, the recipe of the random-target
+    runs in results/, states those and turns the next two off), imitation pretraining on
+    1,000,000 pairs and the imitation term 1 through the RL phase; ``configs/paper.toml`` is
+    the paper's method itself."""
 
     data: list = field(default_factory=list)  # grid files, one environment each
     model: str = "merlin"
@@ -179,9 +186,9 @@ class TrainConfig:
     p_ter: float = Rewards.p_ter
     shaping: float = 0.1               # the paper's reward has none (paper.toml: 0)
     aux_actions: float = 1.0           # the paper has no auxiliary loss (paper.toml: 0)
-    imitation: float = 0.0             # not in the paper: the policy imitates the shortest paths (an oracle)
+    imitation: float = 1.0             # not in the paper: the policy imitates the shortest paths (paper.toml: 0)
     curriculum_steps: int = 0          # not in the paper: near targets first
-    pretrain_samples: int = 0          # not in the paper: supervised imitation of the shortest paths first
+    pretrain_samples: int = PRETRAIN_DEFAULT  # not in the paper: imitation of the shortest paths first (paper.toml: 0)
     pretrain_lr: float = 1e-3
     pretrain_rooms: str = "uniform"
     pretrain_schedule: str = "constant"
@@ -248,6 +255,11 @@ class TrainConfig:
                                "--pretrain-samples N too, or --steps N > 0")
         if self.init_from is not None and not Path(self.init_from).exists():
             raise GridnavError(f"{self.init_from}: no such run folder or checkpoint (--init-from)")
+        if self.init_from is not None and self.pretrain_samples:
+            default = " (the default)" if self.pretrain_samples == PRETRAIN_DEFAULT else ""
+            raise GridnavError(f"{self.init_from}: --init-from starts from this run's weights, and pretrain_samples "
+                               f"{self.pretrain_samples:,}{default} would pretrain them again first: pass "
+                               f"--pretrain-samples 0 with --init-from")
         if not self.data:
             raise GridnavError("no training data: pass --data FILE.h5 [FILE.h5 ...] (grid files)")
         missing = [str(p) for p in self.data if not is_url(p) and not Path(p).is_file()]
@@ -304,8 +316,8 @@ def config_from_dict(values: dict, source: str) -> TrainConfig:
 #: What a saved configuration (a run's ``config.json``, a checkpoint's) that lacks an option
 #: meant: the behaviour before the option existed, which is not always today's default.
 BEFORE_OPTION = {"algo": "a3c", "lr_schedule": "linear", "loss_reduction": "sum", "grad_clip": 40.0, "rmsprop_eps": 0.1,
-                 "shaping": 0.0, "aux_actions": 0.0, "imitation": 0.0, "zhu_width": 512, "zhu_norm": False,
-                 "zhu_room_classifier": False, "merlin_norm": True, "zhu_aux_input": "fused"}
+                 "shaping": 0.0, "aux_actions": 0.0, "imitation": 0.0, "pretrain_samples": 0, "zhu_width": 512,
+                 "zhu_norm": False, "zhu_room_classifier": False, "merlin_norm": True, "zhu_aux_input": "fused"}
 
 
 def saved_config(values: dict, source: str) -> TrainConfig:

@@ -83,10 +83,10 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
             with GridFile(f) as grid:
                 targets.append([central_state(grid.distances())])
         echo("targets: " + ", ".join(f"{f.stem} {t[0]}" for f, t in zip(files, targets)))
-    # the paper's method (no shaping, no auxiliary loss), with which the README's demo figures were measured
+    # the paper's method (no shaping, auxiliary loss or imitation), with which the README's demo figures were measured
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
                       image_size=config.image_size, seed=config.seed, targets=targets, shaping=0.0, aux_actions=0.0,
-                      log_every=max(2000, config.steps // 20)), run, echo=echo)
+                      imitation=0.0, pretrain_samples=0, log_every=max(2000, config.steps // 20)), run, echo=echo)
     trained = time.perf_counter()
     report = evaluate(run, episodes=config.episodes, seed=config.seed)
     write_report(report, run / "evaluation")

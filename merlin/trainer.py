@@ -316,6 +316,8 @@ class _Start:
         """Imitation pretraining of a new run's weights in place (``pretrain_samples``; rank 0:
         the other ranks start from its weights), recorded in ``RUN/pretrain.json``; its seconds
         count in the run's training time."""
+        echo(f"imitation pretraining: {config.pretrain_samples:,} (start view, target view) pairs before the first "
+             f"env step (--pretrain-samples; 0: none, as the paper)")
         report = pretrain(self.model, self.environments, config.pretrain_samples, config.pretrain_lr, config.seed,
                           next(self.model.parameters()).device, echo, rooms=config.pretrain_rooms,
                           schedule=config.pretrain_schedule, share=config.pretrain_share,

@@ -77,7 +77,8 @@ def tiny_run(folder, **options):
     data = folder / "room.h5"
     write_grid(data, make_grid(views=2, size=40, seed=0, name="room"))
     run = folder / "run"
-    train(TrainConfig(data=[str(data)], workers=1, envs_per_worker=2, image_size=40, feature_dim=32, **options), run,
+    train(TrainConfig(data=[str(data)], workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
+                      **({"pretrain_samples": 0} | options)), run,
           progress=False, echo=lambda *_: None)
     return run, data
 

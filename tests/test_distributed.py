@@ -102,7 +102,7 @@ def test_torchrun_trains_on_two_processes_writes_once_and_resumes(tmp_path):
     path = tmp_path / "room.h5"
     write_grid(path, make_grid(np.ones((3, 2), bool), views=1, size=40, name="room"))
     common = ["--data", path, "--algo", "a2c", "--image-size", "40", "--envs-per-worker", "2", "--log-every", "400",
-              "--no-progress"]
+              "--pretrain-samples", "0", "--no-progress"]
     done = _torchrun("train", *common, "--steps", "800", "--out", tmp_path / "run", cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -58,7 +58,7 @@ def _rendered_run(tmp_path, **options):
                                      "1", "--no-progress"]).exit_code == 0
     run = tmp_path / "run"
     train(TrainConfig(data=[str(path)], workers=1, envs_per_worker=2, image_size=40, feature_dim=32, hidden=16,
-                      **options), run, progress=False, echo=lambda *_: None)
+                      **({"pretrain_samples": 0} | options)), run, progress=False, echo=lambda *_: None)
     return scene, run
 
 

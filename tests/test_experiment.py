@@ -22,7 +22,8 @@ def test_experiment_table(tmp_path):
     out = tmp_path / "report"
     args = ["experiment", "table", "--data", *files, "--out", str(out), "--steps", "300", "--seeds", "2",
             "--workers", "1", "--envs-per-worker", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "8",
-            "--targets", "1;2,3", "--algo", "a2c"]  # in-process (the experiment does not depend on the engine)
+            "--targets", "1;2,3", "--algo", "a2c",  # in-process (the experiment does not depend on the engine)
+            "--pretrain-samples", "0"]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "table.json").read_text())
@@ -107,7 +108,8 @@ def test_experiment_noise(tmp_path):
     for name, model, seed in (("merlin", "merlin", 0), ("zhu2017", "zhu2017", 0), ("merlin_seed1", "merlin", 1)):
         runs[name] = tmp_path / name
         train(TrainConfig(data=files, model=model, steps=300, workers=1, envs_per_worker=2, image_size=40,
-                          feature_dim=32, hidden=32, max_steps=20, seed=seed, algo="a2c"), runs[name], progress=False,
+                          feature_dim=32, hidden=32, max_steps=20, seed=seed, algo="a2c", pretrain_samples=0),
+              runs[name], progress=False,
               echo=lambda *_: None)
     out = tmp_path / "noise"
     result = CliRunner().invoke(main, ["experiment", "noise", *map(str, scenes), "--merlin", str(runs["merlin"]),
@@ -302,7 +304,7 @@ def test_experiment_ablation_trains_every_row_on_the_same_footing(tmp_path, monk
             "--seeds", "2", "--image-size", "40", "--max-steps", "20", "--episodes", "4", "--config",
             str(tmp_path / "c.json"), "--stop-at-convergence"]
     (tmp_path / "c.json").write_text(json.dumps({"workers": 1, "envs_per_worker": 2, "lr_schedule": "constant",
-                                                     "algo": "a2c"}))  # in-process: the suite's time
+                                                     "algo": "a2c", "pretrain_samples": 0}))  # the suite's time
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     table = json.loads((out / "ablation.json").read_text())
@@ -383,7 +385,7 @@ def test_trained_resumes_a_stopped_run_and_reuses_a_converged_one(tmp_path):
     path = tmp_path / "wide.h5"
     write_grid(path, make_grid(np.ones((2, 3), bool), views=1, size=40, seed=0, name="wide"))
     config = TrainConfig(data=[str(path)], steps=400, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
-                         hidden=32, max_steps=10, log_every=200, targets=[[1]], seed=0)
+                         hidden=32, max_steps=10, log_every=200, targets=[[1]], seed=0, pretrain_samples=0)
     run = tmp_path / "run"
     first = trained(run, config, "MERLIN", echo=lambda *_: None)
     assert first["steps"] >= 400 and first["training_seconds"] > 0 and run_state(run, config) == "finished"

@@ -256,7 +256,8 @@ def trained(tmp_path_factory):
     write_grid(data, make_grid(np.ones((3, 1), bool), views=1, size=36, name="corridor"))
     run_folder = folder / "run"
     train(TrainConfig(data=[str(data)], model="zhu2017", steps=400, workers=1, envs_per_worker=2, image_size=36,
-                      feature_dim=16, log_every=200), run_folder, progress=False, echo=lambda *_: None)
+                      feature_dim=16, log_every=200, pretrain_samples=0), run_folder, progress=False,
+          echo=lambda *_: None)
     return run_folder, data
 
 

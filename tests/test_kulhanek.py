@@ -132,5 +132,5 @@ def test_imported_rooms_train_as_any_grid_file(tmp_path):
         files.append(str(out))
     result = CliRunner().invoke(main, ["train", "--data", *files, "--out", str(tmp_path / "run"), "--steps", "200",
                                        "--workers", "1", "--envs-per-worker", "2", "--image-size", "40",
-                                       "--no-progress"])
+                                       "--pretrain-samples", "0", "--no-progress"])
     assert result.exit_code == 0, result.output

@@ -99,7 +99,7 @@ def test_zhu2017_ablation_variants_keep_the_default_layout_and_route_the_room_lo
     # the target code stands in for the target image, normalised like the current branch
     torch.testing.assert_close(variant(current, target_code=variant.encode_target(target[:1]))["policy"],
                                variant(current, target[:1].expand_as(target))["policy"])
-    config = TrainConfig(model="zhu2017", room_weight=0.0)
+    config = TrainConfig(model="zhu2017", room_weight=0.0, imitation=0.0)
     rooms = torch.tensor([0, 1, 2, 0, 1, 2])
     rl, _ = actor_critic_loss(variant, config, current, target, torch.tensor([0, 1, 2, 3, 0, 1]), rooms, torch.randn(6))
     rl.backward()

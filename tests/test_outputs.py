@@ -315,7 +315,7 @@ def test_an_interrupted_training_says_one_line_and_nothing_about_leaked_semaphor
     write_grid(data, make_grid(np.ones((3, 3), bool), views=1, size=36))
     process = subprocess.Popen([sys.executable, "-m", "gridnav", "train", "--data", str(data), "--out",
                                 str(tmp_path / "run"), "--steps", "1000000", "--image-size", "36", "--workers", "2",
-                                "--log-every", "200", "--no-progress"],
+                                "--log-every", "200", "--pretrain-samples", "0", "--no-progress"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert process.stdout.readline().startswith("step ")  # the workers are running and reporting
     process.send_signal(signal.SIGINT)

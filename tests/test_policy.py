@@ -88,7 +88,7 @@ def test_load_a_trained_run(tmp_path):
     write_grid(path, make_grid(np.ones((2, 2), bool), views=1, size=40, seed=0))
     run = tmp_path / "run"
     train(TrainConfig(data=[str(path)], steps=200, workers=1, envs_per_worker=2, image_size=40, feature_dim=32,
-                      hidden=16, max_steps=10), run, progress=False, echo=lambda *_: None)
+                      hidden=16, max_steps=10, pretrain_samples=0), run, progress=False, echo=lambda *_: None)
     policy = Policy.load(run, greedy=True)
     view = np.zeros((40, 40, 3), np.uint8)
     assert policy.size == 40 and policy.act(view, view).room == 0

@@ -103,8 +103,8 @@ def test_train_and_evaluate_read_their_data_from_a_url(served, tmp_path, monkeyp
     run = tmp_path / "run"
     monkeypatch.setenv("GRIDNAV_CACHE", "")  # --cache sets it for the process: restored after the test
     result = CliRunner().invoke(main, ["train", "--data", url, "--out", str(run), "--steps", "200", "--workers", "1",
-                                       "--envs-per-worker", "2", "--image-size", "40", "--no-progress", "--cache",
-                                       str(tmp_path / "cache")])
+                                       "--envs-per-worker", "2", "--image-size", "40", "--pretrain-samples", "0",
+                                       "--no-progress", "--cache", str(tmp_path / "cache")])
     assert result.exit_code == 0, result.output
     assert json.loads((run / "config.json").read_text())["data"] == [url]
     assert len(list((tmp_path / "cache").glob("*-room.h5"))) == 1

@@ -1,4 +1,5 @@
 import dataclasses
+import importlib.util
 import itertools
 import json
 import os
@@ -57,10 +58,10 @@ def corridor(tmp_path):
 
 
 def small(data, **kw):
-    """A small run of the paper's method (no shaping, no auxiliary loss: what these tests were
-    written for) unless ``kw`` says otherwise."""
+    """A small run of the paper's method (no shaping, auxiliary loss, imitation or pretraining:
+    what these tests were written for) unless ``kw`` says otherwise."""
     values = dict(data=[str(p) for p in data], workers=2, envs_per_worker=4, image_size=40, feature_dim=64, hidden=64,
-                  max_steps=30, shaping=0.0, aux_actions=0.0,
+                  max_steps=30, shaping=0.0, aux_actions=0.0, imitation=0.0, pretrain_samples=0,
                   log_every=2000, seed=0)
     values.update(kw)
     return TrainConfig(**values)
@@ -174,7 +175,7 @@ def test_config_file_and_cli_overrides(tmp_path, corridor):
     config = tmp_path / "train.toml"
     config.write_text(f'data = ["{corridor}"]\nsteps = 500\nworkers = 1\nenvs_per_worker = 2\nimage_size = 40\n'
                       f'feature_dim = 32\n'
-                      f'hidden = 32\nmodel = "zhu2017"\n')
+                      f'hidden = 32\nmodel = "zhu2017"\npretrain_samples = 0\n')
     run = tmp_path / "run"
     result = CliRunner().invoke(main, ["train", "--config", str(config), "--out", str(run), "--steps", "600",
                                        "--no-progress"])
@@ -192,7 +193,7 @@ def test_targets_option_and_mismatched_evaluation(tmp_path, corridor):
     run = tmp_path / "run"
     result = CliRunner().invoke(main, ["train", "--data", str(corridor), "--out", str(run), "--steps", "400",
                                        "--workers", "1", "--envs-per-worker", "2", "--image-size", "40",
-                                       "--targets", "13,14", "--no-progress"])
+                                       "--targets", "13,14", "--pretrain-samples", "0", "--no-progress"])
     assert result.exit_code == 0, result.output
     assert json.loads((run / "config.json").read_text())["targets"] == [[13, 14]]
     result = CliRunner().invoke(main, ["train", "--data", str(corridor), "--out", str(tmp_path / "x"),
@@ -339,8 +340,8 @@ def test_workers_stop_when_the_main_process_is_killed(tmp_path, corridor):
     run = tmp_path / "run"
     main_process = subprocess.Popen([sys.executable, "-m", "gridnav.cli", "train", "--data", str(corridor), "--out",
                                      str(run), "--steps", "100000000", "--workers", "2", "--envs-per-worker", "2",
-                                     "--image-size", "40", "--log-every", "200", "--no-progress"],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                     "--image-size", "40", "--log-every", "200", "--pretrain-samples", "0",
+                                     "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         while not (run / "metrics.csv").exists() or len((run / "metrics.csv").read_text().splitlines()) < 2:
@@ -421,7 +422,7 @@ def test_the_loss_mean_is_the_sum_over_the_batch_size():
     g = torch.Generator().manual_seed(2)
     batch = (torch.rand(5, 3, 40, 40, generator=g), torch.rand(5, 3, 40, 40, generator=g),
              torch.tensor([0, 1, 2, 3, 0]), torch.tensor([0, 1, 1, 0, 1]), torch.randn(5, generator=g))
-    config = TrainConfig(aux_actions=0.0)
+    config = TrainConfig(aux_actions=0.0, imitation=0.0)
     total = actor_critic_loss(model, config, *batch)[0]
     mean = actor_critic_loss(model, replace(config, loss_reduction="mean"), *batch)[0]
     torch.testing.assert_close(mean, total / 5)
@@ -543,17 +544,28 @@ def test_learning_rate_schedules():
         TrainConfig(lr_schedule="cosine")
 
 
-def test_bundled_configs_parse_the_defaults_are_the_recipe_and_paper_is_one_file_away():
-    root = Path(__file__).resolve().parents[1] / "configs"
+def test_bundled_configs_parse_the_defaults_are_the_recipe_with_pretraining_and_paper_is_one_file_away():
+    """configs/random-targets.toml is the defaults without the imitation pretraining and term,
+    configs/paper.toml the paper's method; tools/single_room.py's NOW names the difference."""
+    root = Path(__file__).resolve().parents[1]
     defaults = TrainConfig()
-    recipe_file = read_config_file(root / "random-targets.toml")
-    recipe = config_from_dict(recipe_file, "random-targets.toml")
-    assert recipe == defaults, "configs/random-targets.toml states the defaults: change both or neither"
+    assert defaults.pretrain_samples == 1_000_000 and defaults.imitation == 1.0 and defaults.init_from is None
+
+    def differing(config):
+        return {f.name: getattr(defaults, f.name) for f in dataclasses.fields(TrainConfig)
+                if getattr(config, f.name) != getattr(defaults, f.name)}
+
+    recipe = config_from_dict(read_config_file(root / "configs" / "random-targets.toml"), "random-targets.toml")
     assert recipe.targets is None and recipe.max_steps == 200  # the paper's task
-    paper = config_from_dict(read_config_file(root / "paper.toml"), "paper.toml")
+    assert recipe.pretrain_samples == 0 and recipe.imitation == 0  # what every random-target run in results/ used
+    assert differing(recipe).keys() == {"pretrain_samples", "imitation"}, "the recipe is the defaults less those two"
+    paper = config_from_dict(read_config_file(root / "configs" / "paper.toml"), "paper.toml")
     assert paper.algo == "a3c" and paper.shaping == 0 and paper.aux_actions == 0 and paper.imitation == 0
-    changed = {f.name for f in dataclasses.fields(TrainConfig) if getattr(paper, f.name) != getattr(defaults, f.name)}
-    assert changed == {"image_size", "shaping", "aux_actions"}, "the defaults are the paper's method plus its options"
+    assert paper.pretrain_samples == 0
+    spec = importlib.util.spec_from_file_location("single_room", root / "tools" / "single_room.py")
+    single_room = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(single_room)
+    assert differing(paper) == single_room.NOW, "the defaults are the paper's method plus NOW's options"
 
 
 def test_collect_refills_one_rollout_of_lockstep_episodes(corridor):
@@ -763,8 +775,8 @@ def test_the_ppo_loss_against_a_hand_computation():
     from merlin.models import action_loss, room_loss
 
     torch.manual_seed(0)
-    config = TrainConfig(algo="ppo", image_size=40, feature_dim=32, hidden=16, aux_actions=0.5, ppo_clip=0.2,
-                         loss_reduction="mean", entropy=0.01, value_weight=0.5, room_weight=0.7)
+    config = TrainConfig(algo="ppo", image_size=40, feature_dim=32, hidden=16, aux_actions=0.5, imitation=0.0,
+                         ppo_clip=0.2, loss_reduction="mean", entropy=0.01, value_weight=0.5, room_weight=0.7)
     model = build_model(config, 2)
     g = torch.Generator().manual_seed(5)
     current, target = torch.rand(4, 3, 40, 40, generator=g), torch.rand(4, 3, 40, 40, generator=g)
@@ -808,7 +820,7 @@ def test_the_imitation_term_is_minus_the_log_of_the_policys_next_best_probabilit
     from merlin.learner import actor_critic_loss
 
     torch.manual_seed(0)
-    config = TrainConfig(image_size=40, feature_dim=32, hidden=16)
+    config = TrainConfig(image_size=40, feature_dim=32, hidden=16, imitation=0.0)  # the base: without the term
     model = build_model(config, 2)
     g = torch.Generator().manual_seed(6)
     current, target = torch.rand(3, 3, 40, 40, generator=g), torch.rand(3, 3, 40, 40, generator=g)
@@ -920,13 +932,13 @@ def test_the_gate_options_give_expert_i_to_room_i_as_they_say(tmp_path):
     out = model(current, target)
     torch.testing.assert_close(out["weights"], torch.softmax(out["room_logits"], -1))
     assert torch.equal(model(current, target, act_only=True)["weights"], out["weights"])
-    config = TrainConfig(room_weight=0.0, aux_actions=0.0, gate="rc")
+    config = TrainConfig(room_weight=0.0, aux_actions=0.0, imitation=0.0, gate="rc")
     rl = _gradients(model, actor_critic_loss(model, config, *batch)[0])
     assert all(rl[n].abs().sum() == 0 for n in rl if n.startswith(("room_classifier", "attention")))
     assert any(rl[n].abs().sum() > 0 for n in rl if n.startswith("experts"))
     torch.manual_seed(0)
     model = Merlin(n_experts=3, n_rooms=3, image_size=40, feature_dim=32, hidden=16, gate="supervised")
-    config = TrainConfig(room_weight=0.0, aux_actions=0.0, gate="supervised", gate_weight=0.5)
+    config = TrainConfig(room_weight=0.0, aux_actions=0.0, imitation=0.0, gate="supervised", gate_weight=0.5)
     loss, terms = actor_critic_loss(model, config, *batch)
     weights = model(current, target)["weights"]
     torch.testing.assert_close(terms["gate_loss"], -weights.log()[torch.arange(6), rooms], rtol=1e-5, atol=1e-6)
@@ -1031,13 +1043,18 @@ def test_init_from_and_steps_0_refuse_what_cannot_work(tmp_path, two_corridors, 
     with pytest.raises(GridnavError, match="no such run folder or checkpoint"):
         small(two_corridors, init_from=str(tmp_path / "nowhere")).check()
     result = CliRunner().invoke(main, ["train", "--data", *map(str, two_corridors), "--out", str(tmp_path / "r"),
-                                       "--steps", "0", "--no-progress"])
+                                       "--steps", "0", "--pretrain-samples", "0", "--no-progress"])
     assert result.exit_code != 0 and "steps 0 trains nothing" in result.output, result.output
     assert "Traceback" not in result.output and not (tmp_path / "r").exists()
     options = tmp_path / "small.json"  # the source's model options, which the command line does not have
     options.write_text(json.dumps({"image_size": 40, "feature_dim": 64, "hidden": 64, "shaping": 0.0,
                                    "aux_actions": 0.0, "max_steps": 30}))
     relative = Path(os.path.relpath(source))
+    result = CliRunner().invoke(main, ["train", "--config", str(options), "--data", *map(str, two_corridors), "--out",
+                                       str(tmp_path / "r"), "--init-from", str(relative), "--steps", "8"])
+    assert result.exit_code != 0 and "would pretrain them again" in result.output, result.output  # the default
+    assert "--pretrain-samples 0" in result.output and not (tmp_path / "r").exists()
+    options.write_text(json.dumps(json.loads(options.read_text()) | {"pretrain_samples": 0}))
     result = CliRunner().invoke(main, ["train", "--config", str(options), "--data", *map(str, two_corridors), "--out",
                                        str(tmp_path / "r"), "--init-from", str(relative), "--steps", "8", "--algo",
                                        "a2c", "--workers", "1", "--envs-per-worker", "2", "--no-progress"])

@@ -218,7 +218,8 @@ def test_with_a_run_the_api_gives_the_policys_moves_and_its_greedy_episode(tmp_p
 
     run = tmp_path / "run"
     train(TrainConfig(data=[str(rich_file)], steps=200, workers=1, envs_per_worker=4, image_size=40, feature_dim=16,
-                      hidden=16, max_steps=20, algo="a2c", log_every=100), run, progress=False, echo=lambda *_: None)
+                      hidden=16, max_steps=20, algo="a2c", log_every=100, pretrain_samples=0), run, progress=False,
+          echo=lambda *_: None)
     viewer = Viewer([rich_file], run=run)
     try:
         status, _, policy = get(viewer, "/api/files/0/policy?target=5&start=30")

@@ -12,7 +12,8 @@ trainer's summary.
 ``lockstep``: MERLIN and zhu2017 with the paper's method (``configs/paper.toml``) at 64x64
 with 1 and 2 workers, 1 and 16 episodes in lockstep per worker. ``ablation``: every row of
 ``gridnav experiment ablation`` on the paper's method and the random-target recipe
-(``configs/random-targets.toml``, the trainer's defaults) at 48x48 with the default 2 workers
+(``configs/random-targets.toml``: the trainer's defaults less the imitation pretraining, which
+makes no env step, and the imitation term) at 48x48 with the default 2 workers
 x 16 episodes. Beside each rate: the FLOPs one env step costs (a forward
 pass to act, a forward and backward pass over the current and target views to learn,
 counted by ``torch.utils.flop_counter``), the bound that puts on env steps/s given the

@@ -52,7 +52,7 @@ ROWS = {
                        {"curriculum_steps": 150_000}, 450_000),
     "a3c-pretrain": ("A3C as the recipe, after imitation pretraining on 1,000,000 (start view, target view) pairs",
                      {"pretrain_samples": 1_000_000}, 720_000),
-    "recipe-15min": ("A3C, the recipe (the trainer's defaults), for about 15 minutes here: 720,000 env steps",
+    "recipe-15min": ("A3C, the recipe (then the trainer's defaults), for about 15 minutes here: 720,000 env steps",
                      {}, 720_000),
     "from-1m": ("A3C as the recipe, from the weights of 1,000,000 pairs of imitation alone (base pretrain-1m)",
                 {"from": "pretrain-1m"}, 250_000),

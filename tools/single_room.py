@@ -8,7 +8,10 @@ state); the target its most central state (:func:`gridnav.data.grid.central_stat
 ``gridnav demo``'s). Rows (:data:`ROWS`), each ``configs/paper.toml`` with one change: none
 (the trainer's defaults when the issue was filed: the paper's method at a constant learning
 rate), the learning rate decayed linearly to 0 over the budget (the default before the
-constant one), and ``configs/random-targets.toml``'s options (the trainer's defaults now). Every
+constant one), ``configs/random-targets.toml``'s options (the trainer's defaults until
+imitation pretraining joined them), and the trainer's defaults now (:data:`NOW`: those options,
+imitation pretraining on 1,000,000 pairs and the imitation term 1; and with 250,000 pairs);
+the ``-random`` rows give a random target every episode instead (the paper's task). Every
 row evaluates its frozen weights every 50,000 steps (200 episodes) and stops when they
 succeed in 99% (``--converge-on evaluation --stop-at-convergence``). A finished run is reused,
 one cut short resumed. Writes ``OUT/runs/ROW/`` and ``OUT/single_room.md`` / ``.json``.
@@ -21,19 +24,32 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+#: The trainer's defaults now, as options over configs/paper.toml (a test keeps them in step).
+NOW = {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0, "imitation": 1.0, "pretrain_samples": 1_000_000}
+#: The paper's task, a random target every episode; no stop (the criterion is the fixed-target rows').
+RANDOM = {"targets": None, "stop_at_convergence": False}
+
 #: label -> (description, options over configs/paper.toml)
 ROWS = {
     "defaults": ("configs/paper.toml, the trainer's defaults until they became the recipe (the paper's method, "
                  "64x64, constant lr 7e-4)", {}),
     "linear-lr": ("the same, the learning rate decayed linearly to 0 over the budget", {"lr_schedule": "linear"}),
-    "recipe": ("configs/random-targets.toml, the trainer's defaults now (48x48, shaping 0.1, next-best-action "
-               "loss 1)", {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0}),
-    "recipe-random": ("the trainer's defaults now on the paper's task: a random target every episode (no stop: "
+    "recipe": ("configs/random-targets.toml, the trainer's defaults until imitation pretraining joined them (48x48, "
+               "shaping 0.1, next-best-action loss 1)", {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0}),
+    "recipe-random": ("configs/random-targets.toml on the paper's task: a random target every episode (no stop: "
                       "the criterion is the fixed-target rows')",
                       {"image_size": 48, "shaping": 0.1, "aux_actions": 1.0, "targets": None,
                        "stop_at_convergence": False}),
     "paper-random": ("configs/paper.toml on the paper's task: a random target every episode",
                      {"targets": None, "stop_at_convergence": False}),
+    "pretrain-imitation": ("the trainer's defaults now: the recipe + imitation pretraining on 1,000,000 pairs "
+                           "+ imitation 1", NOW),
+    "pretrain-imitation-random": ("the trainer's defaults now on the paper's task: a random target every episode "
+                                  "(no stop)", NOW | RANDOM),
+    "pretrain-250k": ("the trainer's defaults with a quarter of the pretraining, 250,000 pairs (a four-room run's "
+                      "share per room)", NOW | {"pretrain_samples": 250_000}),
+    "pretrain-250k-random": ("the same on the paper's task: a random target every episode (no stop)",
+                             NOW | {"pretrain_samples": 250_000} | RANDOM),
 }
 
 
