@@ -378,20 +378,24 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
 @click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder of the rendered scenes (reused when up to date).")
 @click.option("--quick", is_flag=True,
-              help=f"A smoke test of a minute or two: {DemoConfig.QUICK['steps']:,} steps, "
-                   f"{DemoConfig.QUICK['samples']} views per state, {DemoConfig.QUICK['episodes']} episodes.")
+              help=f"A smoke test of a few minutes: {DemoConfig.QUICK['pretrain_samples']:,} pretraining pairs, "
+                   f"{DemoConfig.QUICK['steps']:,} steps, {DemoConfig.QUICK['samples']} views per state, "
+                   f"{DemoConfig.QUICK['episodes']} episodes.")
 @click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")
 @click.option("--steps", type=click.IntRange(1), help=f"Training steps {_demo_default('steps')}.")
+@click.option("--pretrain-samples", type=click.IntRange(0),
+              help=f"Imitation pretraining pairs before the first step (0: none) {_demo_default('pretrain_samples')}.")
 @click.option("--samples", type=click.IntRange(1, 1000), help=f"Views per state {_demo_default('samples')}.")
 @click.option("--size", type=click.IntRange(8, 1024), help=f"Render size {_demo_default('size')}.")
 @click.option("--image-size", type=_option_type("image_size"), help=f"Model input size {_demo_default('image_size')}.")
-@click.option("--targets", type=click.Choice(["central", "random"]),
-              help=f"One fixed target per room, its most central state, or any state {_demo_default('targets')}.")
+@click.option("--targets", type=click.Choice(["random", "central"]),
+              help=f"Any state, drawn every episode (the paper's task), or one fixed target per room, its most "
+                   f"central state {_demo_default('targets')}.")
 @click.option("--episodes", type=click.IntRange(1), help=f"Evaluation episodes {_demo_default('episodes')}.")
 @click.option("--workers", type=click.IntRange(1, 64), help=f"Processes {_demo_default('workers')}.")
 @click.option("--seed", type=SEED, help=_demo_default("seed"))
 def demo(out, data_dir, quick, scenes, **options):
-    """The main job on bundled defaults: render the paper's four rooms, train MERLIN, evaluate."""
+    """The main job on bundled defaults: render the paper's four rooms, train MERLIN on the paper's task, evaluate."""
     from .demo import run_demo
 
     changes = {k: v for k, v in options.items() if v is not None}

@@ -3,18 +3,19 @@
 1. The paper's four simulated rooms (kitchen, living room, bathroom, tiny bathroom) are
    rendered at their defaults into ``data/`` (64x64, 5 views per state; skipped when the
    files are up to date, see :mod:`gridnav.sim.bundled`).
-2. MERLIN is trained on the four with the paper's method (multi-process A3C, the paper's
-   reward, no auxiliary loss) into ``OUT/merlin`` (replaced when the demo runs again), on
-   48x48 inputs, toward one fixed target per room as in the
-   paper's experiments: the room's most central state (:func:`gridnav.data.grid.central_state`).
-   ``targets="random"`` draws a target among all states for every episode instead, a much
-   harder task that these budgets do not learn.
+2. MERLIN is trained on the four on the paper's task, a random start and a random reachable
+   target every episode, with the trainer's defaults (imitation pretraining on 1,000,000
+   pairs, then multi-process A3C with shaping, the next-best-action loss and the imitation
+   term, on 48x48 inputs: not the paper's method, which ``configs/paper.toml`` is) into
+   ``OUT/merlin`` (replaced when the demo runs again). ``targets="central"`` trains toward
+   one fixed target per room instead, the room's most central state
+   (:func:`gridnav.data.grid.central_state`).
 3. The run is evaluated on the four rooms and the result table printed and saved as
    ``OUT/merlin/evaluation.md`` and ``.json``; a preview of the kitchen is drawn.
 
-The default budget (1,000,000 env steps, 1,000 evaluation episodes) took about 13 minutes
-on 2 CPU cores (see the README); ``--quick`` (150,000 steps, 3 views per state, 200 episodes)
-under two, too few steps to learn the rooms.
+The default budget (1,000,000 pretraining pairs, 720,000 env steps, 1,000 evaluation
+episodes) took about 16 minutes on 2 CPU cores (see the README); ``--quick`` (100,000 pairs,
+50,000 steps, 3 views per state, 200 episodes) a few, too few to learn the rooms.
 """
 
 import shutil
@@ -35,15 +36,16 @@ class DemoConfig:
     scenes: list = field(default_factory=lambda: list(PAPER_SCENES))
     size: int = 64
     samples: int = 5
-    steps: int = 1_000_000
+    steps: int = 720_000
+    pretrain_samples: int = 1_000_000
     workers: int = 2
     episodes: int = 1000
     image_size: int = 48
-    targets: str = "central"       # central: one fixed target per room | random: any state, every episode
+    targets: str = "random"        # random: any state, every episode (the paper's task) | central: one per room
     seed: int = 0
 
-    #: What ``--quick`` changes: a smoke test of a minute or two.
-    QUICK: ClassVar[dict] = {"steps": 150_000, "samples": 3, "episodes": 200}
+    #: What ``--quick`` changes: a smoke test of a few minutes.
+    QUICK: ClassVar[dict] = {"steps": 50_000, "pretrain_samples": 100_000, "samples": 3, "episodes": 200}
 
     @classmethod
     def quick(cls, **changes):
@@ -83,10 +85,11 @@ def run_demo(config: DemoConfig, echo=print) -> dict:
             with GridFile(f) as grid:
                 targets.append([central_state(grid.distances())])
         echo("targets: " + ", ".join(f"{f.stem} {t[0]}" for f, t in zip(files, targets)))
-    # the paper's method (no shaping, auxiliary loss or imitation), with which the README's demo figures were measured
+    # the trainer's defaults, with which the README's demo figures were measured
     train(TrainConfig(data=[str(f) for f in files], model="merlin", steps=config.steps, workers=config.workers,
-                      image_size=config.image_size, seed=config.seed, targets=targets, shaping=0.0, aux_actions=0.0,
-                      imitation=0.0, pretrain_samples=0, log_every=max(2000, config.steps // 20)), run, echo=echo)
+                      image_size=config.image_size, seed=config.seed, targets=targets,
+                      pretrain_samples=config.pretrain_samples, log_every=max(2000, config.steps // 20)), run,
+          echo=echo)
     trained = time.perf_counter()
     report = evaluate(run, episodes=config.episodes, seed=config.seed)
     write_report(report, run / "evaluation")

@@ -13,19 +13,22 @@ def test_demo_renders_trains_and_evaluates(tmp_path):
     out, data = tmp_path / "demo", tmp_path / "data"
     args = ["demo", "-o", str(out), "--data", str(data), "--scenes", "tiny_bathroom", "--scenes", "bathroom",
             "--size", "40", "--samples", "2", "--image-size", "40", "--steps", "600", "--episodes", "8",
-            "--workers", "1"]
+            "--workers", "1", "--pretrain-samples", "2000"]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 0, result.output
     for name in ("tiny_bathroom", "bathroom"):
         assert validate(data / f"{name}.h5") == []
     assert (out / "tiny_bathroom_preview.png").stat().st_size > 0
-    # one fixed target per room, its most central state, in training and evaluation
+    # the paper's task with the trainer's defaults: a random target every episode, pretraining first
     from gridnav.data.dataset import load_grid
     from gridnav.data.grid import central_state
+    from merlin.config import TrainConfig
 
     saved = json.loads((out / "merlin" / "config.json").read_text())
-    assert saved["targets"] == [[central_state(load_grid(data / f"{n}.h5").shortest_path)]
-                                for n in ("tiny_bathroom", "bathroom")]
+    assert saved["targets"] is None and saved["pretrain_samples"] == 2000
+    defaults = TrainConfig()
+    assert all(saved[name] == getattr(defaults, name) for name in ("algo", "shaping", "aux_actions", "imitation"))
+    assert json.loads((out / "merlin" / "summary.json").read_text())["pretrain"]["samples"] >= 2000
     report = json.loads((out / "merlin" / "evaluation.json").read_text())
     assert [e["env"] for e in report["environments"]] == ["tiny_bathroom", "bathroom"]
     assert report["overall"]["episodes"] == 8 and "| **overall** |" in result.output
@@ -33,11 +36,14 @@ def test_demo_renders_trains_and_evaluates(tmp_path):
     assert last.startswith("the main job took ") and ": renders " in last and ", training " in last, last
     with h5py.File(data / "bathroom.h5") as f:
         assert f["observations/rgb"].shape[1:] == (2, 40, 40, 3)
-    # run again: the renders are up to date and reused
+    # run again toward one fixed target per room: the renders are up to date and reused
     before = (data / "bathroom.h5").stat().st_mtime_ns
-    result = CliRunner().invoke(main, args)
+    result = CliRunner().invoke(main, [*args, "--targets", "central"])
     assert result.exit_code == 0 and "bathroom.h5: up to date" in result.output
     assert (data / "bathroom.h5").stat().st_mtime_ns == before
+    saved = json.loads((out / "merlin" / "config.json").read_text())  # the run replaced, its most central states
+    assert saved["targets"] == [[central_state(load_grid(data / f"{n}.h5").shortest_path)]
+                                for n in ("tiny_bathroom", "bathroom")]
 
 
 def test_data_command_and_unknown_scene(tmp_path):
