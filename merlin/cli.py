@@ -378,7 +378,7 @@ def plot_policy(run, data, target, output, start, greedy, video, env_index, seed
 @click.option("--data", "data_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("data"),
               show_default=True, help="Folder of the rendered scenes (reused when up to date).")
 @click.option("--quick", is_flag=True,
-              help=f"A smoke test of a few minutes: {DemoConfig.QUICK['pretrain_samples']:,} pretraining pairs, "
+              help=f"A smoke test of about two minutes: {DemoConfig.QUICK['pretrain_samples']:,} pretraining pairs, "
                    f"{DemoConfig.QUICK['steps']:,} steps, {DemoConfig.QUICK['samples']} views per state, "
                    f"{DemoConfig.QUICK['episodes']} episodes.")
 @click.option("--scenes", multiple=True, help="Bundled scene names [default: the paper's four rooms].")

@@ -14,8 +14,8 @@
    ``OUT/merlin/evaluation.md`` and ``.json``; a preview of the kitchen is drawn.
 
 The default budget (1,000,000 pretraining pairs, 720,000 env steps, 1,000 evaluation
-episodes) took about 16 minutes on 2 CPU cores (see the README); ``--quick`` (100,000 pairs,
-50,000 steps, 3 views per state, 200 episodes) a few, too few to learn the rooms.
+episodes) took about 17 minutes on 2 CPU cores (see the README); ``--quick`` (100,000 pairs,
+50,000 steps, 3 views per state, 200 episodes) about two, too little to learn the rooms.
 """
 
 import shutil
@@ -44,7 +44,7 @@ class DemoConfig:
     targets: str = "random"        # random: any state, every episode (the paper's task) | central: one per room
     seed: int = 0
 
-    #: What ``--quick`` changes: a smoke test of a few minutes.
+    #: What ``--quick`` changes: a smoke test of about two minutes.
     QUICK: ClassVar[dict] = {"steps": 50_000, "pretrain_samples": 100_000, "samples": 3, "episodes": 200}
 
     @classmethod
