@@ -26,6 +26,8 @@ from typing import ClassVar
 
 from gridnav.sim.bundled import PAPER_SCENES
 
+from .config import PRETRAIN_DEFAULT
+
 
 @dataclass
 class DemoConfig:
@@ -37,7 +39,7 @@ class DemoConfig:
     size: int = 64
     samples: int = 5
     steps: int = 720_000
-    pretrain_samples: int = 1_000_000
+    pretrain_samples: int = PRETRAIN_DEFAULT   # the trainer's
     workers: int = 2
     episodes: int = 1000
     image_size: int = 48
