@@ -135,13 +135,15 @@ def _keeps_threads(function):
 @_keeps_threads
 def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=None, targets=None,
                     episodes: int = 1000, greedy: bool = False, seed: int = 0, batch: int = 64,
-                    environments=None, device="cpu") -> dict:
+                    environments=None, device="cpu", per_episode: bool = False) -> dict:
     """Episodes of ``model`` (anything with MERLIN's ``encode_target`` and call interface)
     on the grid files ``data``, split equally over them; the per-environment and overall
     measures (see :func:`evaluate`). ``environments``: the files already loaded (with their
     targets), as :func:`gridnav.env.load_environments` gives them. ``device``: where the model
-    is (its inputs go there). It runs on one torch thread and gives the caller back its own
-    thread count."""
+    is (its inputs go there). ``per_episode``: each environment's result also lists its
+    episodes (``each_episode``) as ``[start, target, last state, success, steps, shortest
+    path]`` (states by index; the last state is where a failed episode was truncated). It
+    runs on one torch thread and gives the caller back its own thread count."""
     device = torch.device(device)
 
     if targets is not None and len(targets) != len(data):
@@ -165,7 +167,8 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
         for e, count in enumerate(per_env):
             episode_seeds = [int(x) for x in rng.integers(2**31, size=count)][::-1]
             run = _episodes(model, slots, e, episode_seeds, greedy, device)
-            lengths, successes, collisions, spl, distances = (np.array(c, dtype=float) for c in zip(*run["outcomes"]))
+            lengths, successes, collisions, spl, distances = (np.array(c, dtype=float)
+                                                              for c in list(zip(*run["outcomes"]))[:5])
             pooled.append((successes, spl, distances))
             weight_sum, first_choice = run["weight_sum"], run["first_choice"]
             results.append({
@@ -178,6 +181,9 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
                     "mean_weight": (weight_sum / int(first_choice.sum())).tolist(),
                     "first_choice_pct": (100 * first_choice / first_choice.sum()).tolist()},
             })
+            if per_episode:
+                results[-1]["each_episode"] = [[start, target, last, int(success), steps, shortest]
+                                           for steps, success, _, _, shortest, start, target, last in run["outcomes"]]
     overall = {key: float(np.mean([r[key] for r in results])) for key in
                ("episode_length", "success_pct", "collisions", "spl")}
     rc = [r["rc_accuracy_pct"] for r in results if r["rc_accuracy_pct"] is not None]
@@ -191,15 +197,16 @@ def evaluate_policy(model, data, *, image_size: int, max_steps: int, rewards=Non
 def _episodes(model, slots, e: int, episode_seeds: list, greedy: bool, device) -> dict:
     """The episodes of environment ``e``, one per seed of ``episode_seeds`` (taken from its
     end), stepped over the ``slots`` at once (one batched forward a step): their outcomes
-    (length, success, collisions, SPL, shortest path), the room classifier's right answers and
-    steps, and MERLIN's attention (summed weights, argmax counts per expert; 0 without)."""
+    (length, success, collisions, SPL, shortest path, start, target, last state), the room
+    classifier's right answers and steps, and MERLIN's attention (summed weights, argmax
+    counts per expert; 0 without)."""
     outcomes, rc_right, rc_steps = [], 0, 0
     weight_sum, first_choice = 0, 0
-    observations, codes = {}, {}  # per busy slot: its observation, its target's code
+    observations, codes, starts = {}, {}, {}  # per busy slot: its observation, its target's code, its start
 
     def begin(j):
-        obs, _ = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
-        observations[j] = obs
+        obs, info = slots[j].reset(seed=episode_seeds.pop(), options={"env_index": e})
+        observations[j], starts[j] = obs, info["state"]
         codes[j] = model.encode_target(images(obs["target"][None]).to(device))[0]
 
     for j in range(min(len(slots), len(episode_seeds))):
@@ -224,7 +231,8 @@ def _episodes(model, slots, e: int, episode_seeds: list, greedy: bool, device) -
             if terminated or truncated:
                 shortest = info["shortest_path"]
                 outcomes.append((info["steps"], terminated, info["collisions"],
-                                 terminated * shortest / max(info["steps"], shortest), shortest))
+                                 terminated * shortest / max(info["steps"], shortest), shortest,
+                                 starts[j], info["target"], info["state"]))
                 del observations[j]
                 if episode_seeds:
                     begin(j)

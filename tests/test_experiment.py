@@ -831,9 +831,68 @@ def test_view_aliasing_counts_targets_and_views_that_look_like_another_states():
                         paths, np.arange(4))
     counts = tool.room_aliasing(plain)
     assert counts["targets_identical"] == counts["targets_below_0.001"] == counts["views_nearest_elsewhere"] == 0
+    assert counts["look_alikes_median"] is None and counts["look_alike_actions_median"] is None
     assert counts["mean_shortest_path"] == 20 / 12  # 6 pairs at 1, 4 at 2, 2 at 3 actions
     views[1, 0] = views[0, 0]  # state 1's target view shows state 0's pixels
     counts = tool.room_aliasing(Environment("room", views, plain.valid, plain.next_state, plain.shortest_path,
                                             plain.targets))
     assert counts["targets_identical"] == counts["targets_below_0.0001"] == 2 and counts["states"] == 4
     assert counts["views_nearest_elsewhere"] == 2 and counts["valid_views"] == 12  # views 0 of states 0 and 1
+    assert counts["look_alikes_median"] == 1 and counts["look_alike_actions_median"] == 1  # each other's, 1 apart
+
+
+def test_target_failures_groups_episodes_by_how_alike_the_target_looks_and_where_failures_end():
+    """tools/target_failures.py: targets are classed by their nearest other view 0, each
+    class's success and failures counted, and a failure's last state named a look-alike of
+    the target, near it or elsewhere."""
+    from gridnav.env import Environment
+
+    tool = project_tool("target_failures")
+    views = np.zeros((6, 2, 8, 8, 3), dtype=np.uint8)
+    for s in range(6):
+        views[s] = 40 * s
+    views[4, 0] = views[0, 0]  # states 0 and 4 show the same target view
+    views[5, 0] = views[1, 0] + 6  # 5 looks like 1 within 1e-3 (6/255 a pixel)
+    paths = np.abs(np.arange(6)[:, None] - np.arange(6)[None, :]).astype(np.int32)  # a corridor
+    room = Environment("room", views, np.ones((6, 2), dtype=bool), np.zeros((6, 4), dtype=np.int64), paths,
+                       np.arange(6))
+    assert [tool.target_class(x) for x in (0.0, 5e-5, 5e-4, 0.01)] == ["identical", "below 1e-4", "below 1e-3",
+                                                                       "the rest"]
+    episodes = [[2, 0, 4, 0, 200, 2],   # target 0 (identical to 4), failed at its look-alike
+                [3, 0, 0, 1, 3, 3],     # target 0, reached
+                [0, 5, 1, 0, 200, 5],   # target 5 (like 1), failed at its look-alike 1
+                [0, 3, 2, 0, 200, 3],   # target 3 (distinct), failed 1 action away
+                [5, 2, 0, 0, 200, 3],   # target 2, failed 2 actions away ... near
+                [0, 3, 3, 1, 3, 3]]     # target 3, reached
+    figures = tool.room_failures(room, episodes)
+    classes = {g["class"]: g for g in figures["classes"]}
+    assert figures["episodes"] == 6 and figures["failures"] == 4 and abs(figures["success_pct"] - 100 / 3) < 1e-9
+    assert (classes["identical"]["targets"], classes["identical"]["episodes"], classes["identical"]["failures"],
+            classes["identical"]["success_pct"]) == (2, 2, 1, 50.0)
+    assert (classes["below 1e-3"]["targets"], classes["below 1e-3"]["episodes"],
+            classes["below 1e-3"]["success_pct"]) == (2, 1, 0.0)
+    assert classes["below 1e-4"]["episodes"] == 0 and classes["below 1e-4"]["success_pct"] is None
+    rest = classes["the rest"]
+    assert (rest["targets"], rest["episodes"], rest["failures"]) == (2, 3, 2)
+    assert list(figures["ended"].values()) == [2, 2, 0]
+
+
+def test_evaluate_policy_lists_every_episode_when_asked(target_run):
+    """per_episode: one row per episode, [start, target, last, success, steps, shortest path],
+    agreeing with the room's success rate; a reached target is the last state."""
+    from gridnav.env import load_environments
+    from merlin.evaluate import evaluate_policy, load_run
+
+    config, model, _ = load_run(target_run[0])
+    environments = load_environments(config.data, config.image_size, targets=config.targets)
+    options = dict(image_size=config.image_size, max_steps=config.max_steps, episodes=20, seed=1,
+                   environments=environments)
+    plain = evaluate_policy(model, config.data, **options)
+    report = evaluate_policy(model, config.data, per_episode=True, **options)
+    rows = report["environments"][0]["each_episode"]
+    assert "each_episode" not in plain["environments"][0] and len(rows) == 20
+    assert report["environments"][0]["success_pct"] == plain["environments"][0]["success_pct"]
+    assert 100 * np.mean([r[3] for r in rows]) == report["environments"][0]["success_pct"]
+    assert all(target == 3 and start != 3 and shortest >= 1 for start, target, _, _, _, shortest in rows)
+    assert all(last == target for _, target, last, success, _, _ in rows if success)
+    assert all(steps == config.max_steps for *_, success, steps, _ in rows if not success)

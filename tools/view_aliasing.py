@@ -11,7 +11,9 @@ squared difference of two views' pixels (0–1) as their distance:
 - **target views** (view 0 of each state, what an episode shows as the target): how many have
   another state's view 0 at distance 0 (the same pixels), below 1e-4 (about 1% per pixel) and
   below 1e-3 (about 3%): targets that a policy reading pixels tells from another state's only
-  by differences that small;
+  by differences that small; and for the targets below 1e-3 (look-alike targets), the median
+  number of other states whose view 0 is that close (their look-alikes) and the median
+  number of actions from the target to its nearest look-alike (the file's shortest paths);
 - **current views** (every valid view): how many have their nearest view (among all valid
   views of the room) in another state rather than among the other views of their own state;
 - the mean shortest path between two states that reach each other, from the file's graph.
@@ -50,6 +52,9 @@ def room_aliasing(environment) -> dict:
     targets = distances(flat[:, 0], flat[:, 0])
     np.fill_diagonal(targets, np.inf)
     nearest = targets.min(1)
+    alike = np.flatnonzero(nearest < THRESHOLDS[1])
+    counts = [int((targets[t] < THRESHOLDS[1]).sum()) for t in alike]
+    actions = [int(environment.shortest_path[t, targets[t] < THRESHOLDS[1]].min()) for t in alike]
     valid = environment.valid.reshape(-1)
     views, states = flat.reshape(n * k, -1)[valid], np.repeat(np.arange(n), k)[valid]
     between = distances(views, views)
@@ -61,6 +66,8 @@ def room_aliasing(environment) -> dict:
             "targets_identical": int((nearest == 0).sum()),
             **{f"targets_below_{t:g}": int((nearest < t).sum()) for t in THRESHOLDS},
             "target_nearest_median": float(np.median(nearest)),
+            "look_alikes_median": float(np.median(counts)) if counts else None,
+            "look_alike_actions_median": float(np.median(actions)) if actions else None,
             "views_nearest_elsewhere": int((other_state < own_state).sum()),
             "mean_shortest_path": float(environment.shortest_path[environment.shortest_path > 0].mean())}
 
@@ -72,13 +79,19 @@ def write(out: Path, rooms: list[dict], image_size: int, files) -> str:
              + ": distances are the mean squared difference of two views' pixels (0–1) at "
              f"{image_size}x{image_size}.", "",
              "| room | states | target views with another state's view 0 identical | below 1e-4 | below 1e-3 "
-             "| median distance to the nearest other target view | valid views | views nearest to another state's "
-             "view | mean shortest path between two states (actions) |", "|" + " --- |" * 9]
+             "| median distance to the nearest other target view | below 1e-3: median look-alikes each "
+             "| below 1e-3: median actions to the nearest look-alike | valid views | views nearest to another state's "
+             "view | mean shortest path between two states (actions) |", "|" + " --- |" * 11]
+
+    def median(value):
+        return "–" if value is None else f"{value:g}"
+
     for r in rooms:
         elsewhere = f"{r['views_nearest_elsewhere']} ({100 * r['views_nearest_elsewhere'] / r['valid_views']:.1f}%)"
         lines.append(f"| {r['room']} | {r['states']} | {r['targets_identical']} | {r['targets_below_0.0001']} | "
-                     f"{r['targets_below_0.001']} | {r['target_nearest_median']:.4f} | {r['valid_views']} | "
-                     f"{elsewhere} | {r['mean_shortest_path']:.1f} |")
+                     f"{r['targets_below_0.001']} | {r['target_nearest_median']:.4f} | "
+                     f"{median(r['look_alikes_median'])} | {median(r['look_alike_actions_median'])} | "
+                     f"{r['valid_views']} | {elsewhere} | {r['mean_shortest_path']:.1f} |")
     text = "\n".join(lines) + "\n"
     from gridnav.outputs import atomic_output
 
