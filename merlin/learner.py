@@ -172,8 +172,8 @@ class _SharedStatistics:
         for group in self.param_groups:
             for p in group["params"]:
                 state = self.state[p]
-                if not state:
-                    state["step"] = torch.zeros(())
+                if not state:  # a fused kernel reads its step count where the parameters are
+                    state["step"] = torch.zeros((), device=p.device if group.get("fused") else "cpu")
                     for name in self._buffers:
                         state[name] = torch.zeros_like(p.data)
         self.share_memory()
@@ -195,11 +195,16 @@ class SharedAdam(_SharedStatistics, torch.optim.Adam):
 
 
 def build_optimizer(config: TrainConfig, model):
+    """The shared optimiser of ``config``, its statistics in shared memory. Its kernels, by
+    ``python tools/bench_kernels.py`` (one thread, MERLIN's 3.9M parameters): Adam's fused
+    one (4.1 against 24.9 ms a step with ``foreach``); RMSprop's per-parameter loop on the CPU
+    (8.3 against 22.4 ms with ``foreach``), ``foreach`` on a GPU, where launches cost more."""
     if config.optimizer == "adam":
-        optimizer = SharedAdam(model.parameters(), lr=config.lr, foreach=True)
+        optimizer = SharedAdam(model.parameters(), lr=config.lr, fused=True)
     else:
+        cuda = next(model.parameters()).device.type == "cuda"
         optimizer = SharedRMSprop(model.parameters(), lr=config.lr, alpha=config.rmsprop_alpha, eps=config.rmsprop_eps,
-                                  foreach=True)
+                                  foreach=cuda)
     optimizer.init_shared_state()
     return optimizer
 

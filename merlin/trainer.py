@@ -304,6 +304,10 @@ class _Start:
             self.step = int(checkpoint["step"])
             self.updates = int(checkpoint.get("updates", 0))  # checkpoints before updates were counted: 0
             self.seconds = checkpoint.get("seconds")  # unknown (None) in checkpoints before it was kept
+        if config.algo == "a3c" or torch.device(device).type == "cpu":
+            # the convolutions' weights in NHWC, as the views' tensors already are (models.images):
+            # oneDNN's kernels then need no conversion (tools/bench_kernels.py: 7% of a worker's rollout)
+            self.model.to(memory_format=torch.channels_last)
         if config.algo == "a3c":
             self.model.share_memory()
         else:
