@@ -1,5 +1,5 @@
-"""An A3C worker's three costly calls, timed with the memory layouts and compilers PyTorch
-offers on the CPU, side by side with the trainer's own way in one run.
+"""An A3C worker's three costly calls, timed with the memory layouts, compilers and optimiser
+kernels PyTorch offers on the CPU, side by side in one run.
 
     python tools/bench_kernels.py [--rounds 7] [--repeats 20] [--threads 1]
 
@@ -13,11 +13,14 @@ head, four rooms, 16 episodes in lockstep, t_max 5; random uint8 views made into
   views and 16 targets, each encoded once) and its backward pass;
 - **step**: the shared RMSprop's update of the 3.9M parameters.
 
-Variants: the trainer's (eager; the views' tensors are NHWC in memory, as ``images`` permutes
-uint8 (B, S, S, 3) arrays; the weights NCHW); ``channels_last`` (the convolutions' weights in
-NHWC too, which oneDNN's convolutions prefer); ``torch.compile``
+Variants: NCHW weights (eager; the views' tensors are NHWC in memory, as ``images`` permutes
+uint8 (B, S, S, 3) arrays: the trainer before ``dbd8ec5``); ``channels_last`` (the
+convolutions' weights in NHWC too, which oneDNN's convolutions prefer: the trainer's on the
+CPU since); ``torch.compile``
 of the feature extractor and of the whole model (inductor, compiled before timing); and
-the optimisers' per-parameter loop (``foreach=False``) and Adam's fused kernel. Each round times every variant once
+the optimisers' ``foreach`` kernels (the trainer's before ``dbd8ec5``), their per-parameter
+loop (``foreach=False``: RMSprop's on the CPU since) and Adam's fused kernel (the trainer's
+Adam since). Each round times every variant once
 (``--repeats`` calls after 3 of warm-up), in turn, so that a slow moment of the machine
 hits all of them; the figures are the medians over ``--rounds``. On ``--threads`` torch
 threads (1: as each A3C worker runs).
@@ -29,7 +32,7 @@ import time
 
 import numpy as np
 
-VARIANTS = ("the trainer's (eager)", "channels_last", "torch.compile(extractor)", "torch.compile(model)")
+VARIANTS = ("NCHW weights", "channels_last", "torch.compile(extractor)", "torch.compile(model)")
 
 
 def timed(function, repeats: int) -> float:
@@ -128,6 +131,7 @@ def main():
     print(f"an A3C worker's calls on {args.threads} torch thread(s), median ms over {args.rounds} rounds of "
           f"{args.repeats} calls (torch {torch.__version__})")
     print(f"  {'variant':34s} {'act (16 views)':>15s} {'learn (80 + 16)':>16s} {'a rollout: 5 act + learn':>25s}")
+    print(f"  {'':34s} {'ms':>15s} {'ms':>16s} {'ms (against the first)':>25s}")
     base = 5 * median[(VARIANTS[0], "act")] + median[(VARIANTS[0], "learn")]
     for name in VARIANTS:
         rollout = 5 * median[(name, "act")] + median[(name, "learn")]
