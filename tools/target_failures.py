@@ -30,23 +30,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools"))
 
+from view_aliasing import THRESHOLDS, target_distances  # noqa: E402  (tools/ is on the path from here)
+
 #: The target classes, by the distance to the nearest other state's view 0: (name, below).
-CLASSES = (("identical", 0.0), ("below 1e-4", 1e-4), ("below 1e-3", 1e-3), ("the rest", np.inf))
+CLASSES = (("identical", 0.0), ("below 1e-4", THRESHOLDS[0]), ("below 1e-3", THRESHOLDS[1]), ("the rest", np.inf))
 #: A failed episode ended "at a look-alike" when its last state's view 0 is this close to the target's.
-LOOK_ALIKE = 1e-3
+LOOK_ALIKE = THRESHOLDS[1]
 #: ... or "near the target" when its last state is at most this many actions from the target.
 NEAR = 2
-
-
-def target_distances(environment) -> np.ndarray:
-    """(n, n) mean squared pixel differences (0–1) between the states' views 0, the diagonal inf."""
-    from view_aliasing import distances
-
-    n = len(environment.views)
-    flat = environment.views[:, 0].reshape(n, -1).astype(np.float32) / 255
-    d = distances(flat, flat)
-    np.fill_diagonal(d, np.inf)
-    return d
 
 
 def target_class(nearest: float) -> str:

@@ -45,12 +45,20 @@ def distances(a, b):
     return (torch.cdist(a, b) ** 2 / a.shape[1]).numpy()
 
 
+def target_distances(environment) -> np.ndarray:
+    """(n, n) distances between the states' target views (view 0), the diagonal inf."""
+    n = len(environment.views)
+    flat = environment.views[:, 0].reshape(n, -1).astype(np.float32) / 255
+    targets = distances(flat, flat)
+    np.fill_diagonal(targets, np.inf)
+    return targets
+
+
 def room_aliasing(environment) -> dict:
     """The counts of the module's docstring for one :class:`gridnav.env.Environment`."""
     n, k = environment.valid.shape
     flat = environment.views.reshape(n, k, -1).astype(np.float32) / 255
-    targets = distances(flat[:, 0], flat[:, 0])
-    np.fill_diagonal(targets, np.inf)
+    targets = target_distances(environment)
     nearest = targets.min(1)
     alike = np.flatnonzero(nearest < THRESHOLDS[1])
     counts = [int((targets[t] < THRESHOLDS[1]).sum()) for t in alike]
